@@ -1,0 +1,783 @@
+//! Row-distributed sparse matrices in CSR form.
+//!
+//! ```
+//! use femor_distmat::{Comm, RowMap, DistCsr, DistMultiVec};
+//! let comm = Comm::single();
+//! let map = RowMap::uniform(3, 1);
+//! // the 1D Laplacian [2 -1 0; -1 2 -1; 0 -1 2] from triplets
+//! let (r, c, v) = (vec![0, 0, 1, 1, 1, 2, 2], vec![0, 1, 0, 1, 2, 1, 2],
+//!                  vec![2.0, -1.0, -1.0, 2.0, -1.0, -1.0, 2.0]);
+//! let a = DistCsr::from_triplets(&comm, map.clone(), map.clone(), &r, &c, &v).unwrap();
+//! let x = DistMultiVec::from_local(&comm, map.clone(), 1, vec![1.0, 1.0, 1.0]).unwrap();
+//! let mut y = DistMultiVec::zeros(&comm, map, 1);
+//! a.spmm(&comm, &x, &mut y).unwrap();
+//! assert_eq!(y.col(0), &[1.0, 0.0, 1.0]);
+//! ```
+//!
+//! Storage. Each rank keeps its rows of the matrix; within a row the entries are stored
+//! with *local* column indices (`u32`): indices below the number of owned columns refer to
+//! the rank's own block of the domain vector (global column = block start + index), the
+//! others to the rank's ghost columns, whose global indices (`usize`) are kept once in
+//! [`DistCsr::ghosts`]. Owned columns come first in every row, so that a product can work
+//! on them while the ghost values are still in flight. Symmetric matrices are stored with
+//! both triangles (SpMM needs no transposed contributions); [`DistCsr::is_symmetric`]
+//! records the claim.
+
+use rayon::prelude::*;
+
+use crate::comm::{Comm, ReduceOp};
+use crate::error::DistError;
+use crate::halo::ImportPlan;
+use crate::multivec::DistMultiVec;
+use crate::rowmap::RowMap;
+
+/// A sparse matrix distributed by rows.
+#[derive(Clone, Debug)]
+pub struct DistCsr {
+    row_map: RowMap,
+    col_map: RowMap,
+    rank: usize,
+    indptr: Vec<usize>,
+    /// per local row: index of its first ghost entry (`indptr[i] ≤ ghost_start[i] ≤ indptr[i+1]`)
+    ghost_start: Vec<usize>,
+    cols: Vec<u32>,
+    vals: Vec<f64>,
+    ghosts: Vec<usize>,
+    plan: ImportPlan,
+    symmetric: bool,
+}
+
+/// One triplet as it travels between ranks during assembly.
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+struct Triplet {
+    row: u64,
+    col: u64,
+    val: f64,
+}
+
+/// Scratch space for repeated products with one matrix (ghost values and message buffers).
+#[derive(Default, Debug)]
+pub struct SpmmWorkspace {
+    ghost: Vec<f64>,
+    send: Vec<f64>,
+    recv: Vec<f64>,
+}
+
+/// Raw pointer that rayon tasks may share when each writes disjoint rows.
+#[derive(Clone, Copy)]
+struct SyncPtr(*mut f64);
+unsafe impl Send for SyncPtr {}
+unsafe impl Sync for SyncPtr {}
+
+/// Rows per rayon task in the product kernels.
+const ROW_CHUNK: usize = 512;
+
+impl DistCsr {
+    /// Assembles a matrix from (row, col, value) triplets that may sit on any rank:
+    /// each triplet travels to the owner of its row, duplicates are summed. Collective.
+    pub fn from_triplets(
+        comm: &Comm,
+        row_map: RowMap,
+        col_map: RowMap,
+        rows: &[usize],
+        cols: &[usize],
+        vals: &[f64],
+    ) -> Result<DistCsr, DistError> {
+        let local = check_triplets(&row_map, &col_map, rows, cols, vals);
+        // every rank must agree before the collective exchange starts
+        if !comm.all_ok(local.is_ok()) {
+            local?;
+            return Err(DistError::Invalid("another rank was given invalid triplets".into()));
+        }
+        row_map.check_comm(comm)?;
+        col_map.check_comm(comm)?;
+        let p = comm.size();
+        let mut out: Vec<Vec<Triplet>> = vec![Vec::new(); p];
+        for ((&r, &c), &v) in rows.iter().zip(cols).zip(vals) {
+            out[row_map.owner(r)].push(Triplet { row: r as u64, col: c as u64, val: v });
+        }
+        let mut mine: Vec<Triplet> = comm.alltoallv(&out).into_iter().flatten().collect();
+        drop(out);
+        mine.par_sort_unstable_by_key(|t| (t.row, t.col));
+        let rank = comm.rank();
+        let start = row_map.start(rank);
+        let nloc = row_map.local_len(rank);
+        let mut indptr = vec![0usize; nloc + 1];
+        let mut gcols = Vec::with_capacity(mine.len());
+        let mut gvals = Vec::with_capacity(mine.len());
+        let mut last: Option<(u64, u64)> = None;
+        for t in &mine {
+            if last == Some((t.row, t.col)) {
+                *gvals.last_mut().unwrap() += t.val;
+                continue;
+            }
+            last = Some((t.row, t.col));
+            indptr[t.row as usize - start + 1] += 1;
+            gcols.push(t.col as usize);
+            gvals.push(t.val);
+        }
+        for i in 0..nloc {
+            indptr[i + 1] += indptr[i];
+        }
+        DistCsr::from_local_rows(comm, row_map, col_map, indptr, gcols, gvals)
+    }
+
+    /// Builds a matrix from this rank's rows given with global column indices (each row's
+    /// columns unique, in any order) and builds the import plan. Collective.
+    pub fn from_local_rows(
+        comm: &Comm,
+        row_map: RowMap,
+        col_map: RowMap,
+        indptr: Vec<usize>,
+        global_cols: Vec<usize>,
+        vals: Vec<f64>,
+    ) -> Result<DistCsr, DistError> {
+        row_map.check_comm(comm)?;
+        col_map.check_comm(comm)?;
+        let rank = comm.rank();
+        let nloc = row_map.local_len(rank);
+        if indptr.len() != nloc + 1 || *indptr.last().unwrap() != global_cols.len() || vals.len() != global_cols.len() {
+            return Err(DistError::DimMismatch {
+                what: format!("CSR arrays: {} row pointers for {nloc} rows, {} columns, {} values", indptr.len(), global_cols.len(), vals.len()),
+            });
+        }
+        let own = col_map.range(rank);
+        let n_own = own.len();
+        let mut ghosts: Vec<usize> = global_cols.iter().copied().filter(|c| !own.contains(c)).collect();
+        ghosts.par_sort_unstable();
+        ghosts.dedup();
+        if n_own + ghosts.len() > u32::MAX as usize {
+            return Err(DistError::Invalid("more than 2^32 local columns on one rank".into()));
+        }
+        let plan_res = ImportPlan::build(comm, &col_map, &ghosts);
+        let plan = plan_res?;
+        // local column indices, owned first in every row, each part ascending
+        let mut cols = vec![0u32; global_cols.len()];
+        let mut svals = vec![0.0; vals.len()];
+        let mut ghost_start = vec![0usize; nloc];
+        let mut scratch: Vec<(u32, f64)> = Vec::new();
+        for i in 0..nloc {
+            let (a, b) = (indptr[i], indptr[i + 1]);
+            scratch.clear();
+            for k in a..b {
+                let g = global_cols[k];
+                let l = if own.contains(&g) { g - own.start } else { n_own + ghosts.binary_search(&g).unwrap() };
+                scratch.push((l as u32, vals[k]));
+            }
+            scratch.sort_unstable_by_key(|e| e.0);
+            if scratch.windows(2).any(|w| w[0].0 == w[1].0) {
+                return Err(DistError::Invalid(format!("row {} has a repeated column", row_map.start(rank) + i)));
+            }
+            let mut gs = b;
+            for (k, &(l, v)) in scratch.iter().enumerate() {
+                cols[a + k] = l;
+                svals[a + k] = v;
+                if (l as usize) >= n_own && gs == b {
+                    gs = a + k;
+                }
+            }
+            ghost_start[i] = gs;
+        }
+        Ok(DistCsr { row_map, col_map, rank, indptr, ghost_start, cols, vals: svals, ghosts, plan, symmetric: false })
+    }
+
+    /// Declares the matrix symmetric (checked with [`DistCsr::symmetry_error`] by callers
+    /// that import data; structural code trusts the flag).
+    pub fn with_symmetric(mut self, symmetric: bool) -> DistCsr {
+        self.symmetric = symmetric;
+        self
+    }
+
+    pub fn is_symmetric(&self) -> bool {
+        self.symmetric
+    }
+
+    /// Distribution of the rows (range of the operator).
+    pub fn row_map(&self) -> &RowMap {
+        &self.row_map
+    }
+
+    /// Distribution of the vectors the matrix multiplies (domain of the operator).
+    pub fn col_map(&self) -> &RowMap {
+        &self.col_map
+    }
+
+    /// Global number of rows.
+    pub fn nrows(&self) -> usize {
+        self.row_map.n()
+    }
+
+    /// Global number of columns.
+    pub fn ncols(&self) -> usize {
+        self.col_map.n()
+    }
+
+    /// Number of rows this rank owns.
+    pub fn local_nrows(&self) -> usize {
+        self.indptr.len() - 1
+    }
+
+    /// Stored entries on this rank.
+    pub fn local_nnz(&self) -> usize {
+        self.vals.len()
+    }
+
+    /// Stored entries on all ranks (collective).
+    pub fn global_nnz(&self, comm: &Comm) -> u64 {
+        comm.allreduce(self.local_nnz() as u64, ReduceOp::Sum)
+    }
+
+    /// Global indices of the ghost columns, ascending.
+    pub fn ghosts(&self) -> &[usize] {
+        &self.ghosts
+    }
+
+    /// The import plan of the domain vector.
+    pub fn import_plan(&self) -> &ImportPlan {
+        &self.plan
+    }
+
+    /// Row pointers of the local rows.
+    pub fn indptr(&self) -> &[usize] {
+        &self.indptr
+    }
+
+    /// Local column indices (see the module docs).
+    pub fn local_cols(&self) -> &[u32] {
+        &self.cols
+    }
+
+    /// Stored values, in storage order.
+    pub fn values(&self) -> &[f64] {
+        &self.vals
+    }
+
+    /// Mutable stored values (the pattern stays fixed).
+    pub fn values_mut(&mut self) -> &mut [f64] {
+        &mut self.vals
+    }
+
+    /// Global column index of a local column index.
+    #[inline]
+    pub fn global_col(&self, l: u32) -> usize {
+        let n_own = self.col_map.local_len(self.rank);
+        let l = l as usize;
+        if l < n_own {
+            self.col_map.start(self.rank) + l
+        } else {
+            self.ghosts[l - n_own]
+        }
+    }
+
+    /// Entries of local row `i` as (global column, value), owned columns first.
+    pub fn row(&self, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+        (self.indptr[i]..self.indptr[i + 1]).map(move |k| (self.global_col(self.cols[k]), self.vals[k]))
+    }
+
+    fn check_vec(&self, x: &DistMultiVec, y: &DistMultiVec) -> Result<(), DistError> {
+        if x.map() != &self.col_map {
+            return Err(DistError::MapMismatch { what: "x is not distributed like the matrix columns".into() });
+        }
+        if y.map() != &self.row_map {
+            return Err(DistError::MapMismatch { what: "y is not distributed like the matrix rows".into() });
+        }
+        if x.ncols() != y.ncols() {
+            return Err(DistError::DimMismatch { what: format!("x has {} columns, y has {}", x.ncols(), y.ncols()) });
+        }
+        Ok(())
+    }
+
+    /// y = A x for a block of vectors (SpMM); the halo exchange overlaps the owned part.
+    pub fn spmm(&self, comm: &Comm, x: &DistMultiVec, y: &mut DistMultiVec) -> Result<(), DistError> {
+        let mut ws = SpmmWorkspace::default();
+        self.spmm_with(comm, x, y, &mut ws)
+    }
+
+    /// y = A x reusing `ws` between calls (no allocation after the first).
+    pub fn spmm_with(&self, comm: &Comm, x: &DistMultiVec, y: &mut DistMultiVec, ws: &mut SpmmWorkspace) -> Result<(), DistError> {
+        self.check_vec(x, y)?;
+        let k = x.ncols();
+        let ng = self.ghosts.len();
+        ws.ghost.resize(ng * k, 0.0);
+        let xl = x.local_data();
+        let ldx = x.local_len();
+        let ldy = y.local_len();
+        let yptr = SyncPtr(y.local_data_mut().as_mut_ptr());
+        let SpmmWorkspace { ghost, send, recv } = ws;
+        self.plan.import_cols(comm, xl, ldx, k, ghost, send, recv, || {
+            self.kernel(xl, ldx, k, yptr, ldy, false, xl, 0);
+        });
+        if ng > 0 {
+            self.kernel(xl, ldx, k, yptr, ldy, true, ghost, ng);
+        }
+        Ok(())
+    }
+
+    /// The product kernel over row chunks. `ghost_pass == false`: y = (owned part) x;
+    /// `true`: y += (ghost part) g, with g column-major of leading dimension `ldg`.
+    #[allow(clippy::too_many_arguments)]
+    fn kernel(&self, x: &[f64], ldx: usize, k: usize, y: SyncPtr, ldy: usize, ghost_pass: bool, g: &[f64], ldg: usize) {
+        let nloc = self.local_nrows();
+        let n_own = self.col_map.local_len(self.rank) as u32;
+        (0..nloc.div_ceil(ROW_CHUNK)).into_par_iter().for_each(|chunk| {
+            let y = y;
+            let r0 = chunk * ROW_CHUNK;
+            let r1 = (r0 + ROW_CHUNK).min(nloc);
+            let mut c0 = 0;
+            while c0 < k {
+                let w = if k - c0 >= 8 { 8 } else if k - c0 >= 4 { 4 } else { 1 };
+                for i in r0..r1 {
+                    let (a, b, src, ld, shift) = if ghost_pass {
+                        (self.ghost_start[i], self.indptr[i + 1], g, ldg, n_own)
+                    } else {
+                        (self.indptr[i], self.ghost_start[i], x, ldx, 0)
+                    };
+                    if ghost_pass && a == b {
+                        continue;
+                    }
+                    let cols = &self.cols[a..b];
+                    let vals = &self.vals[a..b];
+                    // SAFETY: row i belongs to this task only; y has ldy·k entries.
+                    unsafe {
+                        match w {
+                            8 => row_dot::<8>(cols, vals, src, ld, c0, shift, y.0, ldy, i, ghost_pass),
+                            4 => row_dot::<4>(cols, vals, src, ld, c0, shift, y.0, ldy, i, ghost_pass),
+                            _ => row_dot::<1>(cols, vals, src, ld, c0, shift, y.0, ldy, i, ghost_pass),
+                        }
+                    }
+                }
+                c0 += w;
+            }
+        });
+    }
+
+    /// αA + βB over the union of the patterns, and the plan that refills it for new α, β
+    /// (how A = K − σM is formed once and updated for every shift). Collective.
+    pub fn linear_combination(comm: &Comm, alpha: f64, a: &DistCsr, beta: f64, b: &DistCsr) -> Result<(DistCsr, CombinationPlan), DistError> {
+        if a.row_map != b.row_map || a.col_map != b.col_map {
+            return Err(DistError::MapMismatch { what: "αA + βB needs A and B distributed alike".into() });
+        }
+        let nloc = a.local_nrows();
+        let mut indptr = vec![0usize; nloc + 1];
+        let mut gcols = Vec::with_capacity(a.local_nnz().max(b.local_nnz()));
+        let mut ra: Vec<(usize, usize)> = Vec::new();
+        let mut rb: Vec<(usize, usize)> = Vec::new();
+        for i in 0..nloc {
+            ra.clear();
+            rb.clear();
+            ra.extend((a.indptr[i]..a.indptr[i + 1]).map(|k| (a.global_col(a.cols[k]), k)));
+            rb.extend((b.indptr[i]..b.indptr[i + 1]).map(|k| (b.global_col(b.cols[k]), k)));
+            ra.sort_unstable();
+            rb.sort_unstable();
+            let (mut p, mut q) = (0, 0);
+            while p < ra.len() || q < rb.len() {
+                let ca = ra.get(p).map(|e| e.0).unwrap_or(usize::MAX);
+                let cb = rb.get(q).map(|e| e.0).unwrap_or(usize::MAX);
+                let c = ca.min(cb);
+                gcols.push(c);
+                if ca == c {
+                    p += 1;
+                }
+                if cb == c {
+                    q += 1;
+                }
+            }
+            indptr[i + 1] = gcols.len();
+        }
+        let nnz = gcols.len();
+        let c = DistCsr::from_local_rows(comm, a.row_map.clone(), a.col_map.clone(), indptr, gcols, vec![0.0; nnz])?;
+        // where each stored entry of C comes from in A and B
+        let mut a_pos = vec![NONE; nnz];
+        let mut b_pos = vec![NONE; nnz];
+        for i in 0..nloc {
+            ra.clear();
+            rb.clear();
+            ra.extend((a.indptr[i]..a.indptr[i + 1]).map(|k| (a.global_col(a.cols[k]), k)));
+            rb.extend((b.indptr[i]..b.indptr[i + 1]).map(|k| (b.global_col(b.cols[k]), k)));
+            ra.sort_unstable();
+            rb.sort_unstable();
+            for k in c.indptr[i]..c.indptr[i + 1] {
+                let g = c.global_col(c.cols[k]);
+                if let Ok(t) = ra.binary_search_by_key(&g, |e| e.0) {
+                    a_pos[k] = ra[t].1;
+                }
+                if let Ok(t) = rb.binary_search_by_key(&g, |e| e.0) {
+                    b_pos[k] = rb[t].1;
+                }
+            }
+        }
+        let plan = CombinationPlan { a_nnz: a.local_nnz(), b_nnz: b.local_nnz(), a_pos, b_pos };
+        let mut c = c.with_symmetric(a.symmetric && b.symmetric);
+        plan.refill(alpha, a, beta, b, &mut c)?;
+        Ok((c, plan))
+    }
+
+    /// Aᵀ, distributed with rows by `self.col_map`. Collective.
+    pub fn transpose(&self, comm: &Comm) -> Result<DistCsr, DistError> {
+        let start = self.row_map.start(self.rank);
+        let mut rows = Vec::with_capacity(self.local_nnz());
+        let mut cols = Vec::with_capacity(self.local_nnz());
+        for i in 0..self.local_nrows() {
+            for k in self.indptr[i]..self.indptr[i + 1] {
+                rows.push(self.global_col(self.cols[k]));
+                cols.push(start + i);
+            }
+        }
+        Ok(DistCsr::from_triplets(comm, self.col_map.clone(), self.row_map.clone(), &rows, &cols, &self.vals)?.with_symmetric(self.symmetric))
+    }
+
+    /// ‖A − Aᵀ‖_max / ‖A‖_max (0 for an exactly symmetric matrix). Collective.
+    pub fn symmetry_error(&self, comm: &Comm) -> Result<f64, DistError> {
+        if self.row_map != self.col_map {
+            return Err(DistError::DimMismatch { what: "symmetry of a non-square distribution".into() });
+        }
+        let t = self.transpose(comm)?;
+        let (d, _) = DistCsr::linear_combination(comm, 1.0, self, -1.0, &t)?;
+        let num = d.max_abs(comm);
+        let den = self.max_abs(comm);
+        Ok(if den == 0.0 { 0.0 } else { num / den })
+    }
+
+    /// max |a_ij|. Collective.
+    pub fn max_abs(&self, comm: &Comm) -> f64 {
+        let m = self.vals.par_iter().fold(|| 0.0f64, |m, v| m.max(v.abs())).reduce(|| 0.0, f64::max);
+        comm.allreduce(m, ReduceOp::Max)
+    }
+
+    /// ‖A‖_∞ = max row sum of |a_ij|. Collective.
+    pub fn norm_inf(&self, comm: &Comm) -> f64 {
+        let m = (0..self.local_nrows())
+            .into_par_iter()
+            .map(|i| self.vals[self.indptr[i]..self.indptr[i + 1]].iter().map(|v| v.abs()).sum::<f64>())
+            .reduce(|| 0.0, f64::max);
+        comm.allreduce(m, ReduceOp::Max)
+    }
+
+    /// ‖A‖₁ = max column sum of |a_ij| (ghost column sums travel back to their owners). Collective.
+    pub fn norm_one(&self, comm: &Comm) -> f64 {
+        let n_own = self.col_map.local_len(self.rank);
+        let mut owned = vec![0.0; n_own];
+        let mut ghost = vec![0.0; self.ghosts.len()];
+        for (&l, &v) in self.cols.iter().zip(&self.vals) {
+            let l = l as usize;
+            if l < n_own {
+                owned[l] += v.abs();
+            } else {
+                ghost[l - n_own] += v.abs();
+            }
+        }
+        self.plan.export_combine(comm, &ghost, &mut owned, |o, v| *o += v);
+        let m = owned.iter().copied().fold(0.0, f64::max);
+        comm.allreduce(m, ReduceOp::Max)
+    }
+
+    /// Frobenius norm. Collective.
+    pub fn norm_fro(&self, comm: &Comm) -> f64 {
+        let s: f64 = self.vals.par_iter().map(|v| v * v).sum();
+        comm.allreduce(s, ReduceOp::Sum).sqrt()
+    }
+
+    /// The diagonal entries of this rank's rows (0 where not stored).
+    pub fn diagonal(&self) -> Vec<f64> {
+        let start = self.row_map.start(self.rank);
+        (0..self.local_nrows())
+            .map(|i| self.row(i).find(|&(c, _)| c == start + i).map(|e| e.1).unwrap_or(0.0))
+            .collect()
+    }
+
+    /// A[rows, cols] renumbered by position in the index sets, with rows distributed by
+    /// `target` (default: each rank keeps its selected rows). Collective.
+    pub fn extract(&self, comm: &Comm, rows: &IndexSet, cols: &IndexSet, target: Option<RowMap>) -> Result<DistCsr, DistError> {
+        if rows.parent_map() != &self.row_map || cols.parent_map() != &self.col_map {
+            return Err(DistError::MapMismatch { what: "index sets must refer to the matrix's row and column maps".into() });
+        }
+        // new column index of every owned column (−1: not selected), then of the ghosts
+        let n_own = self.col_map.local_len(self.rank);
+        let cstart = self.col_map.start(self.rank);
+        let mut new_owned = vec![-1i64; n_own];
+        for (k, &g) in cols.local().iter().enumerate() {
+            new_owned[g - cstart] = (cols.offset() + k) as i64;
+        }
+        let new_ghost = self.plan.import(comm, &new_owned);
+        let rstart = self.row_map.start(self.rank);
+        let (mut tr, mut tc, mut tv) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, &g) in rows.local().iter().enumerate() {
+            let i = g - rstart;
+            for p in self.indptr[i]..self.indptr[i + 1] {
+                let l = self.cols[p] as usize;
+                let nc = if l < n_own { new_owned[l] } else { new_ghost[l - n_own] };
+                if nc >= 0 {
+                    tr.push(rows.offset() + k);
+                    tc.push(nc as usize);
+                    tv.push(self.vals[p]);
+                }
+            }
+        }
+        let row_map = match target {
+            Some(m) => {
+                if m.n() != rows.len() {
+                    return Err(DistError::BadRowMap { got: m.n(), expected: rows.len() });
+                }
+                m
+            }
+            None => rows.natural_map(comm),
+        };
+        let col_map = if cols == rows { row_map.clone() } else { cols.natural_map(comm) };
+        let sym = self.symmetric && rows == cols;
+        Ok(DistCsr::from_triplets(comm, row_map, col_map, &tr, &tc, &tv)?.with_symmetric(sym))
+    }
+}
+
+const NONE: usize = usize::MAX;
+
+/// # Safety
+/// `y` must point to a column-major array of leading dimension `ldy` with at least
+/// `c0 + W` columns, row `i` written by this caller only.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn row_dot<const W: usize>(cols: &[u32], vals: &[f64], x: &[f64], ldx: usize, c0: usize, shift: u32, y: *mut f64, ldy: usize, i: usize, add: bool) {
+    let mut acc = [0.0f64; W];
+    for (&j, &a) in cols.iter().zip(vals) {
+        let j = (j - shift) as usize;
+        for (q, s) in acc.iter_mut().enumerate() {
+            *s += a * *x.get_unchecked(j + (c0 + q) * ldx);
+        }
+    }
+    for (q, s) in acc.iter().enumerate() {
+        let p = y.add(i + (c0 + q) * ldy);
+        if add {
+            *p += *s;
+        } else {
+            *p = *s;
+        }
+    }
+}
+
+fn check_triplets(row_map: &RowMap, col_map: &RowMap, rows: &[usize], cols: &[usize], vals: &[f64]) -> Result<(), DistError> {
+    if rows.len() != cols.len() || rows.len() != vals.len() {
+        return Err(DistError::DimMismatch { what: format!("{} rows, {} columns, {} values", rows.len(), cols.len(), vals.len()) });
+    }
+    for ((&r, &c), &v) in rows.iter().zip(cols).zip(vals) {
+        if r >= row_map.n() {
+            return Err(DistError::RowOutOfRange { row: r, nrows: row_map.n() });
+        }
+        if c >= col_map.n() {
+            return Err(DistError::ColOutOfRange { col: c, ncols: col_map.n() });
+        }
+        if !v.is_finite() {
+            return Err(DistError::NotFinite { row: r, col: c, value: v });
+        }
+    }
+    Ok(())
+}
+
+/// Positions that refill αA + βB into the union pattern without searching.
+#[derive(Clone, Debug)]
+pub struct CombinationPlan {
+    a_nnz: usize,
+    b_nnz: usize,
+    a_pos: Vec<usize>,
+    b_pos: Vec<usize>,
+}
+
+impl CombinationPlan {
+    /// c ← αA + βB in place (A, B must be the matrices the plan was made from).
+    pub fn refill(&self, alpha: f64, a: &DistCsr, beta: f64, b: &DistCsr, c: &mut DistCsr) -> Result<(), DistError> {
+        if a.local_nnz() != self.a_nnz || b.local_nnz() != self.b_nnz || c.local_nnz() != self.a_pos.len() {
+            return Err(DistError::DimMismatch { what: "matrices differ from the ones the combination plan was built for".into() });
+        }
+        c.vals.par_iter_mut().enumerate().with_min_len(4096).for_each(|(k, v)| {
+            let pa = self.a_pos[k];
+            let pb = self.b_pos[k];
+            let va = if pa == NONE { 0.0 } else { alpha * a.vals[pa] };
+            let vb = if pb == NONE { 0.0 } else { beta * b.vals[pb] };
+            *v = va + vb;
+        });
+        Ok(())
+    }
+}
+
+/// A distributed, sorted set of global indices: each rank holds the members it owns in
+/// the parent map. Position in the set gives the new numbering of extracted submatrices.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct IndexSet {
+    parent: RowMap,
+    local: Vec<usize>,
+    offset: usize,
+    len: usize,
+}
+
+impl IndexSet {
+    /// From the members this rank owns (any order; duplicates and foreign indices are
+    /// errors). Collective.
+    pub fn new(comm: &Comm, parent: RowMap, mut local: Vec<usize>) -> Result<IndexSet, DistError> {
+        let rank = comm.rank();
+        let own = parent.range(rank);
+        local.sort_unstable();
+        let mut check = Ok(());
+        if let Some(w) = local.windows(2).find(|w| w[0] == w[1]) {
+            check = Err(DistError::DuplicateIndex { index: w[0] });
+        } else if let Some(&g) = local.iter().find(|g| !own.contains(g)) {
+            check = Err(if g >= parent.n() {
+                DistError::RowOutOfRange { row: g, nrows: parent.n() }
+            } else {
+                DistError::IndexNotOwned { index: g, rank, start: own.start, end: own.end }
+            });
+        }
+        if !comm.all_ok(check.is_ok()) {
+            check?;
+            return Err(DistError::Invalid("another rank was given an invalid index set".into()));
+        }
+        let (before, total) = comm.exscan_sum(local.len() as u64);
+        Ok(IndexSet { parent, local, offset: before as usize, len: total as usize })
+    }
+
+    /// From a list known on every rank (e.g. interface DOF): each rank keeps its members.
+    /// Out-of-range and duplicate entries are errors. Collective.
+    pub fn from_global_list(comm: &Comm, parent: RowMap, list: &[usize]) -> Result<IndexSet, DistError> {
+        let mut sorted = list.to_vec();
+        sorted.sort_unstable();
+        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(DistError::DuplicateIndex { index: w[0] });
+        }
+        if let Some(&g) = sorted.last() {
+            if g >= parent.n() {
+                return Err(DistError::RowOutOfRange { row: g, nrows: parent.n() });
+            }
+        }
+        let own = parent.range(comm.rank());
+        let local = sorted.into_iter().filter(|g| own.contains(g)).collect();
+        IndexSet::new(comm, parent, local)
+    }
+
+    /// Every index of the parent map not in this set. Collective.
+    pub fn complement(&self, comm: &Comm) -> IndexSet {
+        let own = self.parent.range(comm.rank());
+        let mut k = 0;
+        let mut local = Vec::with_capacity(own.len() - self.local.len());
+        for g in own {
+            if k < self.local.len() && self.local[k] == g {
+                k += 1;
+            } else {
+                local.push(g);
+            }
+        }
+        IndexSet::new(comm, self.parent.clone(), local).expect("a complement is valid by construction")
+    }
+
+    /// Members owned by this rank, ascending.
+    pub fn local(&self) -> &[usize] {
+        &self.local
+    }
+
+    /// Position in the set of this rank's first member.
+    pub fn offset(&self) -> usize {
+        self.offset
+    }
+
+    /// Global size of the set.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The map of the parent rows.
+    pub fn parent_map(&self) -> &RowMap {
+        &self.parent
+    }
+
+    /// The row map in which each rank keeps its own members (no data moves). Collective.
+    pub fn natural_map(&self, comm: &Comm) -> RowMap {
+        RowMap::from_local_lens(comm, self.local.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lap(n: usize) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
+        for i in 0..n {
+            r.push(i);
+            c.push(i);
+            v.push(2.0);
+            if i > 0 {
+                r.push(i);
+                c.push(i - 1);
+                v.push(-1.0);
+                r.push(i - 1);
+                c.push(i);
+                v.push(-1.0);
+            }
+        }
+        (r, c, v)
+    }
+
+    #[test]
+    fn duplicates_are_summed_and_errors_typed() {
+        let comm = Comm::single();
+        let m = RowMap::uniform(2, 1);
+        let a = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &[0, 0, 1], &[1, 1, 0], &[1.0, 2.0, 4.0]).unwrap();
+        assert_eq!(a.row(0).collect::<Vec<_>>(), vec![(1, 3.0)]);
+        let e = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &[2], &[0], &[1.0]).unwrap_err();
+        assert_eq!(e, DistError::RowOutOfRange { row: 2, nrows: 2 });
+        let e = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &[0], &[5], &[1.0]).unwrap_err();
+        assert_eq!(e, DistError::ColOutOfRange { col: 5, ncols: 2 });
+        let e = DistCsr::from_triplets(&comm, m.clone(), m, &[0], &[0], &[f64::NAN]).unwrap_err();
+        assert!(matches!(e, DistError::NotFinite { .. }));
+    }
+
+    #[test]
+    fn norms_symmetry_diagonal() {
+        let comm = Comm::single();
+        let (r, c, v) = lap(5);
+        let m = RowMap::uniform(5, 1);
+        let a = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &r, &c, &v).unwrap();
+        assert_eq!(a.norm_inf(&comm), 4.0);
+        assert_eq!(a.norm_one(&comm), 4.0);
+        assert!((a.norm_fro(&comm) - (5.0 * 4.0 + 8.0f64).sqrt()).abs() < 1e-14);
+        assert_eq!(a.symmetry_error(&comm).unwrap(), 0.0);
+        assert_eq!(a.diagonal(), vec![2.0; 5]);
+        let b = DistCsr::from_triplets(&comm, m.clone(), m, &[0, 1], &[1, 0], &[1.0, 0.5]).unwrap();
+        assert!((b.symmetry_error(&comm).unwrap() - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn combination_refills_for_new_shift() {
+        let comm = Comm::single();
+        let (r, c, v) = lap(4);
+        let m = RowMap::uniform(4, 1);
+        let k = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &r, &c, &v).unwrap();
+        let mm = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &[0, 1, 2, 3], &[0, 1, 2, 3], &[1.0; 4]).unwrap();
+        let (mut a, plan) = DistCsr::linear_combination(&comm, 1.0, &k, -0.5, &mm).unwrap();
+        assert_eq!(a.diagonal(), vec![1.5; 4]);
+        plan.refill(1.0, &k, -2.0, &mm, &mut a).unwrap();
+        assert_eq!(a.diagonal(), vec![0.0; 4]);
+        assert_eq!(a.row(1).filter(|e| e.0 != 1).map(|e| e.1).collect::<Vec<_>>(), vec![-1.0, -1.0]);
+    }
+
+    #[test]
+    fn extraction_and_index_sets() {
+        let comm = Comm::single();
+        let (r, c, v) = lap(5);
+        let m = RowMap::uniform(5, 1);
+        let a = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &r, &c, &v).unwrap();
+        let b = IndexSet::from_global_list(&comm, m.clone(), &[4, 0]).unwrap();
+        let i = b.complement(&comm);
+        assert_eq!(i.local(), &[1, 2, 3]);
+        let kii = a.extract(&comm, &i, &i, None).unwrap();
+        assert_eq!(kii.nrows(), 3);
+        assert_eq!(kii.diagonal(), vec![2.0; 3]);
+        let kib = a.extract(&comm, &i, &b, None).unwrap();
+        assert_eq!((kib.nrows(), kib.ncols()), (3, 2));
+        assert_eq!(kib.row(0).collect::<Vec<_>>(), vec![(0, -1.0)]);
+        assert_eq!(kib.row(2).collect::<Vec<_>>(), vec![(1, -1.0)]);
+        assert!(matches!(IndexSet::from_global_list(&comm, m.clone(), &[1, 1]), Err(DistError::DuplicateIndex { index: 1 })));
+        assert!(matches!(IndexSet::from_global_list(&comm, m, &[9]), Err(DistError::RowOutOfRange { .. })));
+    }
+}
