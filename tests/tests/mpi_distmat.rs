@@ -1,0 +1,36 @@
+//! distmat under `mpiexec -n 2, 3, 4` against dense serial references.
+
+use std::time::Duration;
+
+fn check(case: &str) {
+    for ranks in [2, 3, 4] {
+        if let Err(e) = femor_tests::run_mpi(env!("CARGO_BIN_EXE_mpi-checks"), ranks, &[case], Duration::from_secs(120)) {
+            panic!("{e}");
+        }
+    }
+}
+
+#[test]
+fn comm_collectives() {
+    check("comm");
+}
+
+#[test]
+fn spmm_matches_dense() {
+    check("spmm");
+}
+
+#[test]
+fn csr_operations_match_dense() {
+    check("csr-ops");
+}
+
+#[test]
+fn multivec_operations_match_dense() {
+    check("multivec");
+}
+
+#[test]
+fn bad_input_errors_on_every_rank() {
+    check("bad-input");
+}
