@@ -1,1 +1,68 @@
-fn main() {}
+//! The `femor` command line: generate, import and inspect models, factor, reduce, bench.
+//!
+//! Every subcommand runs unchanged under `mpiexec -n K`; with `--json` it prints one JSON
+//! object on stdout (rank 0) and logs on stderr.
+
+mod bench;
+mod cmd_demo;
+mod cmd_generate;
+mod cmd_info;
+mod util;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use femor_distmat::Runtime;
+
+#[derive(Parser)]
+#[command(name = "femor", version, about = "Model order reduction of large FE models for multibody simulation", long_about = None)]
+struct Cli {
+    /// Log level for stderr (error, warn, info, debug, trace); also RUST_LOG.
+    #[arg(long, global = true, default_value = "info")]
+    log: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate a 3D elasticity model (bar, plate, crankshaft) into an HDF5 model file.
+    Generate(cmd_generate::Args),
+    /// Sizes, nonzeros, symmetry error, sets, mass and bounding box of a model file.
+    Info(cmd_info::Args),
+    /// The main job on a built-in model (what `make demo` runs).
+    Demo(cmd_demo::Args),
+    /// Run a benchmark suite and record its figures under bench/.
+    Bench(bench::Args),
+    /// Internal: one benchmark worker run (launched by `femor bench`, possibly under mpiexec).
+    #[command(hide = true)]
+    BenchWorker(bench::WorkerArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
+    let rt = match Runtime::init() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("femor: {e}");
+            std::process::exit(2);
+        }
+    };
+    let comm = rt.world();
+    let result: Result<()> = match cli.command {
+        Command::Generate(a) => cmd_generate::run(&comm, a),
+        Command::Info(a) => cmd_info::run(&comm, a),
+        Command::Demo(a) => cmd_demo::run(&comm, &rt, a),
+        Command::Bench(a) => bench::run(&comm, a),
+        Command::BenchWorker(a) => bench::worker(&comm, a),
+    };
+    if let Err(e) = result {
+        // every rank reports; the message carries the file, line or DOF
+        eprintln!("femor: error (rank {}): {e:#}", comm.rank());
+        drop(comm);
+        drop(rt);
+        std::process::exit(1);
+    }
+}

@@ -18,9 +18,17 @@ use std::time::{Duration, Instant};
 /// The launcher program and the flags it needs.
 pub fn launcher() -> (String, Vec<String>) {
     let prog = std::env::var("FEMOR_MPIEXEC").ok().filter(|s| !s.is_empty()).unwrap_or_else(|| {
-        if which("mpiexec.mpich") { "mpiexec.mpich".into() } else { "mpiexec".into() }
+        if which("mpiexec.mpich") {
+            "mpiexec.mpich".into()
+        } else {
+            "mpiexec".into()
+        }
     });
-    let version = Command::new(&prog).arg("--version").output().map(|o| String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr)).unwrap_or_default();
+    let version = Command::new(&prog)
+        .arg("--version")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr))
+        .unwrap_or_default();
     let mut flags = Vec::new();
     if version.contains("Open MPI") || version.contains("OpenRTE") {
         flags.push("--allow-run-as-root".into());
@@ -42,8 +50,16 @@ pub fn run_mpi(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Res
     let mut child = cmd.spawn().map_err(|e| format!("cannot start {prog}: {e} (run scripts/bootstrap, or set FEMOR_MPIEXEC)"))?;
     let mut out = child.stdout.take().unwrap();
     let mut err = child.stderr.take().unwrap();
-    let t_out = std::thread::spawn(move || { let mut s = String::new(); let _ = out.read_to_string(&mut s); s });
-    let t_err = std::thread::spawn(move || { let mut s = String::new(); let _ = err.read_to_string(&mut s); s });
+    let t_out = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = out.read_to_string(&mut s);
+        s
+    });
+    let t_err = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
     let start = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().map_err(|e| e.to_string())? {
@@ -60,7 +76,9 @@ pub fn run_mpi(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Res
     let stderr = t_err.join().unwrap_or_default();
     let case = args.first().copied().unwrap_or("");
     let Some(status) = status else {
-        return Err(format!("{case} on {ranks} ranks did not finish in {timeout:?} (hang?)\nstdout:\n{stdout}\nstderr:\n{stderr}"));
+        return Err(format!(
+            "{case} on {ranks} ranks did not finish in {timeout:?} (hang?)\nstdout:\n{stdout}\nstderr:\n{stderr}"
+        ));
     };
     let fails: Vec<&str> = stdout.lines().filter(|l| l.starts_with("RANK") && l.contains(" FAIL ")).collect();
     if !fails.is_empty() {
@@ -72,11 +90,18 @@ pub fn run_mpi(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Res
         let (r, k) = rk.split_once('/').unwrap_or(("", ""));
         match (r.parse::<usize>(), k.parse::<usize>()) {
             (Ok(r), Ok(k)) if k == ranks && r < ranks => seen[r] = true,
-            _ => return Err(format!("{case}: unexpected verdict line {l:?} (world size mismatch: wrong mpiexec for the linked MPI?)")),
+            _ => {
+                return Err(format!(
+                    "{case}: unexpected verdict line {l:?} (world size mismatch: wrong mpiexec for the linked MPI?)"
+                ))
+            }
         }
     }
     if !status.success() || seen.iter().any(|s| !s) {
-        return Err(format!("{case} on {ranks} ranks: exit {status}, verdicts from ranks {:?}\nstdout:\n{stdout}\nstderr:\n{stderr}", seen.iter().enumerate().filter(|e| *e.1).map(|e| e.0).collect::<Vec<_>>()));
+        return Err(format!(
+            "{case} on {ranks} ranks: exit {status}, verdicts from ranks {:?}\nstdout:\n{stdout}\nstderr:\n{stderr}",
+            seen.iter().enumerate().filter(|e| *e.1).map(|e| e.0).collect::<Vec<_>>()
+        ));
     }
     Ok(stdout)
 }

@@ -296,8 +296,7 @@ impl Comm {
                 if self.rank() == root {
                     let parts = parts.expect("scatterv: root must pass the parts");
                     assert_eq!(parts.len(), self.size(), "scatterv: one part per rank");
-                    let counts: Vec<i32> =
-                        parts.iter().map(|p| to_count(std::mem::size_of_val(p.as_slice()))).collect();
+                    let counts: Vec<i32> = parts.iter().map(|p| to_count(std::mem::size_of_val(p.as_slice()))).collect();
                     proc.scatter_into_root(&counts[..], &mut my[..]);
                     let displs = displacements(&counts);
                     let flat: Vec<u8> = parts.iter().flat_map(|p| bytemuck::cast_slice::<T, u8>(p).iter().copied()).collect();
@@ -365,7 +364,10 @@ impl Comm {
             Inner::Single(q) => {
                 assert_eq!(src, 0, "recv: rank {src} does not exist in a one-process communicator");
                 let mut q = q.lock().unwrap();
-                let pos = q.iter().position(|(t, _)| *t == tag).expect("recv on one process: no message with this tag was sent (would deadlock)");
+                let pos = q
+                    .iter()
+                    .position(|(t, _)| *t == tag)
+                    .expect("recv on one process: no message with this tag was sent (would deadlock)");
                 let (_, bytes) = q.remove(pos).unwrap();
                 vec_from_bytes(&bytes)
             }
@@ -407,12 +409,12 @@ impl Comm {
                 scope(|sc| {
                     let mut guards = Vec::with_capacity(sends.len() + recvs.len());
                     for (src, buf) in recvs.iter_mut() {
-                        let b: &mut [u8] = bytemuck::cast_slice_mut(&mut **buf);
+                        let b: &mut [u8] = bytemuck::cast_slice_mut(buf);
                         to_count(b.len());
                         guards.push(WaitGuard::from(c.process_at_rank(*src as i32).immediate_receive_into_with_tag(sc, b, tag)));
                     }
                     for (dest, buf) in sends.iter() {
-                        let b: &[u8] = bytemuck::cast_slice(*buf);
+                        let b: &[u8] = bytemuck::cast_slice(buf);
                         to_count(b.len());
                         guards.push(WaitGuard::from(c.process_at_rank(*dest as i32).immediate_send_with_tag(sc, b, tag)));
                     }

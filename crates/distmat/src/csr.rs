@@ -70,6 +70,13 @@ struct SyncPtr(*mut f64);
 unsafe impl Send for SyncPtr {}
 unsafe impl Sync for SyncPtr {}
 
+impl SyncPtr {
+    /// Through a method, so closures capture the whole (Sync) wrapper, not the raw field.
+    fn get(self) -> *mut f64 {
+        self.0
+    }
+}
+
 /// Rows per rayon task in the product kernels.
 const ROW_CHUNK: usize = 512;
 
@@ -139,7 +146,12 @@ impl DistCsr {
         let nloc = row_map.local_len(rank);
         if indptr.len() != nloc + 1 || *indptr.last().unwrap() != global_cols.len() || vals.len() != global_cols.len() {
             return Err(DistError::DimMismatch {
-                what: format!("CSR arrays: {} row pointers for {nloc} rows, {} columns, {} values", indptr.len(), global_cols.len(), vals.len()),
+                what: format!(
+                    "CSR arrays: {} row pointers for {nloc} rows, {} columns, {} values",
+                    indptr.len(),
+                    global_cols.len(),
+                    vals.len()
+                ),
             });
         }
         let own = col_map.range(rank);
@@ -295,7 +307,13 @@ impl DistCsr {
     }
 
     /// y = A x reusing `ws` between calls (no allocation after the first).
-    pub fn spmm_with(&self, comm: &Comm, x: &DistMultiVec, y: &mut DistMultiVec, ws: &mut SpmmWorkspace) -> Result<(), DistError> {
+    pub fn spmm_with(
+        &self,
+        comm: &Comm,
+        x: &DistMultiVec,
+        y: &mut DistMultiVec,
+        ws: &mut SpmmWorkspace,
+    ) -> Result<(), DistError> {
         self.check_vec(x, y)?;
         let k = x.ncols();
         let ng = self.ghosts.len();
@@ -321,12 +339,17 @@ impl DistCsr {
         let nloc = self.local_nrows();
         let n_own = self.col_map.local_len(self.rank) as u32;
         (0..nloc.div_ceil(ROW_CHUNK)).into_par_iter().for_each(|chunk| {
-            let y = y;
             let r0 = chunk * ROW_CHUNK;
             let r1 = (r0 + ROW_CHUNK).min(nloc);
             let mut c0 = 0;
             while c0 < k {
-                let w = if k - c0 >= 8 { 8 } else if k - c0 >= 4 { 4 } else { 1 };
+                let w = if k - c0 >= 8 {
+                    8
+                } else if k - c0 >= 4 {
+                    4
+                } else {
+                    1
+                };
                 for i in r0..r1 {
                     let (a, b, src, ld, shift) = if ghost_pass {
                         (self.ghost_start[i], self.indptr[i + 1], g, ldg, n_own)
@@ -341,9 +364,9 @@ impl DistCsr {
                     // SAFETY: row i belongs to this task only; y has ldy·k entries.
                     unsafe {
                         match w {
-                            8 => row_dot::<8>(cols, vals, src, ld, c0, shift, y.0, ldy, i, ghost_pass),
-                            4 => row_dot::<4>(cols, vals, src, ld, c0, shift, y.0, ldy, i, ghost_pass),
-                            _ => row_dot::<1>(cols, vals, src, ld, c0, shift, y.0, ldy, i, ghost_pass),
+                            8 => row_dot::<8>(cols, vals, src, ld, c0, shift, y.get(), ldy, i, ghost_pass),
+                            4 => row_dot::<4>(cols, vals, src, ld, c0, shift, y.get(), ldy, i, ghost_pass),
+                            _ => row_dot::<1>(cols, vals, src, ld, c0, shift, y.get(), ldy, i, ghost_pass),
                         }
                     }
                 }
@@ -354,7 +377,13 @@ impl DistCsr {
 
     /// αA + βB over the union of the patterns, and the plan that refills it for new α, β
     /// (how A = K − σM is formed once and updated for every shift). Collective.
-    pub fn linear_combination(comm: &Comm, alpha: f64, a: &DistCsr, beta: f64, b: &DistCsr) -> Result<(DistCsr, CombinationPlan), DistError> {
+    pub fn linear_combination(
+        comm: &Comm,
+        alpha: f64,
+        a: &DistCsr,
+        beta: f64,
+        b: &DistCsr,
+    ) -> Result<(DistCsr, CombinationPlan), DistError> {
         if a.row_map != b.row_map || a.col_map != b.col_map {
             return Err(DistError::MapMismatch { what: "αA + βB needs A and B distributed alike".into() });
         }
@@ -424,7 +453,8 @@ impl DistCsr {
                 cols.push(start + i);
             }
         }
-        Ok(DistCsr::from_triplets(comm, self.col_map.clone(), self.row_map.clone(), &rows, &cols, &self.vals)?.with_symmetric(self.symmetric))
+        Ok(DistCsr::from_triplets(comm, self.col_map.clone(), self.row_map.clone(), &rows, &cols, &self.vals)?
+            .with_symmetric(self.symmetric))
     }
 
     /// ‖A − Aᵀ‖_max / ‖A‖_max (0 for an exactly symmetric matrix). Collective.
@@ -481,9 +511,7 @@ impl DistCsr {
     /// The diagonal entries of this rank's rows (0 where not stored).
     pub fn diagonal(&self) -> Vec<f64> {
         let start = self.row_map.start(self.rank);
-        (0..self.local_nrows())
-            .map(|i| self.row(i).find(|&(c, _)| c == start + i).map(|e| e.1).unwrap_or(0.0))
-            .collect()
+        (0..self.local_nrows()).map(|i| self.row(i).find(|&(c, _)| c == start + i).map(|e| e.1).unwrap_or(0.0)).collect()
     }
 
     /// A[rows, cols] renumbered by position in the index sets, with rows distributed by
@@ -536,7 +564,18 @@ const NONE: usize = usize::MAX;
 /// `c0 + W` columns, row `i` written by this caller only.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn row_dot<const W: usize>(cols: &[u32], vals: &[f64], x: &[f64], ldx: usize, c0: usize, shift: u32, y: *mut f64, ldy: usize, i: usize, add: bool) {
+unsafe fn row_dot<const W: usize>(
+    cols: &[u32],
+    vals: &[f64],
+    x: &[f64],
+    ldx: usize,
+    c0: usize,
+    shift: u32,
+    y: *mut f64,
+    ldy: usize,
+    i: usize,
+    add: bool,
+) {
     let mut acc = [0.0f64; W];
     for (&j, &a) in cols.iter().zip(vals) {
         let j = (j - shift) as usize;
@@ -556,7 +595,9 @@ unsafe fn row_dot<const W: usize>(cols: &[u32], vals: &[f64], x: &[f64], ldx: us
 
 fn check_triplets(row_map: &RowMap, col_map: &RowMap, rows: &[usize], cols: &[usize], vals: &[f64]) -> Result<(), DistError> {
     if rows.len() != cols.len() || rows.len() != vals.len() {
-        return Err(DistError::DimMismatch { what: format!("{} rows, {} columns, {} values", rows.len(), cols.len(), vals.len()) });
+        return Err(DistError::DimMismatch {
+            what: format!("{} rows, {} columns, {} values", rows.len(), cols.len(), vals.len()),
+        });
     }
     for ((&r, &c), &v) in rows.iter().zip(cols).zip(vals) {
         if r >= row_map.n() {
@@ -585,7 +626,9 @@ impl CombinationPlan {
     /// c ← αA + βB in place (A, B must be the matrices the plan was made from).
     pub fn refill(&self, alpha: f64, a: &DistCsr, beta: f64, b: &DistCsr, c: &mut DistCsr) -> Result<(), DistError> {
         if a.local_nnz() != self.a_nnz || b.local_nnz() != self.b_nnz || c.local_nnz() != self.a_pos.len() {
-            return Err(DistError::DimMismatch { what: "matrices differ from the ones the combination plan was built for".into() });
+            return Err(DistError::DimMismatch {
+                what: "matrices differ from the ones the combination plan was built for".into(),
+            });
         }
         c.vals.par_iter_mut().enumerate().with_min_len(4096).for_each(|(k, v)| {
             let pa = self.a_pos[k];

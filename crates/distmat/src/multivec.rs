@@ -50,7 +50,9 @@ impl DistMultiVec {
         map.check_comm(comm)?;
         let rank = comm.rank();
         if data.len() != map.local_len(rank) * k {
-            return Err(DistError::DimMismatch { what: format!("{} values for {} local rows × {k} columns", data.len(), map.local_len(rank)) });
+            return Err(DistError::DimMismatch {
+                what: format!("{} values for {} local rows × {k} columns", data.len(), map.local_len(rank)),
+            });
         }
         Ok(DistMultiVec { map, rank, ncols: k, data })
     }
@@ -185,7 +187,9 @@ impl DistMultiVec {
     pub fn column_dots(comm: &Comm, x: &DistMultiVec, y: &DistMultiVec) -> Result<Vec<f64>, DistError> {
         x.same_shape(y)?;
         let n = x.local_len();
-        let mut s: Vec<f64> = (0..x.ncols).map(|c| x.data[c * n..(c + 1) * n].iter().zip(&y.data[c * n..(c + 1) * n]).map(|(a, b)| a * b).sum()).collect();
+        let mut s: Vec<f64> = (0..x.ncols)
+            .map(|c| x.data[c * n..(c + 1) * n].iter().zip(&y.data[c * n..(c + 1) * n]).map(|(a, b)| a * b).sum())
+            .collect();
         comm.allreduce_slice(&mut s, ReduceOp::Sum);
         Ok(s)
     }
@@ -222,7 +226,16 @@ impl DistMultiVec {
     pub fn add_mul_small(&mut self, alpha: f64, x: &DistMultiVec, s: MatRef<'_, f64>) -> Result<(), DistError> {
         x.same_shape_rows(self)?;
         if s.nrows() != x.ncols || s.ncols() != self.ncols {
-            return Err(DistError::DimMismatch { what: format!("X·S is {}×{} · {}×{}, target has {} columns", x.local_len(), x.ncols, s.nrows(), s.ncols(), self.ncols) });
+            return Err(DistError::DimMismatch {
+                what: format!(
+                    "X·S is {}×{} · {}×{}, target has {} columns",
+                    x.local_len(),
+                    x.ncols,
+                    s.nrows(),
+                    s.ncols(),
+                    self.ncols
+                ),
+            });
         }
         let n = self.local_len();
         let k = self.ncols;
@@ -258,10 +271,14 @@ impl DistMultiVec {
             if f.nrows() != map.n() {
                 return Err(DistError::DimMismatch { what: format!("block has {} rows, map has {}", f.nrows(), map.n()) });
             }
-            Some((0..map.ranks()).map(|r| {
-                let range = map.range(r);
-                (0..k).flat_map(|c| range.clone().map(move |i| (i, c))).map(|(i, c)| f[(i, c)]).collect()
-            }).collect())
+            Some(
+                (0..map.ranks())
+                    .map(|r| {
+                        let range = map.range(r);
+                        (0..k).flat_map(|c| range.clone().map(move |i| (i, c))).map(|(i, c)| f[(i, c)]).collect()
+                    })
+                    .collect(),
+            )
         } else {
             None
         };

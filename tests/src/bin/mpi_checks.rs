@@ -21,7 +21,8 @@ macro_rules! ensure {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let case = args.get(1).cloned().unwrap_or_default();
-    let expect: Option<usize> = args.iter().position(|a| a == "--expect-ranks").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok());
+    let expect: Option<usize> =
+        args.iter().position(|a| a == "--expect-ranks").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok());
     let rt = match Runtime::init() {
         Ok(rt) => rt,
         Err(e) => {
@@ -36,7 +37,13 @@ fn main() {
     } else {
         match catch_unwind(AssertUnwindSafe(|| run(&case, &comm))) {
             Ok(r) => r,
-            Err(p) => Err(format!("panic: {}", p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default())),
+            Err(p) => Err(format!(
+                "panic: {}",
+                p.downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default()
+            )),
         }
     };
     match result {

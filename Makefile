@@ -1,0 +1,35 @@
+# femor — the two set-up commands are `make demo` and `make test` (see README.md).
+CARGO ?= cargo
+# Pin the MPI implementation (see .cargo/config.toml); override to build against Open MPI.
+export MPI_PKG_CONFIG ?= mpich
+FEMOR := target/release/femor
+
+.PHONY: demo test bench bootstrap build lint unit clean
+
+bootstrap:
+	@bash scripts/bootstrap
+
+build: bootstrap
+	$(CARGO) build --release --workspace --bins
+
+# The main job on a built-in model: no input needed.
+demo: build
+	$(FEMOR) demo
+
+lint: bootstrap
+	$(CARGO) fmt --all --check
+	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
+
+# Every test: formatting and lints, unit and doc tests, the MPI integration tests
+# (mpiexec -n 2, 3, 4, launched by tests/ through the harness), the MPI-free build
+# and the benchmark smoke run.
+test: lint
+	$(CARGO) test --release --workspace
+	$(CARGO) check --release --workspace --no-default-features
+	$(FEMOR) bench --quick --discard
+
+bench: build
+	$(FEMOR) bench --full
+
+clean:
+	$(CARGO) clean

@@ -1,0 +1,216 @@
+//! `femor bench`: benchmark suites whose figures are written to `bench/results/*.json`
+//! and rendered into `bench/RESULTS.md` (regenerated from the JSON, never hand-edited).
+//!
+//! The driver runs each measurement in a worker process (`femor bench-worker …`), on one
+//! rank with all threads and under `mpiexec -n 2` with one thread per rank, so that MPI
+//! initialization stays one per process and layouts are compared in the same run.
+
+mod spmm;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context, Result};
+use femor_distmat::Comm;
+use serde_json::{json, Value};
+
+pub const SUITES: &[&str] = &["spmm"];
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Suites to run (default: all): spmm
+    suites: Vec<String>,
+    /// Small models, finishes in minutes (the smoke test of `make test`)
+    #[arg(long, conflicts_with = "full")]
+    quick: bool,
+    /// The sizes recorded in bench/RESULTS.md
+    #[arg(long)]
+    full: bool,
+    /// Run everything but write nothing
+    #[arg(long)]
+    discard: bool,
+    /// Repetitions of each timing (the median and spread are reported)
+    #[arg(long, default_value_t = 3)]
+    reps: usize,
+    /// Output directory
+    #[arg(long, default_value = "bench")]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct WorkerArgs {
+    pub suite: String,
+    #[arg(long)]
+    pub dofs: usize,
+    #[arg(long, default_value_t = 3)]
+    pub reps: usize,
+}
+
+/// One layout of ranks × threads for a worker run.
+#[derive(Clone, Copy, Debug)]
+pub struct Layout {
+    pub ranks: usize,
+    pub threads: usize,
+}
+
+impl Layout {
+    pub fn label(&self) -> String {
+        format!(
+            "{} rank{} × {} thread{}",
+            self.ranks,
+            if self.ranks > 1 { "s" } else { "" },
+            self.threads,
+            if self.threads > 1 { "s" } else { "" }
+        )
+    }
+}
+
+/// Runs the worker for `suite` in `layout` and returns the JSON it printed.
+pub fn run_worker(layout: Layout, suite: &str, extra: &[String]) -> Result<Value> {
+    let exe = std::env::current_exe().context("locating the femor binary")?;
+    let mut cmd = if layout.ranks > 1 {
+        let (prog, flags) = launcher();
+        let mut c = Command::new(prog);
+        c.args(flags).arg("-n").arg(layout.ranks.to_string()).arg(&exe);
+        c
+    } else {
+        Command::new(&exe)
+    };
+    cmd.arg("--log").arg("warn").arg("bench-worker").arg(suite).args(extra).env("RAYON_NUM_THREADS", layout.threads.to_string());
+    let out = cmd.output().with_context(|| format!("starting the {suite} worker"))?;
+    if !out.status.success() {
+        bail!("{suite} worker ({}) failed: {}\n{}", layout.label(), out.status, String::from_utf8_lossy(&out.stderr));
+    }
+    let s = String::from_utf8_lossy(&out.stdout);
+    let v: Value = serde_json::from_str(s.trim()).with_context(|| format!("parsing the {suite} worker output: {s}"))?;
+    let ranks = v["ranks"].as_u64().unwrap_or(0) as usize;
+    if ranks != layout.ranks {
+        bail!("{suite} worker ran on {ranks} ranks, expected {} (mpiexec of another MPI?)", layout.ranks);
+    }
+    Ok(v)
+}
+
+/// The launcher of the MPI the binary was built with (see tests/src/lib.rs).
+pub fn launcher() -> (String, Vec<String>) {
+    let prog = std::env::var("FEMOR_MPIEXEC").ok().filter(|s| !s.is_empty()).unwrap_or_else(|| {
+        let has = std::env::var_os("PATH")
+            .map(|p| std::env::split_paths(&p).any(|d| d.join("mpiexec.mpich").is_file()))
+            .unwrap_or(false);
+        if has {
+            "mpiexec.mpich".into()
+        } else {
+            "mpiexec".into()
+        }
+    });
+    let v =
+        Command::new(&prog).arg("--version").output().map(|o| String::from_utf8_lossy(&o.stdout).to_string()).unwrap_or_default();
+    let flags = if v.contains("Open MPI") { vec!["--allow-run-as-root".into(), "--oversubscribe".into()] } else { vec![] };
+    (prog, flags)
+}
+
+/// Facts about this machine for the record.
+pub fn machine() -> Value {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_default();
+    let mem = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|s| s.lines().next().and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<u64>().ok()))
+        .unwrap_or(0)
+        * 1024;
+    json!({"cpu": cpu, "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1), "memory_bytes": mem, "os": std::env::consts::OS})
+}
+
+fn commit() -> String {
+    Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    if comm.size() > 1 {
+        bail!("run `femor bench` without mpiexec: it launches its own MPI runs");
+    }
+    let suites: Vec<String> = if a.suites.is_empty() { SUITES.iter().map(|s| s.to_string()).collect() } else { a.suites.clone() };
+    for s in &suites {
+        if !SUITES.contains(&s.as_str()) {
+            bail!("unknown suite {s:?}; suites: {}", SUITES.join(", "));
+        }
+    }
+    let mode = if a.quick { "quick" } else { "full" };
+    let reps = a.reps.max(if a.quick { 1 } else { 3 });
+    for suite in &suites {
+        eprintln!("femor bench: suite {suite} ({mode}, {reps} repetitions)");
+        let (figures, markdown) = match suite.as_str() {
+            "spmm" => spmm::drive(a.quick, reps)?,
+            _ => unreachable!(),
+        };
+        let result = json!({
+            "suite": suite, "mode": mode, "machine": machine(), "commit": commit(),
+            "date": femor_io::utc_now(), "figures": figures, "markdown": markdown,
+        });
+        if a.discard {
+            eprintln!("{markdown}");
+            eprintln!("femor bench: --discard: nothing written");
+            continue;
+        }
+        let dir = a.out.join("results");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let file = dir.join(format!("{suite}-{mode}.json"));
+        write_atomic(&file, serde_json::to_string_pretty(&result)?.as_bytes())?;
+        eprintln!("femor bench: wrote {}", file.display());
+    }
+    if !a.discard {
+        render_report(&a.out)?;
+    }
+    Ok(())
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming onto {}", path.display()))?;
+    Ok(())
+}
+
+/// Regenerates `RESULTS.md` from every full-suite result file.
+fn render_report(out: &Path) -> Result<()> {
+    let dir = out.join("results");
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(&dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    entries.sort();
+    let mut md = String::from("# femor benchmark results\n\nGenerated by `femor bench` from `bench/results/*.json`; do not edit by hand.\nRatios are measured side by side in one run; times are medians of the stated repetitions with their (min–max) spread.\n");
+    for p in entries {
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(&p)?).with_context(|| format!("parsing {}", p.display()))?;
+        md.push_str(&format!(
+            "\n## Suite `{}` ({})\n\nCommit {}, {}, on {} ({} cores, {}).\n\n{}\n",
+            v["suite"].as_str().unwrap_or(""),
+            v["mode"].as_str().unwrap_or(""),
+            v["commit"].as_str().unwrap_or(""),
+            v["date"].as_str().unwrap_or(""),
+            v["machine"]["cpu"].as_str().unwrap_or(""),
+            v["machine"]["cores"],
+            crate::util::fmt_bytes(v["machine"]["memory_bytes"].as_u64().unwrap_or(0)),
+            v["markdown"].as_str().unwrap_or("")
+        ));
+    }
+    write_atomic(&out.join("RESULTS.md"), md.as_bytes())
+}
+
+pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
+    let v = match a.suite.as_str() {
+        "spmm" => spmm::worker(comm, a.dofs, a.reps)?,
+        s => bail!("unknown worker suite {s:?}"),
+    };
+    crate::util::print_json(comm, &v);
+    Ok(())
+}

@@ -1,0 +1,85 @@
+//! `femor demo`: the main job on a built-in model, no input needed.
+//!
+//! Generates a crankshaft-like model, stores it in HDF5, reads it back in parallel and
+//! runs every stage femor has on it, printing a table of what each took.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use femor_distmat::{Comm, DistMultiVec, Runtime};
+use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+
+use crate::util;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Size of the built-in model in DOF
+    #[arg(long, default_value_t = 30_000)]
+    dofs: usize,
+}
+
+pub fn run(comm: &Comm, rt: &Runtime, a: Args) -> Result<()> {
+    let root = comm.is_root();
+    if root {
+        println!(
+            "femor {} demo — {} rank(s) × {} thread(s), MPI: {}",
+            env!("CARGO_PKG_VERSION"),
+            comm.size(),
+            rayon::current_num_threads(),
+            rt.library_version().lines().next().unwrap_or("")
+        );
+    }
+    let mut rows: Vec<(String, f64, String)> = Vec::new();
+    let t = Instant::now();
+    let model = generate(comm, &GeneratorSpec::new(Shape::Crankshaft, ElementKind::Tet10, a.dofs))?;
+    rows.push((
+        "generate crankshaft (tet10)".into(),
+        util::secs(t),
+        format!("{} DOF, {} nonzeros in K", model.n(), model.k.global_nnz(comm)),
+    ));
+    let mut pid = [std::process::id()];
+    comm.broadcast(&mut pid, 0);
+    let dir = std::env::temp_dir().join(format!("femor-demo-{}", pid[0]));
+    if root {
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    comm.barrier();
+    let path = dir.join("crankshaft.h5");
+    let t = Instant::now();
+    femor_io::h5store::write_model(comm, &model, &path)?;
+    rows.push(("write HDF5 model".into(), util::secs(t), format!("{}", path.display())));
+    let t = Instant::now();
+    let back = femor_io::h5store::read_model(comm, &path)?;
+    rows.push(("read HDF5 model (row blocks)".into(), util::secs(t), format!("{} DOF", back.n())));
+    let t = Instant::now();
+    let sym = back.k.symmetry_error(comm)?;
+    let mass = back.total_mass(comm)?;
+    rows.push(("check symmetry, mass".into(), util::secs(t), format!("‖K−Kᵀ‖/‖K‖ = {sym:.1e}, mass {mass:.4} kg")));
+    let x = DistMultiVec::from_fn(comm, back.k.row_map().clone(), 8, |i, c| ((i * 13 + c) % 17) as f64);
+    let mut y = DistMultiVec::zeros(comm, back.k.row_map().clone(), 8);
+    let mut ws = femor_distmat::SpmmWorkspace::default();
+    let t = Instant::now();
+    for _ in 0..10 {
+        back.k.spmm_with(comm, &x, &mut y, &mut ws)?;
+    }
+    let dt = util::secs(t) / 10.0;
+    rows.push((
+        "SpMM K·X, 8 columns".into(),
+        dt,
+        format!("{:.2} GFLOP/s", 2.0 * back.k.global_nnz(comm) as f64 * 8.0 / dt / 1e9),
+    ));
+    if root {
+        println!("\n| step | time (s) | result |\n|---|---:|---|");
+        for (s, t, r) in &rows {
+            println!("| {s} | {t:.3} | {r} |");
+        }
+        println!(
+            "\npeak RSS per rank: {}",
+            util::peak_rss_per_rank(comm).iter().map(|&b| util::fmt_bytes(b)).collect::<Vec<_>>().join(", ")
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    } else {
+        util::peak_rss_per_rank(comm);
+    }
+    Ok(())
+}

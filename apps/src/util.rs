@@ -1,0 +1,69 @@
+//! Small helpers at the application edge: peak memory, timing, JSON output, progress.
+
+use std::time::Instant;
+
+use femor_distmat::Comm;
+
+/// Peak resident set size of this process in bytes (VmHWM), 0 where unknown.
+pub fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse::<u64>().ok())
+        })
+        .map(|kb| kb * 1024)
+        .unwrap_or(0)
+}
+
+/// Peak RSS of every rank, gathered on all ranks (one entry per rank).
+pub fn peak_rss_per_rank(comm: &Comm) -> Vec<u64> {
+    comm.allgatherv(&[peak_rss_bytes()]).into_iter().map(|v| v[0]).collect()
+}
+
+/// Seconds since `t`.
+pub fn secs(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64()
+}
+
+/// Prints one JSON object on stdout from rank 0 (the `--json` contract).
+pub fn print_json(comm: &Comm, v: &serde_json::Value) {
+    if comm.is_root() {
+        println!("{}", serde_json::to_string_pretty(v).expect("JSON values always serialize"));
+    }
+}
+
+/// A spinner on stderr for rank 0 (hidden when stderr is not a terminal).
+pub fn spinner(comm: &Comm, msg: &str) -> indicatif::ProgressBar {
+    if !comm.is_root() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new_spinner();
+    pb.set_style(indicatif::ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}").expect("valid template"));
+    pb.set_message(msg.to_string());
+    pb.enable_steady_tick(std::time::Duration::from_millis(120));
+    pb
+}
+
+/// Median and (min, max) spread of repeated measurements.
+pub fn median_spread(v: &[f64]) -> (f64, f64, f64) {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let n = s.len();
+    let med = if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) };
+    (med, s[0], s[n - 1])
+}
+
+/// Human-readable bytes.
+pub fn fmt_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1024.0 * 1024.0 * 1024.0 {
+        format!("{:.2} GiB", b / (1024.0 * 1024.0 * 1024.0))
+    } else if b >= 1024.0 * 1024.0 {
+        format!("{:.1} MiB", b / (1024.0 * 1024.0))
+    } else {
+        format!("{:.0} KiB", b / 1024.0)
+    }
+}

@@ -1,0 +1,425 @@
+//! The HDF5 model store: one file per model, written and read in parallel by rows.
+//!
+//! ```no_run
+//! use femor_distmat::Comm;
+//! use femor_io::{h5store, generate::{generate, GeneratorSpec, Shape, ElementKind}};
+//! let comm = Comm::single();
+//! let model = generate(&comm, &GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 1000)).unwrap();
+//! h5store::write_model(&comm, &model, "bar.h5".as_ref()).unwrap();
+//! let back = h5store::read_model(&comm, "bar.h5".as_ref()).unwrap();
+//! assert_eq!(back.n(), model.n());
+//! ```
+//!
+//! The layout is documented in `docs/hdf5-layout.md`. K and M are kept as their lower
+//! triangles in CSR (`indptr`, `indices`, `data`); reading expands them to both
+//! triangles, each rank reading only its block of rows (hyperslabs) and sending the
+//! mirrored entries to their owners. HDF5 is used serially: ranks write their rows in
+//! turn into datasets that rank 0 created, into a temporary file that rank 0 renames when
+//! everything is written, so an interrupted write leaves no file that looks valid.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use femor_distmat::{Comm, DistCsr, RowMap};
+use hdf5::types::VarLenUnicode;
+
+use crate::model::{DofTable, FeModel, NodeTable, Provenance, Units};
+use crate::IoError;
+
+/// `format` attribute of a femor model file.
+pub const MODEL_FORMAT: &str = "femor-model";
+/// Current layout version.
+pub const MODEL_FORMAT_VERSION: u64 = 1;
+
+fn h5err(path: &Path, e: hdf5::Error) -> IoError {
+    IoError::Format { path: path.display().to_string(), msg: e.to_string() }
+}
+
+/// A temporary sibling of `path` that is renamed onto it when complete.
+pub fn temp_path(path: &Path) -> PathBuf {
+    temp_path_with(path, std::process::id())
+}
+
+fn temp_path_with(path: &Path, tag: u32) -> PathBuf {
+    let mut name = path.file_name().map(|s| s.to_os_string()).unwrap_or_default();
+    name.push(format!(".tmp.{tag}"));
+    path.with_file_name(name)
+}
+
+/// The temporary name all ranks agree on (rank 0's process id). Collective.
+pub fn shared_temp_path(comm: &Comm, path: &Path) -> PathBuf {
+    let mut pid = [std::process::id()];
+    comm.broadcast(&mut pid, 0);
+    temp_path_with(path, pid[0])
+}
+
+fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::Result<()> {
+    let v = VarLenUnicode::from_str(value).map_err(|e| hdf5::Error::from(e.to_string().as_str()))?;
+    loc.new_attr::<VarLenUnicode>().create(name)?.write_scalar(&v)
+}
+
+fn read_str_attr(loc: &hdf5::Location, name: &str) -> hdf5::Result<String> {
+    Ok(loc.attr(name)?.read_scalar::<VarLenUnicode>()?.as_str().to_string())
+}
+
+/// This rank's rows of a matrix's lower triangle: (row pointers from 0, columns, values).
+fn local_lower(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>, Vec<f64>) {
+    let start = a.row_map().start(rank);
+    let mut indptr = vec![0u64];
+    let mut cols = Vec::new();
+    let mut vals = Vec::new();
+    let mut row: Vec<(usize, f64)> = Vec::new();
+    for i in 0..a.local_nrows() {
+        row.clear();
+        row.extend(a.row(i).filter(|&(j, _)| j <= start + i));
+        row.sort_unstable_by_key(|e| e.0);
+        for &(j, v) in &row {
+            cols.push(j as u64);
+            vals.push(v);
+        }
+        indptr.push(cols.len() as u64);
+    }
+    (indptr, cols, vals)
+}
+
+/// Runs `f` on each rank in turn (rank 0 first), passing a token with barriers.
+fn in_turn(comm: &Comm, mut f: impl FnMut() -> Result<(), IoError>) -> Result<(), IoError> {
+    let mut result = Ok(());
+    for r in 0..comm.size() {
+        if r == comm.rank() {
+            result = f();
+        }
+        comm.barrier();
+    }
+    if !comm.all_ok(result.is_ok()) {
+        result?;
+        return Err(IoError::Invalid("another rank failed while writing".into()));
+    }
+    Ok(())
+}
+
+/// Writes `model` to `path` (collective): temporary file, then rename.
+pub fn write_model(comm: &Comm, model: &FeModel, path: &Path) -> Result<(), IoError> {
+    let tmp = shared_temp_path(comm, path);
+    let res = write_model_to(comm, model, path, &tmp);
+    if res.is_err() && comm.is_root() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    res
+}
+
+fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Result<(), IoError> {
+    let rank = comm.rank();
+    let n = model.n();
+    let (kp, kc, kv) = local_lower(&model.k, rank);
+    let (mp, mc, mv) = local_lower(&model.m, rank);
+    let (k_before, k_total) = comm.exscan_sum(kc.len() as u64);
+    let (m_before, m_total) = comm.exscan_sum(mc.len() as u64);
+    let row0 = model.k.row_map().start(rank);
+    // node table: gathered on rank 0 (O(nodes) there), duplicates across ranks removed
+    let nodes = model.nodes.as_ref().map(|t| {
+        let ids = comm.gatherv(&t.ids, 0);
+        let xyz: Vec<f64> = t.coords.iter().flat_map(|c| *c).collect();
+        let coords = comm.gatherv(&xyz, 0);
+        (ids, coords)
+    });
+    let has_nodes = comm.allreduce(u64::from(model.nodes.is_some()), femor_distmat::ReduceOp::Min) == 1;
+    let pe = |e| h5err(path, e);
+    let mut create = Ok(());
+    if comm.is_root() {
+        create = (|| -> Result<(), IoError> {
+            if let Some(dir) = path.parent() {
+                if !dir.as_os_str().is_empty() && !dir.is_dir() {
+                    return Err(IoError::Format { path: path.display().to_string(), msg: "its directory does not exist".into() });
+                }
+            }
+            let f = hdf5::File::create(tmp).map_err(pe)?;
+            write_str_attr(&f, "format", MODEL_FORMAT).map_err(pe)?;
+            f.new_attr::<u64>().create("format_version").and_then(|a| a.write_scalar(&MODEL_FORMAT_VERSION)).map_err(pe)?;
+            f.new_attr::<u64>().create("n").and_then(|a| a.write_scalar(&(n as u64))).map_err(pe)?;
+            write_str_attr(&f, "name", &model.name).map_err(pe)?;
+            write_str_attr(&f, "units_length", &model.units.length).map_err(pe)?;
+            write_str_attr(&f, "units_mass", &model.units.mass).map_err(pe)?;
+            write_str_attr(&f, "units_time", &model.units.time).map_err(pe)?;
+            write_str_attr(&f, "provenance", &serde_json::to_string(&model.provenance).unwrap()).map_err(pe)?;
+            for (g, total) in [("K", k_total), ("M", m_total)] {
+                let grp = f.create_group(g).map_err(pe)?;
+                write_str_attr(&grp, "storage", "lower").map_err(pe)?;
+                grp.new_dataset::<u64>().shape(n + 1).create("indptr").map_err(pe)?;
+                grp.new_dataset::<u64>().shape(total as usize).create("indices").map_err(pe)?;
+                grp.new_dataset::<f64>().shape(total as usize).create("data").map_err(pe)?;
+            }
+            let dg = f.create_group("dofs").map_err(pe)?;
+            dg.new_dataset::<u64>().shape(n).create("node").map_err(pe)?;
+            dg.new_dataset::<u8>().shape(n).create("direction").map_err(pe)?;
+            let sg = f.create_group("sets").map_err(pe)?;
+            for (name, dofs) in &model.sets {
+                let d: Vec<u64> = dofs.iter().map(|&x| x as u64).collect();
+                sg.new_dataset_builder().with_data(&d[..]).create(name.as_str()).map_err(pe)?;
+            }
+            if let Some((Some(ids), Some(coords))) = &nodes {
+                let mut all: Vec<(u64, [f64; 3])> = ids
+                    .iter()
+                    .zip(coords)
+                    .flat_map(|(i, c)| i.iter().zip(c.chunks_exact(3)).map(|(&id, x)| (id, [x[0], x[1], x[2]])))
+                    .collect();
+                all.sort_by_key(|e| e.0);
+                all.dedup_by_key(|e| e.0);
+                let ng = f.create_group("nodes").map_err(pe)?;
+                let idv: Vec<u64> = all.iter().map(|e| e.0).collect();
+                let xyz: Vec<f64> = all.iter().flat_map(|e| e.1).collect();
+                ng.new_dataset_builder().with_data(&idv[..]).create("id").map_err(pe)?;
+                let ds = ng.new_dataset::<f64>().shape((all.len(), 3)).create("coords").map_err(pe)?;
+                ds.write_raw(&xyz[..]).map_err(pe)?;
+            }
+            Ok(())
+        })();
+    }
+    if !comm.all_ok(create.is_ok()) {
+        create?;
+        return Err(IoError::Invalid("rank 0 could not create the file".into()));
+    }
+    let _ = has_nodes;
+    in_turn(comm, || {
+        let f = hdf5::File::open_rw(tmp).map_err(pe)?;
+        for (g, p, c, v, before) in [("K", &kp, &kc, &kv, k_before), ("M", &mp, &mc, &mv, m_before)] {
+            let grp = f.group(g).map_err(pe)?;
+            let ptr: Vec<u64> = p.iter().map(|x| x + before).collect();
+            let nl = ptr.len() - 1;
+            grp.dataset("indptr").and_then(|d| d.write_slice(&ptr[..], row0..row0 + nl + 1)).map_err(pe)?;
+            let s = before as usize;
+            if !c.is_empty() {
+                grp.dataset("indices").and_then(|d| d.write_slice(&c[..], s..s + c.len())).map_err(pe)?;
+                grp.dataset("data").and_then(|d| d.write_slice(&v[..], s..s + v.len())).map_err(pe)?;
+            }
+        }
+        let nl = model.dofs.node.len();
+        if nl > 0 {
+            let dg = f.group("dofs").map_err(pe)?;
+            dg.dataset("node").and_then(|d| d.write_slice(&model.dofs.node[..], row0..row0 + nl)).map_err(pe)?;
+            dg.dataset("direction").and_then(|d| d.write_slice(&model.dofs.dir[..], row0..row0 + nl)).map_err(pe)?;
+        }
+        Ok(())
+    })?;
+    let mut fin = Ok(());
+    if comm.is_root() {
+        fin = (|| -> Result<(), IoError> {
+            {
+                let f = hdf5::File::open_rw(tmp).map_err(pe)?;
+                f.new_attr::<u8>().create("complete").and_then(|a| a.write_scalar(&1u8)).map_err(pe)?;
+            }
+            std::fs::rename(tmp, path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })
+        })();
+    }
+    if !comm.all_ok(fin.is_ok()) {
+        fin?;
+        return Err(IoError::Invalid("rank 0 could not finish the file".into()));
+    }
+    Ok(())
+}
+
+/// Summary of a model file read from its metadata (no matrix data), for `femor info`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ModelHeader {
+    pub name: String,
+    pub n: u64,
+    pub nnz_k: u64,
+    pub nnz_m: u64,
+    pub sets: BTreeMap<String, u64>,
+    pub has_nodes: bool,
+    pub units: Units,
+    pub provenance: Provenance,
+}
+
+fn open_model(path: &Path) -> Result<hdf5::File, IoError> {
+    let ps = path.display().to_string();
+    if path.is_dir() {
+        return Err(IoError::Format { path: ps, msg: "is a directory, not a model file".into() });
+    }
+    if !path.exists() {
+        return Err(IoError::Io { path: ps, source: std::io::Error::from(std::io::ErrorKind::NotFound) });
+    }
+    let f = hdf5::File::open(path).map_err(|e| IoError::Format { path: ps.clone(), msg: format!("not an HDF5 file ({e})") })?;
+    let format = read_str_attr(&f, "format").unwrap_or_default();
+    if format != MODEL_FORMAT {
+        return Err(IoError::Format { path: ps, msg: format!("not a femor model file (format attribute {format:?})") });
+    }
+    if f.attr("complete").and_then(|a| a.read_scalar::<u8>()).unwrap_or(0) != 1 {
+        return Err(IoError::Format { path: ps, msg: "incomplete model file (the write was interrupted)".into() });
+    }
+    let v = f.attr("format_version").and_then(|a| a.read_scalar::<u64>()).map_err(|e| h5err(path, e))?;
+    if v > MODEL_FORMAT_VERSION {
+        return Err(IoError::Format {
+            path: ps,
+            msg: format!("layout version {v} is newer than this femor reads ({MODEL_FORMAT_VERSION})"),
+        });
+    }
+    Ok(f)
+}
+
+/// Reads a model file's metadata (any rank; no collective).
+pub fn read_header(path: &Path) -> Result<ModelHeader, IoError> {
+    let f = open_model(path)?;
+    let pe = |e| h5err(path, e);
+    let n = f.attr("n").and_then(|a| a.read_scalar::<u64>()).map_err(pe)?;
+    let nnz = |g: &str| f.dataset(&format!("{g}/data")).map(|d| d.size() as u64).map_err(pe);
+    let mut sets = BTreeMap::new();
+    let sg = f.group("sets").map_err(pe)?;
+    for name in sg.member_names().map_err(pe)? {
+        sets.insert(name.clone(), sg.dataset(&name).map_err(pe)?.size() as u64);
+    }
+    let provenance = serde_json::from_str(&read_str_attr(&f, "provenance").map_err(pe)?).unwrap_or_default();
+    Ok(ModelHeader {
+        name: read_str_attr(&f, "name").unwrap_or_default(),
+        n,
+        nnz_k: nnz("K")?,
+        nnz_m: nnz("M")?,
+        sets,
+        has_nodes: f.group("nodes").is_ok(),
+        units: Units {
+            length: read_str_attr(&f, "units_length").map_err(pe)?,
+            mass: read_str_attr(&f, "units_mass").map_err(pe)?,
+            time: read_str_attr(&f, "units_time").map_err(pe)?,
+        },
+        provenance,
+    })
+}
+
+/// Reads one lower-triangle matrix's rows `rows` and expands it to both triangles.
+fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowMap) -> Result<DistCsr, IoError> {
+    let pe = |e| h5err(path, e);
+    let rows = map.range(comm.rank());
+    let grp = f.group(g).map_err(pe)?;
+    let ptr: Vec<u64> =
+        grp.dataset("indptr").and_then(|d| d.read_slice_1d::<u64, _>(rows.start..rows.end + 1)).map_err(pe)?.to_vec();
+    let (s, e) = (ptr[0] as usize, *ptr.last().unwrap() as usize);
+    let (cols, vals): (Vec<u64>, Vec<f64>) = if e > s {
+        (
+            grp.dataset("indices").and_then(|d| d.read_slice_1d::<u64, _>(s..e)).map_err(pe)?.to_vec(),
+            grp.dataset("data").and_then(|d| d.read_slice_1d::<f64, _>(s..e)).map_err(pe)?.to_vec(),
+        )
+    } else {
+        (vec![], vec![])
+    };
+    let mut r = Vec::with_capacity(2 * cols.len());
+    let mut c = Vec::with_capacity(2 * cols.len());
+    let mut v = Vec::with_capacity(2 * cols.len());
+    for (li, i) in rows.clone().enumerate() {
+        for k in (ptr[li] - ptr[0]) as usize..(ptr[li + 1] - ptr[0]) as usize {
+            let j = cols[k] as usize;
+            if j > i || j >= map.n() {
+                return Err(IoError::Format {
+                    path: path.display().to_string(),
+                    msg: format!("{g}: entry ({i}, {j}) is not in the lower triangle"),
+                });
+            }
+            r.push(i);
+            c.push(j);
+            v.push(vals[k]);
+            if j != i {
+                r.push(j);
+                c.push(i);
+                v.push(vals[k]);
+            }
+        }
+    }
+    Ok(DistCsr::from_triplets(comm, map.clone(), map.clone(), &r, &c, &v)?.with_symmetric(true))
+}
+
+/// Reads a model (collective): each rank reads its block of rows of a uniform row map.
+pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
+    let opened = open_model(path);
+    if !comm.all_ok(opened.is_ok()) {
+        opened?;
+        return Err(IoError::Invalid(format!("{}: another rank could not open the file", path.display())));
+    }
+    let f = opened?;
+    let header = read_header(path)?;
+    let pe = |e| h5err(path, e);
+    let n = header.n as usize;
+    let map = RowMap::uniform(n, comm.size());
+    let k = read_sym_matrix(comm, &f, path, "K", &map);
+    let m = read_sym_matrix(comm, &f, path, "M", &map);
+    if !comm.all_ok(k.is_ok() && m.is_ok()) {
+        k?;
+        m?;
+        return Err(IoError::Invalid("another rank failed to read the matrices".into()));
+    }
+    let rows = map.range(comm.rank());
+    let node: Vec<u64> = f.dataset("dofs/node").and_then(|d| d.read_slice_1d::<u64, _>(rows.clone())).map_err(pe)?.to_vec();
+    let dir: Vec<u8> = f.dataset("dofs/direction").and_then(|d| d.read_slice_1d::<u8, _>(rows.clone())).map_err(pe)?.to_vec();
+    let nodes = if header.has_nodes {
+        // the whole node table is read, then reduced to this rank's nodes
+        let ids: Vec<u64> = f.dataset("nodes/id").and_then(|d| d.read_raw::<u64>()).map_err(pe)?;
+        let xyz: Vec<f64> = f.dataset("nodes/coords").and_then(|d| d.read_raw::<f64>()).map_err(pe)?;
+        let mut mine: Vec<u64> = node.clone();
+        mine.sort_unstable();
+        mine.dedup();
+        let mut t = NodeTable::default();
+        for id in mine {
+            if let Ok(k) = ids.binary_search(&id) {
+                t.ids.push(id);
+                t.coords.push([xyz[3 * k], xyz[3 * k + 1], xyz[3 * k + 2]]);
+            }
+        }
+        Some(t)
+    } else {
+        None
+    };
+    let mut sets = BTreeMap::new();
+    let sg = f.group("sets").map_err(pe)?;
+    for name in sg.member_names().map_err(pe)? {
+        let d: Vec<u64> = sg.dataset(&name).and_then(|d| d.read_raw::<u64>()).map_err(pe)?;
+        sets.insert(name, d.into_iter().map(|x| x as usize).collect());
+    }
+    Ok(FeModel {
+        name: header.name,
+        k: k?,
+        m: m?,
+        dofs: DofTable { node, dir },
+        nodes,
+        sets,
+        units: header.units,
+        provenance: header.provenance,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::{generate, ElementKind, GeneratorSpec, Shape};
+
+    #[test]
+    fn round_trip_and_incomplete_files_rejected() {
+        let comm = Comm::single();
+        let dir = std::env::temp_dir().join(format!("femor-h5-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.h5");
+        let model = generate(&comm, &GeneratorSpec::new(Shape::Bar, ElementKind::Tet10, 1500)).unwrap();
+        write_model(&comm, &model, &path).unwrap();
+        assert!(!temp_path(&path).exists());
+        let back = read_model(&comm, &path).unwrap();
+        assert_eq!(back.n(), model.n());
+        assert_eq!(back.k.global_nnz(&comm), model.k.global_nnz(&comm));
+        assert_eq!(back.dofs, model.dofs);
+        assert_eq!(back.nodes, model.nodes);
+        assert_eq!(back.sets, model.sets);
+        for i in 0..model.k.local_nrows() {
+            let mut a: Vec<_> = model.k.row(i).collect();
+            let mut b: Vec<_> = back.k.row(i).collect();
+            a.sort_by_key(|e| e.0);
+            b.sort_by_key(|e| e.0);
+            assert_eq!(a, b);
+        }
+        let h = read_header(&path).unwrap();
+        assert_eq!(h.nnz_k as usize, (model.k.local_nnz() + model.n()) / 2);
+        // a file without the completion mark is refused
+        let f = hdf5::File::create(dir.join("bad.h5")).unwrap();
+        write_str_attr(&f, "format", MODEL_FORMAT).unwrap();
+        drop(f);
+        assert!(read_header(&dir.join("bad.h5")).unwrap_err().to_string().contains("incomplete"));
+        assert!(read_header(&dir).unwrap_err().to_string().contains("directory"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,126 @@
+//! The in-memory FE model: K, M, the DOF table, node coordinates and named DOF sets.
+//!
+//! ```
+//! use femor_distmat::Comm;
+//! use femor_io::generate::{generate, GeneratorSpec, Shape, ElementKind};
+//! let comm = Comm::single();
+//! let model = generate(&comm, &GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 600)).unwrap();
+//! assert_eq!(model.n(), model.k.nrows());
+//! assert!(model.sets.contains_key("interface"));
+//! ```
+
+use std::collections::BTreeMap;
+
+use femor_distmat::{Comm, DistCsr, DistError, DistMultiVec, ReduceOp};
+
+/// The DOF → (node, direction) map of this rank's rows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DofTable {
+    /// node id of each local DOF (FE code numbering, usually 1-based)
+    pub node: Vec<u64>,
+    /// direction of each local DOF: 1 = x, 2 = y, 3 = z (4..6 rotations)
+    pub dir: Vec<u8>,
+}
+
+/// Coordinates of the nodes this rank's DOF belong to, sorted by id.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NodeTable {
+    pub ids: Vec<u64>,
+    pub coords: Vec<[f64; 3]>,
+}
+
+impl NodeTable {
+    /// Coordinates of node `id`, if this rank holds it.
+    pub fn coord(&self, id: u64) -> Option<[f64; 3]> {
+        self.ids.binary_search(&id).ok().map(|k| self.coords[k])
+    }
+}
+
+/// Units of the model's quantities (SI by default).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Units {
+    pub length: String,
+    pub mass: String,
+    pub time: String,
+}
+
+impl Default for Units {
+    fn default() -> Self {
+        Units { length: "m".into(), mass: "kg".into(), time: "s".into() }
+    }
+}
+
+/// One input file a model was made from.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SourceFile {
+    pub path: String,
+    pub bytes: u64,
+    pub sha256: String,
+}
+
+/// Where a model came from.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Provenance {
+    /// e.g. "femor generate --shape bar --dofs 1000" or "CalculiX job_mat"
+    pub source: String,
+    pub files: Vec<SourceFile>,
+    pub femor_version: String,
+    /// UTC, ISO 8601
+    pub created: String,
+}
+
+/// A finite-element model distributed by DOF rows.
+#[derive(Clone, Debug)]
+pub struct FeModel {
+    pub name: String,
+    /// stiffness, both triangles stored, symmetric
+    pub k: DistCsr,
+    /// mass, distributed like `k`
+    pub m: DistCsr,
+    pub dofs: DofTable,
+    pub nodes: Option<NodeTable>,
+    /// named DOF sets (0-based global DOF, sorted), replicated on every rank
+    pub sets: BTreeMap<String, Vec<usize>>,
+    pub units: Units,
+    pub provenance: Provenance,
+}
+
+impl FeModel {
+    /// Number of DOF.
+    pub fn n(&self) -> usize {
+        self.k.nrows()
+    }
+
+    /// Total mass seen by a rigid translation in x: 1ₓᵀ M 1ₓ with 1ₓ the indicator of
+    /// the x DOF (the body's mass for solid models). Collective.
+    pub fn total_mass(&self, comm: &Comm) -> Result<f64, DistError> {
+        let ones = self.direction_indicator(comm, 1);
+        let g = DistMultiVec::gram_a(comm, &ones, &self.m, &ones)?;
+        Ok(g[(0, 0)])
+    }
+
+    /// The vector with 1 at every DOF of direction `dir` and 0 elsewhere.
+    pub fn direction_indicator(&self, comm: &Comm, dir: u8) -> DistMultiVec {
+        let mut v = DistMultiVec::zeros(comm, self.k.row_map().clone(), 1);
+        for (x, &d) in v.col_mut(0).iter_mut().zip(&self.dofs.dir) {
+            *x = if d == dir { 1.0 } else { 0.0 };
+        }
+        v
+    }
+
+    /// Bounding box (min, max) of the node coordinates, if present. Collective.
+    pub fn bounding_box(&self, comm: &Comm) -> Option<([f64; 3], [f64; 3])> {
+        let nodes = self.nodes.as_ref()?;
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for c in &nodes.coords {
+            for d in 0..3 {
+                lo[d] = lo[d].min(c[d]);
+                hi[d] = hi[d].max(c[d]);
+            }
+        }
+        comm.allreduce_slice(&mut lo, ReduceOp::Min);
+        comm.allreduce_slice(&mut hi, ReduceOp::Max);
+        Some((lo, hi))
+    }
+}
