@@ -108,6 +108,15 @@ pub fn launcher() -> (String, Vec<String>) {
     (prog, flags)
 }
 
+/// Size of the last-level cache as the kernel reports it (e.g. "480M"), or "unknown".
+pub fn llc_size() -> String {
+    (0..8)
+        .rev()
+        .find_map(|i| std::fs::read_to_string(format!("/sys/devices/system/cpu/cpu0/cache/index{i}/size")).ok())
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
 /// Facts about this machine for the record.
 pub fn machine() -> Value {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
@@ -121,7 +130,7 @@ pub fn machine() -> Value {
         .and_then(|s| s.lines().next().and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<u64>().ok()))
         .unwrap_or(0)
         * 1024;
-    json!({"cpu": cpu, "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1), "memory_bytes": mem, "os": std::env::consts::OS})
+    json!({"cpu": cpu, "last_level_cache": llc_size(), "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1), "memory_bytes": mem, "os": std::env::consts::OS})
 }
 
 fn commit() -> String {

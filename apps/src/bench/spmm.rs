@@ -41,7 +41,8 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
     let k = &model.k;
     let n = k.nrows();
     let nnz = k.global_nnz(comm);
-    let bw = triad(comm, 1 << 24, reps);
+    // 3 × 512 MiB per rank: larger than the last-level cache, so this is memory bandwidth
+    let bw = triad(comm, 1 << 26, reps);
     let mut per_k = Vec::new();
     for &kk in &KS {
         let x = DistMultiVec::from_fn(comm, k.row_map().clone(), kk, |i, c| ((i + 7 * c) % 23) as f64 - 11.0);
@@ -72,8 +73,9 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
 }
 
 pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
-    // ≥ 10 M nonzeros for the record: a tet10 crankshaft of ~150 k DOF has ~12 M
-    let dofs = if quick { 20_000 } else { 150_000 };
+    // ≥ 10 M nonzeros, and a matrix larger than the last-level cache (480 MiB on the
+    // machines here), so that memory is what is measured: ~600 k DOF, ~45 M nonzeros
+    let dofs = if quick { 20_000 } else { 600_000 };
     let layouts = [Layout { ranks: 1, threads: 2 }, Layout { ranks: 2, threads: 1 }];
     let extra = vec!["--dofs".to_string(), dofs.to_string(), "--reps".into(), reps.to_string()];
     let mut runs = Vec::new();
@@ -85,8 +87,8 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     }
     let first = &runs[0]["result"];
     md.push_str(&format!(
-        "SpMM Y = K·X on a generated tet10 crankshaft, n = {}, {} stored nonzeros (both triangles). Effective bandwidth counts the matrix (12 B per entry, 16 B per row) and X, Y once; the STREAM triad (a = b + s·c, 2^24 doubles per rank) runs in the same process.\n\n",
-        first["n"], first["nnz"]
+        "SpMM Y = K·X on a generated tet10 crankshaft, n = {}, {} stored nonzeros (both triangles). Effective bandwidth counts the matrix (12 B per entry, 16 B per row) and X, Y once; the STREAM triad (a = b + s·c, 2^26 doubles per array and rank, larger than the last-level cache of {} ) runs in the same process.\n\n",
+        first["n"], first["nnz"], super::llc_size()
     ));
     md.push_str("| layout | k | time per product (s) | spread | GB/s | triad GB/s | fraction of triad | GFLOP/s |\n|---|---:|---:|---|---:|---:|---:|---:|\n");
     for r in &runs {

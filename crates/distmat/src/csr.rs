@@ -576,6 +576,31 @@ unsafe fn row_dot<const W: usize>(
     i: usize,
     add: bool,
 ) {
+    if W == 1 {
+        // one column: four independent partial sums, so the loop is bound by memory
+        // traffic rather than by the latency of one chain of dependent additions
+        let xc = &x[c0 * ldx..];
+        let mut s = [0.0f64; 4];
+        let n4 = cols.len() / 4 * 4;
+        let mut p = 0;
+        while p < n4 {
+            for q in 0..4 {
+                s[q] += *vals.get_unchecked(p + q) * *xc.get_unchecked((*cols.get_unchecked(p + q) - shift) as usize);
+            }
+            p += 4;
+        }
+        for p in n4..cols.len() {
+            s[0] += *vals.get_unchecked(p) * *xc.get_unchecked((*cols.get_unchecked(p) - shift) as usize);
+        }
+        let sum = (s[0] + s[1]) + (s[2] + s[3]);
+        let dst = y.add(i + c0 * ldy);
+        if add {
+            *dst += sum;
+        } else {
+            *dst = sum;
+        }
+        return;
+    }
     let mut acc = [0.0f64; W];
     for (&j, &a) in cols.iter().zip(vals) {
         let j = (j - shift) as usize;

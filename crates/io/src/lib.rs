@@ -12,6 +12,7 @@
 pub mod generate;
 pub mod h5store;
 pub mod model;
+pub mod mtx;
 
 pub use model::{DofTable, FeModel, NodeTable, Provenance, SourceFile, Units};
 
