@@ -6,6 +6,7 @@
 mod bench;
 mod cmd_demo;
 mod cmd_generate;
+mod cmd_import;
 mod cmd_info;
 mod util;
 
@@ -27,6 +28,8 @@ struct Cli {
 enum Command {
     /// Generate a 3D elasticity model (bar, plate, crankshaft) into an HDF5 model file.
     Generate(cmd_generate::Args),
+    /// Import Matrix Market or CalculiX files into an HDF5 model file.
+    Import(cmd_import::Args),
     /// Sizes, nonzeros, symmetry error, sets, mass and bounding box of a model file.
     Info(cmd_info::Args),
     /// The main job on a built-in model (what `make demo` runs).
@@ -53,6 +56,7 @@ fn main() {
     let comm = rt.world();
     let result: Result<()> = match cli.command {
         Command::Generate(a) => cmd_generate::run(&comm, a),
+        Command::Import(a) => cmd_import::run(&comm, a),
         Command::Info(a) => cmd_info::run(&comm, a),
         Command::Demo(a) => cmd_demo::run(&comm, &rt, a),
         Command::Bench(a) => bench::run(&comm, a),

@@ -9,8 +9,10 @@
 //! assert!(model.total_mass(&comm).unwrap() > 0.0);
 //! ```
 
+pub mod calculix;
 pub mod generate;
 pub mod h5store;
+pub mod import;
 pub mod model;
 pub mod mtx;
 

@@ -76,8 +76,14 @@ pub struct Triplets {
 }
 
 fn ioe(path: &Path, e: std::io::Error) -> IoError {
-    if e.kind() == std::io::ErrorKind::UnexpectedEof || e.to_string().contains("corrupt deflate") || e.to_string().contains("invalid gzip") {
-        return IoError::Format { path: path.display().to_string(), msg: format!("the gzip stream is truncated or corrupt ({e})") };
+    if e.kind() == std::io::ErrorKind::UnexpectedEof
+        || e.to_string().contains("corrupt deflate")
+        || e.to_string().contains("invalid gzip")
+    {
+        return IoError::Format {
+            path: path.display().to_string(),
+            msg: format!("the gzip stream is truncated or corrupt ({e})"),
+        };
     }
     IoError::Io { path: path.display().to_string(), source: e }
 }
@@ -133,7 +139,11 @@ pub fn read_header(path: &Path) -> Result<MtxHeader, IoError> {
         };
         let end = nl.unwrap_or(buf.len());
         if nl.is_none() && end == pos {
-            return Err(if line_no == 0 { perr(path, 1, "empty file") } else { perr(path, line_no + 1, "the file ends before the size line") });
+            return Err(if line_no == 0 {
+                perr(path, 1, "empty file")
+            } else {
+                perr(path, line_no + 1, "the file ends before the size line")
+            });
         }
         line_no += 1;
         let line = std::str::from_utf8(&buf[pos..end]).map_err(|_| perr(path, line_no, "not valid text"))?.trim_end_matches('\r');
@@ -145,7 +155,10 @@ pub fn read_header(path: &Path) -> Result<MtxHeader, IoError> {
         } else {
             let mut it = line.split_ascii_whitespace();
             let mut num = |what: &str| -> Result<u64, IoError> {
-                it.next().ok_or_else(|| perr(path, line_no, format!("size line: missing {what}")))?.parse::<u64>().map_err(|_| perr(path, line_no, format!("size line: {what} is not a non-negative integer")))
+                it.next()
+                    .ok_or_else(|| perr(path, line_no, format!("size line: missing {what}")))?
+                    .parse::<u64>()
+                    .map_err(|_| perr(path, line_no, format!("size line: {what} is not a non-negative integer")))
             };
             let nrows = num("row count")? as usize;
             let ncols = num("column count")? as usize;
@@ -286,7 +299,10 @@ pub(crate) fn parse_lines(b: &[u8], fmt: LineFormat, out: &mut Triplets) -> Resu
             return Err((line, format!("entry ({i}, {j}) is outside the {} × {} matrix", fmt.nrows, fmt.ncols)));
         }
         if fmt.lower_only && j > i {
-            return Err((line, format!("entry ({i}, {j}) is above the diagonal in a symmetric file (only the lower triangle may be stored)")));
+            return Err((
+                line,
+                format!("entry ({i}, {j}) is above the diagonal in a symmetric file (only the lower triangle may be stored)"),
+            ));
         }
         out.rows.push(i as usize - 1);
         out.cols.push(j as usize - 1);
@@ -429,11 +445,22 @@ fn parse_gzip_share(comm: &Comm, path: &Path, header: &MtxHeader, fmt: LineForma
 }
 
 /// Parses the entries of `path` on every rank (collective): each rank returns its share.
-/// The global entry count is checked against the size line. `transpose` swaps row and
+/// The global entry count is checked against the size line (unless `nnz == u64::MAX`). `transpose` swaps row and
 /// column of every entry as read.
-pub(crate) fn read_shares(comm: &Comm, path: &Path, header: &MtxHeader, lower_only: bool, transpose: bool) -> Result<Triplets, IoError> {
-    let fmt = LineFormat { nrows: header.nrows, ncols: header.ncols, value: header.field != Field::Pattern, lower_only, transpose };
-    let parsed = if header.gzip { parse_gzip_share(comm, path, header, fmt) } else { parse_plain_share(comm, path, header.data_offset, fmt) };
+pub(crate) fn read_shares(
+    comm: &Comm,
+    path: &Path,
+    header: &MtxHeader,
+    lower_only: bool,
+    transpose: bool,
+) -> Result<Triplets, IoError> {
+    let fmt =
+        LineFormat { nrows: header.nrows, ncols: header.ncols, value: header.field != Field::Pattern, lower_only, transpose };
+    let parsed = if header.gzip {
+        parse_gzip_share(comm, path, header, fmt)
+    } else {
+        parse_plain_share(comm, path, header.data_offset, fmt)
+    };
     // agree on failure before any further collective
     let ok = parsed.as_ref().map(|p| p.2.is_none()).unwrap_or(false);
     let io_ok = parsed.is_ok();
@@ -458,12 +485,17 @@ pub(crate) fn read_shares(comm: &Comm, path: &Path, header: &MtxHeader, lower_on
         return Err(perr(path, first, "(reported by another rank)"));
     }
     let count = comm.allreduce(trip.rows.len() as u64, ReduceOp::Sum);
-    if count != header.nnz {
+    // u64::MAX: a format without an entry count (CalculiX matrix storage)
+    if header.nnz != u64::MAX && count != header.nnz {
         let last = header.header_lines + comm.allreduce(lines, ReduceOp::Sum);
         return Err(perr(
             path,
             last,
-            format!("the size line announces {} entries, the file holds {count}{}", header.nnz, if count < header.nnz { " (truncated?)" } else { "" }),
+            format!(
+                "the size line announces {} entries, the file holds {count}{}",
+                header.nnz,
+                if count < header.nnz { " (truncated?)" } else { "" }
+            ),
         ));
     }
     Ok(trip)
@@ -479,7 +511,14 @@ pub fn read_matrix(comm: &Comm, path: &Path, tri: Triangle) -> Result<DistCsr, I
 }
 
 /// [`read_matrix`] with a parsed header and given row and column maps.
-pub fn read_matrix_with(comm: &Comm, path: &Path, header: &MtxHeader, tri: Triangle, rows: RowMap, cols: RowMap) -> Result<DistCsr, IoError> {
+pub fn read_matrix_with(
+    comm: &Comm,
+    path: &Path,
+    header: &MtxHeader,
+    tri: Triangle,
+    rows: RowMap,
+    cols: RowMap,
+) -> Result<DistCsr, IoError> {
     let sym = header.symmetry == Symmetry::Symmetric;
     let mut t = read_shares(comm, path, header, sym, false)?;
     if sym && tri == Triangle::Both {
@@ -524,10 +563,12 @@ pub fn write_matrix(comm: &Comm, a: &DistCsr, path: &Path, comment: &str) -> Res
     for r in 0..comm.size() {
         if r == rank {
             result = (|| {
-                let f = if r == 0 { File::create(&tmp) } else { std::fs::OpenOptions::new().append(true).open(&tmp) }.map_err(|e| ioe(&tmp, e))?;
+                let f = if r == 0 { File::create(&tmp) } else { std::fs::OpenOptions::new().append(true).open(&tmp) }
+                    .map_err(|e| ioe(&tmp, e))?;
                 let mut w = BufWriter::new(f);
                 if r == 0 {
-                    writeln!(w, "%%MatrixMarket matrix coordinate real {}", if sym { "symmetric" } else { "general" }).map_err(|e| ioe(&tmp, e))?;
+                    writeln!(w, "%%MatrixMarket matrix coordinate real {}", if sym { "symmetric" } else { "general" })
+                        .map_err(|e| ioe(&tmp, e))?;
                     for c in comment.lines() {
                         writeln!(w, "% {c}").map_err(|e| ioe(&tmp, e))?;
                     }
@@ -627,7 +668,11 @@ mod tests {
     fn round_trip_symmetric_pattern_integer() {
         let d = tmpdir("rt");
         let p = d.join("s.mtx");
-        std::fs::write(&p, "%%MatrixMarket matrix coordinate real symmetric\n% c\n3 3 4\n1 1 2\n2 1 -1e0\n3 3 4.25\n3 2 1.5D-1\n").unwrap();
+        std::fs::write(
+            &p,
+            "%%MatrixMarket matrix coordinate real symmetric\n% c\n3 3 4\n1 1 2\n2 1 -1e0\n3 3 4.25\n3 2 1.5D-1\n",
+        )
+        .unwrap();
         let comm = Comm::single();
         let a = read_matrix(&comm, &p, Triangle::Both).unwrap();
         assert_eq!(a.global_nnz(&comm), 6);

@@ -1,0 +1,105 @@
+//! `femor import`: Matrix Market or CalculiX files into one HDF5 model file.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use femor_distmat::Comm;
+use femor_io::import::{import_calculix, import_mtx, CalculixImport, ImportOptions, MtxImport};
+use serde_json::json;
+
+use crate::util;
+
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  femor import --k K.mtx.gz --m M.mtx.gz --nodes nodes.csv --dofs dofs.csv --set interface=interface.txt -o model.h5\n  femor import --calculix models/job_mat --inp models/job_mat.inp --nset NEND -o model.h5"
+)]
+pub struct Args {
+    /// Stiffness matrix (Matrix Market, optionally .gz)
+    #[arg(long, requires = "m", conflicts_with = "calculix")]
+    k: Option<PathBuf>,
+    /// Mass matrix (Matrix Market, optionally .gz)
+    #[arg(long, requires = "k")]
+    m: Option<PathBuf>,
+    /// Node coordinates: CSV `node_id,x,y,z` with a header line
+    #[arg(long)]
+    nodes: Option<PathBuf>,
+    /// DOF table: CSV `dof,node_id,direction` with a header line
+    #[arg(long)]
+    dofs: Option<PathBuf>,
+    /// CalculiX job path without extension (reads JOB.sti, JOB.mas, JOB.dof)
+    #[arg(long)]
+    calculix: Option<PathBuf>,
+    /// CalculiX input deck for node coordinates and *NSETs (default JOB.inp if present)
+    #[arg(long)]
+    inp: Option<PathBuf>,
+    /// Named DOF set NAME=FILE (one 0-based DOF per line, # comments); repeatable
+    #[arg(long = "set", value_parser = parse_set)]
+    sets: Vec<(String, PathBuf)>,
+    /// A deck node set to import as a DOF set (CalculiX); repeatable
+    #[arg(long = "nset")]
+    nsets: Vec<String>,
+    /// Accept DOF whose row of M is zero (massless)
+    #[arg(long)]
+    allow_massless: bool,
+    /// Output model file
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Print one JSON object on stdout
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_set(s: &str) -> Result<(String, PathBuf), String> {
+    let (n, f) = s.split_once('=').ok_or_else(|| format!("expected NAME=FILE, got {s:?}"))?;
+    if n.is_empty() {
+        return Err("empty set name".into());
+    }
+    Ok((n.to_string(), PathBuf::from(f)))
+}
+
+pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    let opts = ImportOptions { allow_massless: a.allow_massless, ..Default::default() };
+    let pb = util::spinner(comm, "importing");
+    let t = Instant::now();
+    let (model, report) = match (&a.k, &a.m, &a.calculix) {
+        (Some(k), Some(m), None) => {
+            let spec =
+                MtxImport { k: k.clone(), m: m.clone(), nodes: a.nodes.clone(), dofs: a.dofs.clone(), sets: a.sets.clone() };
+            import_mtx(comm, &spec, &opts)?
+        }
+        (None, None, Some(job)) => {
+            let inp = a.inp.clone().or_else(|| {
+                let mut p = job.as_os_str().to_os_string();
+                p.push(".inp");
+                let p = PathBuf::from(p);
+                p.exists().then_some(p)
+            });
+            let spec = CalculixImport { job: job.clone(), inp, sets: a.sets.clone(), nsets: a.nsets.clone() };
+            import_calculix(comm, &spec, &opts)?
+        }
+        _ => bail!("give either --k and --m (Matrix Market) or --calculix JOB"),
+    };
+    let t_read = util::secs(t);
+    for w in &report.warnings {
+        if comm.is_root() {
+            tracing::warn!("{w}");
+        }
+    }
+    pb.set_message("writing");
+    let t = Instant::now();
+    femor_io::h5store::write_model(comm, &model, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
+    let t_write = util::secs(t);
+    pb.finish_and_clear();
+    let v = json!({
+        "n": model.n(), "nnz_full_k": model.k.global_nnz(comm), "output": a.output, "warnings": report.warnings,
+        "symmetry_error_k": report.symmetry_error_k, "sets": model.sets.iter().map(|(k, v)| (k.clone(), v.len())).collect::<std::collections::BTreeMap<_, _>>(),
+        "times_s": {"read": t_read, "write": t_write}, "peak_rss_bytes": util::peak_rss_per_rank(comm),
+    });
+    if a.json {
+        util::print_json(comm, &v);
+    } else if comm.is_root() {
+        eprintln!("imported {} DOF in {t_read:.2} s, written in {t_write:.2} s → {}", model.n(), a.output.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,90 @@
+//! Import of the shared CalculiX model (`../shared/models/crankshaft-s`): the CalculiX
+//! matrix storage and the Matrix Market files beside it must give the same K and M (to the 14 digits both files print).
+
+use std::path::PathBuf;
+
+use femor_distmat::Comm;
+use femor_io::import::{import_calculix, import_mtx, CalculixImport, ImportOptions, MtxImport};
+
+fn model_dir() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/models/crankshaft-s");
+    assert!(d.is_dir(), "shared model directory {} is missing (CI provides ../shared beside the clone)", d.display());
+    d
+}
+
+fn sorted_rows(a: &femor_distmat::DistCsr) -> Vec<Vec<(usize, f64)>> {
+    (0..a.local_nrows())
+        .map(|i| {
+            let mut r: Vec<_> = a.row(i).collect();
+            r.sort_by_key(|e| e.0);
+            r
+        })
+        .collect()
+}
+
+/// The same matrix to the precision of the files: both print 14 significant digits and
+/// differ in the last ones here and there (the Matrix Market files were made by another
+/// program, which also dropped one cancellation-noise entry of 4e-9 next to 1e10), so
+/// every entry, a missing one counting as zero, must agree to 1e-13 of its row's largest.
+fn assert_same(a: &femor_distmat::DistCsr, b: &femor_distmat::DistCsr, what: &str) {
+    let (ra, rb) = (sorted_rows(a), sorted_rows(b));
+    assert_eq!(ra.len(), rb.len());
+    let mut worst: f64 = 0.0;
+    let mut pattern_diffs = 0;
+    for (i, (x, y)) in ra.iter().zip(&rb).enumerate() {
+        let scale = y.iter().fold(0.0f64, |m, e| m.max(e.1.abs()));
+        let mut merged: std::collections::BTreeMap<usize, (f64, f64)> = std::collections::BTreeMap::new();
+        for e in x {
+            merged.entry(e.0).or_default().0 = e.1;
+        }
+        for e in y {
+            merged.entry(e.0).or_default().1 = e.1;
+        }
+        pattern_diffs += merged.len() * 2 - x.len() - y.len();
+        for (j, (p, q)) in merged {
+            let rel = (p - q).abs() / scale;
+            assert!(rel <= 1e-13, "{what} ({i}, {j}): {p} vs {q} (relative to the row's largest entry: {rel:.1e})");
+            worst = worst.max(rel);
+        }
+    }
+    assert!(pattern_diffs <= 4, "{what}: {pattern_diffs} entries stored in only one of the files");
+    eprintln!("{what}: {pattern_diffs} entries in one file only, largest difference {worst:.2e} of the row scale");
+}
+
+#[test]
+fn calculix_import_reproduces_matrix_market_exactly() {
+    let d = model_dir();
+    let comm = Comm::single();
+    let opts = ImportOptions::default();
+    let (ccx, _) = import_calculix(
+        &comm,
+        &CalculixImport { job: d.join("job_mat"), inp: Some(d.join("job_clamp.inp")), sets: vec![], nsets: vec!["NEND".into()] },
+        &opts,
+    )
+    .unwrap();
+    let (mm, _) = import_mtx(
+        &comm,
+        &MtxImport {
+            k: d.join("K.mtx.gz"),
+            m: d.join("M.mtx.gz"),
+            nodes: Some(d.join("nodes.csv")),
+            dofs: Some(d.join("dofs.csv")),
+            sets: vec![("clamped".into(), d.join("clamped.txt")), ("interface".into(), d.join("interface.txt"))],
+        },
+        &opts,
+    )
+    .unwrap();
+    assert_eq!(ccx.n(), 32_817);
+    assert_eq!(ccx.n(), mm.n());
+    assert_same(&ccx.k, &mm.k, "K");
+    assert_same(&ccx.m, &mm.m, "M");
+    assert_eq!(ccx.dofs, mm.dofs);
+    assert_eq!(ccx.nodes, mm.nodes);
+    // the deck's end-face node set is the clamped DOF set of the Matrix Market model
+    assert_eq!(ccx.sets["NEND"], mm.sets["clamped"]);
+    assert_eq!(mm.sets["interface"].len(), 24);
+    // 1 141 829 stored entries of the lower triangle
+    assert_eq!((mm.k.global_nnz(&comm) as usize + mm.n()) / 2, 1_141_829);
+    let mass = mm.total_mass(&comm).unwrap();
+    assert!((mass - 19.43).abs() < 0.01, "mass {mass}");
+}
