@@ -222,10 +222,9 @@ fn check_and_build(
     if bad {
         // the first rank with an example reports it
         let has = comm.allreduce(if local_msg.is_some() { comm.rank() as u64 } else { u64::MAX }, ReduceOp::Min);
-        let msg = if local_msg.is_some() && has == comm.rank() as u64 {
-            local_msg.unwrap()
-        } else {
-            format!("bad rows in K or M (details on rank {has})")
+        let msg = match local_msg {
+            Some(m) if has == comm.rank() as u64 => m,
+            _ => format!("bad rows in K or M (details on rank {has})"),
         };
         return Err(IoError::Invalid(msg));
     }
