@@ -1,1 +1,298 @@
-//! placeholder
+//! femor's multifrontal LDLᵀ for symmetric (indefinite) sparse matrices.
+//!
+//! ```
+//! use femor_distmat::{Comm, DistCsr, DistMultiVec, RowMap};
+//! use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions};
+//! let comm = Comm::single();
+//! let map = RowMap::uniform(3, 1);
+//! // [[2, -1, 0], [-1, 2, -1], [0, -1, 2]]
+//! let a = DistCsr::from_triplets(&comm, map.clone(), map.clone(),
+//!     &[0, 0, 1, 1, 1, 2, 2], &[0, 1, 0, 1, 2, 1, 2], &[2., -1., -1., 2., -1., -1., 2.]).unwrap();
+//! let analysis = Analysis::new(&comm, &a, &AnalysisOptions::default()).unwrap();
+//! let factor = Factor::new(&comm, &analysis, &a, &FactorOptions::default()).unwrap();
+//! let b = DistMultiVec::from_fn(&comm, map, 1, |i, _| [1.0, 0.0, 1.0][i]);
+//! let x = factor.solve(&comm, &b).unwrap();
+//! assert!((x.col(0)[1] - 1.0).abs() < 1e-14);
+//! assert_eq!(factor.stats().inertia.positive, 3);
+//! ```
+//!
+//! Phases are separate types: [`Analysis`] (ordering, assembly tree, index maps and the
+//! predicted factor size, flops and memory — once per sparsity pattern) and [`Factor`]
+//! (the numeric factorization for one set of values, e.g. one shift σ of K − σM, with
+//! solves, iterative refinement and the inertia). The API is distributed: it takes a
+//! [`DistCsr`] and a [`Comm`] and solves for [`DistMultiVec`]s in their row distribution.
+//! On more than one rank this version gathers the matrix to rank 0, factors and solves
+//! there, and scatters the solution back (logged); faer provides dense kernels only.
+
+pub mod dense;
+pub mod error;
+pub mod numeric;
+pub mod ordering;
+pub mod store;
+pub mod symbolic;
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use femor_distmat::{Comm, DistCsr, DistMultiVec, ReduceOp};
+
+pub use error::FactorError;
+pub use numeric::{FactorOptions, FactorStats, Inertia, NumericFactor};
+pub use ordering::Ordering;
+pub use symbolic::{AnalysisOptions, Prediction, Symbolic};
+
+/// This rank's part of the lower triangle by columns: for each local row i, the entries
+/// (i, j) with j ≥ i in storage order (column i of the lower triangle by symmetry).
+fn local_lower(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>, Vec<f64>) {
+    let start = a.row_map().start(rank);
+    let mut counts = Vec::with_capacity(a.local_nrows());
+    let mut rows = Vec::new();
+    let mut vals = Vec::new();
+    for i in 0..a.local_nrows() {
+        let before = rows.len();
+        for (j, v) in a.row(i) {
+            if j >= start + i {
+                rows.push(j as u64);
+                vals.push(v);
+            }
+        }
+        counts.push((rows.len() - before) as u64);
+    }
+    (counts, rows, vals)
+}
+
+fn check_square(a: &DistCsr) -> Result<(), FactorError> {
+    if a.nrows() != a.ncols() || a.row_map() != a.col_map() {
+        return Err(FactorError::NotSquare { nrows: a.nrows(), ncols: a.ncols() });
+    }
+    Ok(())
+}
+
+/// The symbolic analysis, held on rank 0; the prediction is known on every rank.
+pub struct Analysis {
+    sym: Option<Arc<Symbolic>>,
+    prediction: Prediction,
+    n: usize,
+    local_nnz: usize,
+    time_s: f64,
+}
+
+impl Analysis {
+    /// Analyses the pattern of the symmetric matrix `a` (both triangles stored). Collective.
+    pub fn new(comm: &Comm, a: &DistCsr, opts: &AnalysisOptions) -> Result<Analysis, FactorError> {
+        check_square(a)?;
+        let t = Instant::now();
+        let (counts, rows, _) = local_lower(a, comm.rank());
+        let local_nnz = rows.len();
+        let all_counts = comm.gatherv(&counts, 0);
+        let all_rows = comm.gatherv(&rows, 0);
+        if comm.size() > 1 && comm.is_root() {
+            tracing::info!("multifrontal: gathering the matrix to rank 0 for analysis and factorization");
+        }
+        let mut result: Result<Option<Symbolic>, FactorError> = Ok(None);
+        if let (Some(c), Some(r)) = (all_counts, all_rows) {
+            let n = a.nrows();
+            let mut colptr = Vec::with_capacity(n + 1);
+            colptr.push(0usize);
+            for x in c.into_iter().flatten() {
+                colptr.push(colptr.last().unwrap() + x as usize);
+            }
+            let rowidx: Vec<usize> = r.into_iter().flatten().map(|x| x as usize).collect();
+            let p = symbolic::LowerPattern { n, colptr, rowidx };
+            result = symbolic::analyze_pattern(&p, opts).map(Some);
+        }
+        // agree on the outcome and share the prediction
+        let ok = comm.all_ok(result.is_ok());
+        let sym = match result {
+            Ok(s) => s,
+            Err(e) => return Err(e),
+        };
+        if !ok {
+            return Err(FactorError::DimMismatch("the analysis failed on rank 0".into()));
+        }
+        let mut bytes = sym.as_ref().map(|s| serde_json::to_vec(&s.prediction).expect("serializable")).unwrap_or_default();
+        comm.broadcast_vec(&mut bytes, 0);
+        let prediction: Prediction = serde_json::from_slice(&bytes).map_err(|e| FactorError::Store(e.to_string()))?;
+        Ok(Analysis { sym: sym.map(Arc::new), prediction, n: a.nrows(), local_nnz, time_s: t.elapsed().as_secs_f64() })
+    }
+
+    /// What the numeric phase will cost (without delayed pivots).
+    pub fn prediction(&self) -> &Prediction {
+        &self.prediction
+    }
+
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// The symbolic structure (rank 0 only).
+    pub fn symbolic(&self) -> Option<&Symbolic> {
+        self.sym.as_deref()
+    }
+}
+
+/// The numeric factorization of one matrix with the pattern of an [`Analysis`].
+pub struct Factor {
+    sym: Option<Arc<Symbolic>>,
+    num: Option<NumericFactor>,
+    stats: FactorStats,
+    n: usize,
+}
+
+/// Per-column outcome of [`Factor::solve_refined`].
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct RefinementReport {
+    /// normwise backward error ‖b − Ax‖∞ / (‖A‖∞‖x‖∞ + ‖b‖∞) before refinement, per column
+    pub initial_backward_error: Vec<f64>,
+    /// after refinement, per column
+    pub backward_error: Vec<f64>,
+    /// refinement steps taken, per column
+    pub steps: Vec<usize>,
+}
+
+/// Options of iterative refinement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RefineOptions {
+    pub tol: f64,
+    pub max_steps: usize,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions { tol: 1e-15, max_steps: 10 }
+    }
+}
+
+impl Factor {
+    /// Factors `a` (same pattern as analysed). Collective; a singular matrix is an error
+    /// on every rank (unless `opts.allow_singular`).
+    pub fn new(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions) -> Result<Factor, FactorError> {
+        check_square(a)?;
+        let (_, rows, vals) = local_lower(a, comm.rank());
+        if a.nrows() != analysis.n || !comm.all_ok(rows.len() == analysis.local_nnz) {
+            return Err(FactorError::PatternMismatch("the matrix does not have the analysed pattern".into()));
+        }
+        let all_vals = comm.gatherv(&vals, 0);
+        let mut outcome: Result<Option<NumericFactor>, FactorError> = Ok(None);
+        if let (Some(v), Some(sym)) = (all_vals, analysis.sym.as_ref()) {
+            let values: Vec<f64> = v.into_iter().flatten().collect();
+            outcome = numeric::factor_values(sym, &values, opts).map(Some);
+        }
+        // share the outcome: 0 ok, 1 singular, 2 other error (message on rank 0)
+        let (code, msg, stats) = match &outcome {
+            Ok(Some(f)) => (0u8, String::new(), Some(f.stats.clone())),
+            Ok(None) => (0u8, String::new(), None),
+            Err(FactorError::Singular { count, dofs, positive, negative }) => {
+                let s = FactorStats { null_pivots: *count, null_pivot_dofs: dofs.clone(), inertia: Inertia { positive: *positive, negative: *negative, zero: *count }, ..Default::default() };
+                (1u8, String::new(), Some(s))
+            }
+            Err(e) => (2u8, e.to_string(), None),
+        };
+        let mut code = [code];
+        comm.broadcast(&mut code, 0);
+        let mut payload = if comm.is_root() { if code[0] == 2 { msg.into_bytes() } else { serde_json::to_vec(&stats).unwrap() } } else { Vec::new() };
+        comm.broadcast_vec(&mut payload, 0);
+        match code[0] {
+            0 => {
+                let stats: Option<FactorStats> = serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
+                let stats = stats.unwrap_or_default();
+                Ok(Factor { sym: analysis.sym.clone(), num: outcome?, stats, n: a.nrows() })
+            }
+            1 => {
+                let s: Option<FactorStats> = serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
+                let s = s.unwrap_or_default();
+                Err(FactorError::Singular { count: s.null_pivots, dofs: s.null_pivot_dofs, positive: s.inertia.positive, negative: s.inertia.negative })
+            }
+            _ => match outcome {
+                Err(e) => Err(e),
+                _ => Err(FactorError::Store(String::from_utf8_lossy(&payload).into_owned())),
+            },
+        }
+    }
+
+    /// Figures of the factorization (on every rank).
+    pub fn stats(&self) -> &FactorStats {
+        &self.stats
+    }
+
+    pub fn inertia(&self) -> Inertia {
+        self.stats.inertia
+    }
+
+    /// X = A⁻¹ B for a block of right-hand sides in their row distribution. Collective.
+    pub fn solve(&self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, FactorError> {
+        if b.nrows() != self.n {
+            return Err(FactorError::DimMismatch(format!("right-hand side has {} rows, the matrix {}", b.nrows(), self.n)));
+        }
+        let k = b.ncols();
+        let full = b.gather(comm, 0);
+        let mut result = Ok(None);
+        if let (Some(fm), Some(num), Some(sym)) = (full, self.num.as_ref(), self.sym.as_ref()) {
+            let mut x: Vec<f64> = (0..k).flat_map(|c| (0..self.n).map(move |i| (i, c))).map(|(i, c)| fm[(i, c)]).collect();
+            result = num.solve_in_place(sym, &mut x, k).map(|_| Some(x));
+        }
+        if !comm.all_ok(result.is_ok()) {
+            result?;
+            return Err(FactorError::Store("the solve failed on rank 0".into()));
+        }
+        let x = result?;
+        let m = x.map(|x| faer::Mat::from_fn(self.n, k, |i, c| x[i + c * self.n]));
+        Ok(DistMultiVec::scatter(comm, b.map().clone(), 0, m.as_ref().map(|m| m.as_ref()))?)
+    }
+
+    /// Solves with iterative refinement on the distributed residual until the normwise
+    /// backward error reaches `opts.tol` or stops improving. Collective.
+    pub fn solve_refined(&self, comm: &Comm, a: &DistCsr, b: &DistMultiVec, opts: &RefineOptions) -> Result<(DistMultiVec, RefinementReport), FactorError> {
+        let k = b.ncols();
+        let anorm = a.norm_inf(comm);
+        let mut x = self.solve(comm, b)?;
+        let mut ax = DistMultiVec::zeros(comm, b.map().clone(), k);
+        let mut ws = femor_distmat::SpmmWorkspace::default();
+        let bnorm = col_inf_norms(comm, b);
+        let mut report = RefinementReport { steps: vec![0; k], ..Default::default() };
+        let mut err = Vec::new();
+        for step in 0..=opts.max_steps {
+            a.spmm_with(comm, &x, &mut ax, &mut ws)?;
+            let mut r = b.clone();
+            r.axpy(-1.0, &ax)?;
+            let rn = col_inf_norms(comm, &r);
+            let xn = col_inf_norms(comm, &x);
+            let new_err: Vec<f64> = (0..k).map(|c| { let den = anorm * xn[c] + bnorm[c]; if den == 0.0 { 0.0 } else { rn[c] / den } }).collect();
+            if step == 0 {
+                report.initial_backward_error = new_err.clone();
+            }
+            // stop when every column is converged or none improved by half
+            let improved = step == 0 || (0..k).any(|c| new_err[c] < 0.5 * err[c] && err[c] > opts.tol);
+            if !improved {
+                break;
+            }
+            err = new_err;
+            if err.iter().all(|&e| e <= opts.tol) || step == opts.max_steps {
+                break;
+            }
+            let d = self.solve(comm, &r)?;
+            // columns already converged keep their solution
+            for c in 0..k {
+                if err[c] > opts.tol {
+                    let dc = d.col(c).to_vec();
+                    for (xv, dv) in x.col_mut(c).iter_mut().zip(dc) {
+                        *xv += dv;
+                    }
+                    report.steps[c] += 1;
+                }
+            }
+        }
+        report.backward_error = err;
+        Ok((x, report))
+    }
+}
+
+fn col_inf_norms(comm: &Comm, x: &DistMultiVec) -> Vec<f64> {
+    let mut v: Vec<f64> = (0..x.ncols()).map(|c| x.col(c).iter().fold(0.0f64, |m, a| m.max(a.abs()))).collect();
+    comm.allreduce_slice(&mut v, ReduceOp::Max);
+    v
+}

@@ -1,0 +1,455 @@
+//! Dense partial LDLᵀ of a frontal matrix with threshold 1×1 / 2×2 pivoting.
+//!
+//! ```
+//! use femor_multifrontal::dense::{factor_front, PivotParams};
+//! // [[0, 1], [1, 0]] needs a 2×2 pivot
+//! let mut f = vec![0.0, 1.0, 1.0, 0.0];
+//! let mut perm = vec![0, 1];
+//! let r = factor_front(&mut f, 2, 2, &mut perm, &PivotParams::default(), faer::Par::Seq);
+//! assert_eq!((r.ne, r.n2x2), (2, 1));
+//! ```
+//!
+//! The front is an m × m column-major matrix whose lower triangle is valid; its first
+//! `nfs` variables are fully summed and may be eliminated. Pivots are chosen in panels of
+//! fully summed columns (restricted pivoting): a candidate 1×1 pivot a_qq is accepted when
+//! |a_qq| ≥ u·max_{i≠q} |a_iq| over its *whole* column (fully summed and not), a 2×2 pivot
+//! (q, r) when |D⁻¹|·(γ_q, γ_r)ᵀ ≤ (1/u, 1/u)ᵀ (Duff–Reid); a candidate that fails is
+//! rotated to the back of the panel and retried with the next panel. Inside a panel the
+//! updates are rank-1/rank-2 on the panel's columns; the rest of the front gets one
+//! symmetric GEMM (lower triangle only) per panel. Columns that never pass are left
+//! uneliminated: the caller delays them to the parent front. With `force` (a root) they
+//! are eliminated anyway, the largest available pivot first, and pivots below `null_tol`
+//! are recorded as null pivots (D = 0).
+
+use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
+use faer::{Accum, MatMut, MatRef, Par};
+
+/// One block of D.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pivot {
+    One(f64),
+    /// [d11, d21, d22]
+    Two([f64; 3]),
+}
+
+/// Pivoting parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PivotParams {
+    /// threshold u (0 < u ≤ 0.5)
+    pub u: f64,
+    /// absolute size below which a pivot counts as null (only when forced)
+    pub null_tol: f64,
+    /// static pivoting: never delay; pivots below this magnitude are replaced by ±it
+    pub static_pivot: Option<f64>,
+    /// eliminate every fully summed variable (root fronts)
+    pub force: bool,
+    /// panel width
+    pub block: usize,
+}
+
+impl Default for PivotParams {
+    fn default() -> Self {
+        PivotParams { u: 0.01, null_tol: 0.0, static_pivot: None, force: true, block: 64 }
+    }
+}
+
+/// What a partial factorization did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PartialResult {
+    /// eliminated variables (the first `ne` positions of the front after `perm`)
+    pub ne: usize,
+    /// D in elimination order (a `Two` covers two positions)
+    pub pivots: Vec<Pivot>,
+    /// front positions whose pivot was null (D = 0)
+    pub nulls: Vec<usize>,
+    pub n2x2: usize,
+    /// pivots replaced by static pivoting
+    pub n_static: usize,
+}
+
+#[inline]
+fn at(m: usize, i: usize, j: usize) -> usize {
+    i + j * m
+}
+
+/// Symmetric swap of variables a < b in the lower triangle, rows of eliminated columns
+/// included.
+fn swap_sym(f: &mut [f64], m: usize, a: usize, b: usize, perm: &mut [usize]) {
+    if a == b {
+        return;
+    }
+    let (a, b) = if a < b { (a, b) } else { (b, a) };
+    perm.swap(a, b);
+    f.swap(at(m, a, a), at(m, b, b));
+    for k in 0..a {
+        f.swap(at(m, a, k), at(m, b, k));
+    }
+    for k in a + 1..b {
+        f.swap(at(m, k, a), at(m, b, k));
+    }
+    for k in b + 1..m {
+        f.swap(at(m, k, a), at(m, k, b));
+    }
+}
+
+/// Largest |F(i, q)| over i ≥ from, i ≠ q, reading the lower triangle (rows left of the
+/// diagonal come from row q).
+fn col_max_excl(f: &[f64], m: usize, q: usize, from: usize, skip: usize) -> (f64, usize) {
+    let mut best = (0.0f64, usize::MAX);
+    for k in from..q {
+        if k != skip {
+            let v = f[at(m, q, k)].abs();
+            if v > best.0 {
+                best = (v, k);
+            }
+        }
+    }
+    for i in q + 1..m {
+        if i != skip {
+            let v = f[at(m, i, q)].abs();
+            if v > best.0 {
+                best = (v, i);
+            }
+        }
+    }
+    best
+}
+
+/// Eliminates a 1×1 pivot at position j, updating panel columns j+1..pend.
+fn eliminate_1x1(f: &mut [f64], m: usize, j: usize, pend: usize) {
+    let d = f[at(m, j, j)];
+    let inv = if d != 0.0 { 1.0 / d } else { 0.0 };
+    for c in j + 1..pend {
+        let wc = f[at(m, c, j)];
+        if wc == 0.0 {
+            continue;
+        }
+        let s = wc * inv;
+        let (left, right) = f.split_at_mut(at(m, 0, c));
+        let colj = &left[at(m, 0, j)..at(m, 0, j) + m];
+        let colc = &mut right[..m];
+        for i in c..m {
+            colc[i] -= s * colj[i];
+        }
+    }
+    for i in j + 1..m {
+        f[at(m, i, j)] *= inv;
+    }
+}
+
+/// Eliminates a 2×2 pivot at positions j, j+1, updating panel columns j+2..pend.
+fn eliminate_2x2(f: &mut [f64], m: usize, j: usize, pend: usize) -> [f64; 3] {
+    let (a, b, c) = (f[at(m, j, j)], f[at(m, j + 1, j)], f[at(m, j + 1, j + 1)]);
+    let det = a * c - b * b;
+    let (i11, i21, i22) = (c / det, -b / det, a / det);
+    for col in j + 2..pend {
+        let (w1, w2) = (f[at(m, col, j)], f[at(m, col, j + 1)]);
+        let (s1, s2) = (w1 * i11 + w2 * i21, w1 * i21 + w2 * i22);
+        if s1 == 0.0 && s2 == 0.0 {
+            continue;
+        }
+        for i in col..m {
+            let v = s1 * f[at(m, i, j)] + s2 * f[at(m, i, j + 1)];
+            f[at(m, i, col)] -= v;
+        }
+    }
+    for i in j + 2..m {
+        let (w1, w2) = (f[at(m, i, j)], f[at(m, i, j + 1)]);
+        f[at(m, i, j)] = w1 * i11 + w2 * i21;
+        f[at(m, i, j + 1)] = w1 * i21 + w2 * i22;
+    }
+    f[at(m, j + 1, j)] = 0.0;
+    [a, b, c]
+}
+
+/// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
+/// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ (lower triangle), one GEMM.
+fn trailing_update(f: &mut [f64], m: usize, p0: usize, pivots: &[Pivot], pend: usize, work: &mut Vec<f64>, par: Par) {
+    let e: usize = pivots.iter().map(|p| if matches!(p, Pivot::Two(_)) { 2 } else { 1 }).sum();
+    let m2 = m - pend;
+    if e == 0 || m2 == 0 {
+        return;
+    }
+    // W = L₂₁ D (m2 × e)
+    work.clear();
+    work.resize(m2 * e, 0.0);
+    let mut c = 0;
+    for p in pivots {
+        match *p {
+            Pivot::One(d) => {
+                for i in 0..m2 {
+                    work[i + c * m2] = f[at(m, pend + i, p0 + c)] * d;
+                }
+                c += 1;
+            }
+            Pivot::Two([a, b, d]) => {
+                for i in 0..m2 {
+                    let (l1, l2) = (f[at(m, pend + i, p0 + c)], f[at(m, pend + i, p0 + c + 1)]);
+                    work[i + c * m2] = l1 * a + l2 * b;
+                    work[i + (c + 1) * m2] = l1 * b + l2 * d;
+                }
+                c += 2;
+            }
+        }
+    }
+    let (head, tail) = f.split_at_mut(at(m, 0, pend));
+    let l21 = MatRef::from_column_major_slice_with_stride(&head[at(m, pend, p0)..], m2, e, m);
+    let w = MatRef::from_column_major_slice(&work[..], m2, e);
+    let f22 = MatMut::from_column_major_slice_with_stride_mut(&mut tail[pend..], m2, m2, m);
+    tri_matmul(f22, BlockStructure::TriangularLower, Accum::Add, l21, BlockStructure::Rectangular, w.transpose(), BlockStructure::Rectangular, -1.0, par);
+}
+
+/// Partial factorization of the front (see the module docs). `perm` tracks the variables
+/// through the symmetric swaps.
+pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], params: &PivotParams, par: Par) -> PartialResult {
+    assert!(f.len() >= m * m && nfs <= m && perm.len() == m);
+    let u = params.u.clamp(1e-12, 0.5);
+    let mut res = PartialResult::default();
+    let mut work = Vec::new();
+    let mut j = 0; // next pivot position
+    let mut forced_mode = false;
+    while j < nfs {
+        let p0 = j;
+        // a panel of candidates; when the previous panel made no progress, try them all
+        let mut pend = (p0 + params.block.max(2)).min(nfs);
+        let mut active_end = pend;
+        let mut panel_pivots: Vec<Pivot> = Vec::new();
+        loop {
+            while j < active_end {
+                if let Some(sp) = params.static_pivot {
+                    // static pivoting: 1×1 always, tiny pivots replaced by ±sp
+                    let d = f[at(m, j, j)];
+                    if d.abs() < sp {
+                        f[at(m, j, j)] = if d < 0.0 { -sp } else { sp };
+                        res.n_static += 1;
+                    }
+                    panel_pivots.push(Pivot::One(f[at(m, j, j)]));
+                    eliminate_1x1(f, m, j, pend);
+                    j += 1;
+                    continue;
+                }
+                let a = f[at(m, j, j)];
+                let (gamma, _) = col_max_excl(f, m, j, j, usize::MAX);
+                if forced_mode {
+                    if a.abs() <= params.null_tol && gamma <= params.null_tol {
+                        // null pivot: nothing to eliminate in this column
+                        for i in j + 1..m {
+                            f[at(m, i, j)] = 0.0;
+                        }
+                        f[at(m, j, j)] = 0.0;
+                        res.nulls.push(j);
+                        panel_pivots.push(Pivot::One(0.0));
+                        j += 1;
+                        continue;
+                    }
+                }
+                if a != 0.0 && a.abs() >= u * gamma {
+                    panel_pivots.push(Pivot::One(a));
+                    eliminate_1x1(f, m, j, pend);
+                    j += 1;
+                    continue;
+                }
+                // 2×2 with the largest off-diagonal entry among the active candidates
+                let mut r = usize::MAX;
+                let mut best = 0.0;
+                for k in j + 1..active_end {
+                    let v = f[at(m, k, j)].abs();
+                    if v > best {
+                        best = v;
+                        r = k;
+                    }
+                }
+                if r != usize::MAX {
+                    let (a11, a21, a22) = (a, f[at(m, r, j)], f[at(m, r, r)]);
+                    let det = a11 * a22 - a21 * a21;
+                    let (gq, _) = col_max_excl(f, m, j, j, r);
+                    let (gr, _) = col_max_excl(f, m, r, j, j);
+                    let ok = det != 0.0 && det.is_finite() && {
+                        let ad = det.abs();
+                        (a22.abs() * gq + a21.abs() * gr) <= ad / u && (a21.abs() * gq + a11.abs() * gr) <= ad / u
+                    };
+                    if ok {
+                        swap_sym(f, m, j + 1, r, perm);
+                        let d = eliminate_2x2(f, m, j, pend);
+                        panel_pivots.push(Pivot::Two(d));
+                        res.n2x2 += 1;
+                        j += 2;
+                        continue;
+                    }
+                }
+                if forced_mode {
+                    // no acceptable pivot among the candidates: take the largest |a_qq|
+                    let q = (j..active_end).max_by(|&x, &y| f[at(m, x, x)].abs().partial_cmp(&f[at(m, y, y)].abs()).unwrap()).unwrap();
+                    if f[at(m, q, q)].abs() > params.null_tol {
+                        swap_sym(f, m, j, q, perm);
+                        panel_pivots.push(Pivot::One(f[at(m, j, j)]));
+                        eliminate_1x1(f, m, j, pend);
+                        j += 1;
+                        continue;
+                    }
+                    if r != usize::MAX {
+                        let (a11, a21, a22) = (f[at(m, j, j)], f[at(m, r, j)], f[at(m, r, r)]);
+                        let det = a11 * a22 - a21 * a21;
+                        if det.abs() > params.null_tol * params.null_tol && a21.abs() > params.null_tol {
+                            swap_sym(f, m, j + 1, r, perm);
+                            let d = eliminate_2x2(f, m, j, pend);
+                            panel_pivots.push(Pivot::Two(d));
+                            res.n2x2 += 1;
+                            j += 2;
+                            continue;
+                        }
+                    }
+                    // every remaining entry of the column is below the null tolerance
+                    let q = j;
+                    for i in q + 1..m {
+                        f[at(m, i, q)] = 0.0;
+                    }
+                    f[at(m, q, q)] = 0.0;
+                    res.nulls.push(q);
+                    panel_pivots.push(Pivot::One(0.0));
+                    j += 1;
+                    continue;
+                }
+                // reject: rotate to the back of the active candidates
+                active_end -= 1;
+                swap_sym(f, m, j, active_end, perm);
+            }
+            // made progress, or nothing left to try in this panel
+            let e_panel = j - p0;
+            if e_panel > 0 || pend == nfs {
+                if e_panel == 0 && params.force && !forced_mode {
+                    // a root with no acceptable pivot left: eliminate the rest anyway
+                    forced_mode = true;
+                    pend = nfs;
+                    active_end = nfs;
+                    continue;
+                }
+                break;
+            }
+            // no pivot in this panel: widen it to every remaining candidate
+            pend = nfs;
+            active_end = nfs;
+        }
+        let e_panel = j - p0;
+        // rows and columns beyond the panel get the panel's pivots in one GEMM
+        trailing_update(f, m, p0, &panel_pivots, pend, &mut work, par);
+        // failed candidates of the panel sit at [j, pend) and are up to date; the trailing
+        // part [pend, m) too: the next panel starts at j with both
+        res.pivots.extend(panel_pivots);
+        if e_panel == 0 {
+            break;
+        }
+    }
+    res.ne = j;
+    res
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Reconstructs P A Pᵀ from a complete factorization and compares with A.
+    fn check_full(a: &[f64], n: usize, params: &PivotParams) -> PartialResult {
+        let mut f = a.to_vec();
+        let mut perm: Vec<usize> = (0..n).collect();
+        let r = factor_front(&mut f, n, n, &mut perm, params, Par::Seq);
+        assert_eq!(r.ne, n);
+        // L (unit lower) and D
+        let mut l = vec![0.0; n * n];
+        let mut d = vec![0.0; n * n];
+        for j in 0..n {
+            l[at(n, j, j)] = 1.0;
+            for i in j + 1..n {
+                l[at(n, i, j)] = f[at(n, i, j)];
+            }
+        }
+        let mut k = 0;
+        for p in &r.pivots {
+            match *p {
+                Pivot::One(x) => {
+                    d[at(n, k, k)] = x;
+                    k += 1;
+                }
+                Pivot::Two([x, y, z]) => {
+                    d[at(n, k, k)] = x;
+                    d[at(n, k + 1, k)] = y;
+                    d[at(n, k, k + 1)] = y;
+                    d[at(n, k + 1, k + 1)] = z;
+                    l[at(n, k + 1, k)] = 0.0;
+                    k += 2;
+                }
+            }
+        }
+        let scale = a.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+        for i in 0..n {
+            for j in 0..=i {
+                let mut s = 0.0;
+                for p in 0..n {
+                    for q in 0..n {
+                        s += l[at(n, i, p)] * d[at(n, p, q)] * l[at(n, j, q)];
+                    }
+                }
+                let (pi, pj) = (perm[i].max(perm[j]), perm[i].min(perm[j]));
+                let want = a[at(n, pi, pj)];
+                assert!((s - want).abs() <= 1e-12 * scale * n as f64, "({i},{j}): {s} vs {want}");
+            }
+        }
+        r
+    }
+
+    fn sym(n: usize, f: impl Fn(usize, usize) -> f64) -> Vec<f64> {
+        let mut a = vec![0.0; n * n];
+        for j in 0..n {
+            for i in j..n {
+                a[at(n, i, j)] = f(i, j);
+            }
+        }
+        a
+    }
+
+    #[test]
+    fn spd_indefinite_and_zero_diagonal() {
+        let spd = sym(7, |i, j| if i == j { 4.0 + i as f64 } else { 1.0 / (1.0 + (i + j) as f64) });
+        let r = check_full(&spd, 7, &PivotParams::default());
+        assert_eq!(r.n2x2, 0);
+        let ind = sym(9, |i, j| if i == j { if i % 2 == 0 { -1.0 } else { 2.0 } } else { ((i * 3 + j * 5) % 7) as f64 * 0.1 });
+        check_full(&ind, 9, &PivotParams { block: 2, ..Default::default() });
+        // KKT: [[I, B], [Bᵀ, 0]] needs 2×2 pivots or delayed choices
+        let kkt = sym(6, |i, j| match (i, j) {
+            (i, j) if i == j && i < 3 => 1.0,
+            (i, j) if i >= 3 && j < 3 && i - 3 == j => 1.0,
+            (5, 0) => 0.5,
+            _ => 0.0,
+        });
+        check_full(&kkt, 6, &PivotParams::default());
+        let swap = sym(4, |i, j| if i == j + 1 && j % 2 == 0 { 1.0 } else { 0.0 });
+        let r = check_full(&swap, 4, &PivotParams::default());
+        assert_eq!(r.n2x2, 2);
+    }
+
+    #[test]
+    fn blocked_equals_unblocked_up_to_rounding() {
+        let n = 150;
+        let a = sym(n, |i, j| if i == j { ((i % 5) as f64) - 2.0 } else { (((i * 7 + j * 13) % 17) as f64 - 8.0) / 40.0 });
+        for block in [1, 8, 64, 200] {
+            check_full(&a, n, &PivotParams { block, ..Default::default() });
+        }
+    }
+
+    #[test]
+    fn partial_factorization_delays_bad_pivots() {
+        // fully summed block [[0, 0], [0, 0]] coupled to a non-fully-summed row: both
+        // candidates fail the threshold test and stay uneliminated
+        let a = sym(3, |i, j| if i == 2 && j < 2 { 1.0 } else if i == 2 && j == 2 { 5.0 } else { 0.0 });
+        let mut f = a.clone();
+        let mut perm = vec![0, 1, 2];
+        let r = factor_front(&mut f, 3, 2, &mut perm, &PivotParams { force: false, ..Default::default() }, Par::Seq);
+        assert_eq!(r.ne, 0);
+        // a root must eliminate: zero columns become null pivots
+        let z = sym(3, |i, j| if i == j && i == 0 { 2.0 } else { 0.0 });
+        let mut f = z.clone();
+        let mut perm = vec![0, 1, 2];
+        let r = factor_front(&mut f, 3, 3, &mut perm, &PivotParams { null_tol: 1e-14, ..Default::default() }, Par::Seq);
+        assert_eq!((r.ne, r.nulls.len()), (3, 2));
+    }
+}

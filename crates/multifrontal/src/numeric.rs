@@ -1,0 +1,468 @@
+//! Numeric factorization P A Pᵀ = L D Lᵀ over the assembly tree, and the solves.
+//!
+//! ```
+//! use femor_multifrontal::symbolic::{analyze_pattern, AnalysisOptions, LowerPattern};
+//! use femor_multifrontal::numeric::{factor_values, FactorOptions};
+//! // [[4, 1], [1, 3]]
+//! let p = LowerPattern { n: 2, colptr: vec![0, 2, 3], rowidx: vec![0, 1, 1] };
+//! let sym = analyze_pattern(&p, &AnalysisOptions::default()).unwrap();
+//! let f = factor_values(&sym, &[4.0, 1.0, 3.0], &FactorOptions::default()).unwrap();
+//! let mut x = vec![5.0, 4.0];
+//! f.solve_in_place(&sym, &mut x, 1).unwrap();
+//! assert!((x[0] - 1.0).abs() < 1e-14 && (x[1] - 1.0).abs() < 1e-14);
+//! ```
+//!
+//! Fronts are processed children first (independent subtrees in parallel with rayon):
+//! a front is assembled from A's entries and the children's contribution blocks
+//! (extend-add through the analysis's index maps), partially factored with threshold
+//! pivoting ([`crate::dense`]); its panel goes to the [`FactorStore`], its contribution
+//! block — delayed variables first — to the parent.
+
+use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use faer::{MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use crate::dense::{factor_front, PivotParams, Pivot};
+use crate::error::FactorError;
+use crate::store::{FactorStore, FrontFactor, InCoreStore};
+use crate::symbolic::{front_flops, trapezoid_entries, Symbolic};
+
+/// Options of the numeric phase.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FactorOptions {
+    /// pivot threshold u
+    pub threshold: f64,
+    /// static pivoting instead of delayed pivots: tiny pivots replaced by ±√ε‖A‖
+    pub static_pivoting: bool,
+    /// a pivot is null when |d| ≤ tol·max|aᵢⱼ| (roots only, after every other choice)
+    pub null_pivot_tol: f64,
+    /// return a factor with null pivots (D = 0) instead of an error
+    pub allow_singular: bool,
+    /// panel width of the dense kernel
+    pub block: usize,
+    /// factor independent subtrees in parallel and use parallel dense kernels
+    pub parallel: bool,
+}
+
+impl Default for FactorOptions {
+    fn default() -> Self {
+        FactorOptions { threshold: 0.01, static_pivoting: false, null_pivot_tol: 1e-11, allow_singular: false, block: 64, parallel: true }
+    }
+}
+
+/// Sylvester inertia of A: numbers of positive, negative and zero eigenvalues.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Inertia {
+    pub positive: usize,
+    pub negative: usize,
+    pub zero: usize,
+}
+
+/// Figures of one numeric factorization.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FactorStats {
+    pub factor_entries: u64,
+    pub factor_bytes: u64,
+    pub flops: f64,
+    pub delayed_pivots: usize,
+    pub two_by_two_pivots: usize,
+    pub static_pivots: usize,
+    pub null_pivots: usize,
+    /// original indices of the DOF with null pivots (first 100)
+    pub null_pivot_dofs: Vec<usize>,
+    pub inertia: Inertia,
+    pub peak_active_bytes: u64,
+    pub max_front: usize,
+    pub time_s: f64,
+    pub gflops: f64,
+}
+
+/// The factor of one matrix: panels in a store plus the figures.
+pub struct NumericFactor {
+    pub store: Box<dyn FactorStore>,
+    pub stats: FactorStats,
+}
+
+/// A front's Schur complement waiting for its parent: index list (final positions,
+/// delayed variables first) and the lower triangle, column-major k × k.
+struct ContributionBlock {
+    index: Vec<usize>,
+    delayed: usize,
+    data: Vec<f64>,
+}
+
+/// Shared state of one factorization.
+struct Ctx<'a> {
+    sym: &'a Symbolic,
+    values: &'a [f64],
+    opts: &'a FactorOptions,
+    params_inner: PivotParams,
+    params_root: PivotParams,
+    store: &'a dyn FactorStore,
+    subtree_flops: Vec<f64>,
+    active: AtomicU64,
+    peak: AtomicU64,
+}
+
+impl Ctx<'_> {
+    fn alloc(&self, bytes: u64) {
+        let now = self.active.fetch_add(bytes, AtomicOrdering::Relaxed) + bytes;
+        self.peak.fetch_max(now, AtomicOrdering::Relaxed);
+    }
+    fn free(&self, bytes: u64) {
+        self.active.fetch_sub(bytes, AtomicOrdering::Relaxed);
+    }
+}
+
+/// Per-front outcome folded into the statistics.
+#[derive(Default)]
+struct FrontOutcome {
+    entries: u64,
+    flops: f64,
+    delayed: usize,
+    n2x2: usize,
+    n_static: usize,
+    nulls: Vec<usize>,
+    max_front: usize,
+}
+
+impl FrontOutcome {
+    fn merge(mut self, o: FrontOutcome) -> FrontOutcome {
+        self.entries += o.entries;
+        self.flops += o.flops;
+        self.delayed += o.delayed;
+        self.n2x2 += o.n2x2;
+        self.n_static += o.n_static;
+        self.nulls.extend(o.nulls);
+        self.max_front = self.max_front.max(o.max_front);
+        self
+    }
+}
+
+/// Subtrees with less work than this are factored sequentially.
+const PARALLEL_SUBTREE_FLOPS: f64 = 2e7;
+/// Fronts of at least this order use parallel dense kernels.
+const PARALLEL_FRONT: usize = 384;
+
+fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontOutcome), FactorError> {
+    let f = &ctx.sym.fronts[s];
+    let kids: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> =
+        if ctx.opts.parallel && ctx.subtree_flops[s] > PARALLEL_SUBTREE_FLOPS && f.children.len() > 1 {
+            f.children.par_iter().map(|&c| process(ctx, c)).collect()
+        } else {
+            f.children.iter().map(|&c| process(ctx, c)).collect()
+        };
+    let mut outcome = FrontOutcome::default();
+    let mut cbs = Vec::with_capacity(kids.len());
+    for k in kids {
+        let (cb, o) = k?;
+        outcome = outcome.merge(o);
+        cbs.push(cb.expect("children always pass a contribution block"));
+    }
+    let ncol = f.ncols();
+    let ndel: usize = cbs.iter().map(|c| c.delayed).sum();
+    let nfs = ncol + ndel;
+    let m = nfs + f.rows.len();
+    // index list: own columns, children's delayed variables, rows below
+    let mut index = Vec::with_capacity(m);
+    index.extend(f.col_start..f.col_end);
+    for cb in &cbs {
+        index.extend_from_slice(&cb.index[..cb.delayed]);
+    }
+    index.extend_from_slice(&f.rows);
+    let front_bytes = (8 * m * m) as u64;
+    ctx.alloc(front_bytes);
+    let mut fm = vec![0.0f64; m * m];
+    let shift = |nominal: u32| -> usize {
+        let p = nominal as usize;
+        if p < ncol {
+            p
+        } else {
+            p + ndel
+        }
+    };
+    for &(lr, lc, src) in &f.a_entries {
+        let (r, c) = (shift(lr), lc as usize);
+        fm[r + c * m] += ctx.values[src as usize];
+    }
+    // extend-add
+    let mut del_off = ncol;
+    for (ci, cb) in cbs.iter().enumerate() {
+        let child = &ctx.sym.fronts[f.children[ci]];
+        let k = cb.index.len();
+        let pos: Vec<usize> = (0..k).map(|t| if t < cb.delayed { del_off + t } else { shift(child.parent_map[t - cb.delayed]) }).collect();
+        del_off += cb.delayed;
+        for b in 0..k {
+            let pb = pos[b];
+            let col = &cb.data[b * k..(b + 1) * k];
+            for a in b..k {
+                let v = col[a];
+                if v != 0.0 {
+                    let pa = pos[a];
+                    let (r, c) = if pa >= pb { (pa, pb) } else { (pb, pa) };
+                    fm[r + c * m] += v;
+                }
+            }
+        }
+        ctx.free((8 * k * k) as u64);
+    }
+    drop(cbs);
+    let root = f.parent.is_none();
+    let params = if root { &ctx.params_root } else { &ctx.params_inner };
+    let par = if ctx.opts.parallel && m >= PARALLEL_FRONT { Par::rayon(0) } else { Par::Seq };
+    let mut perm: Vec<usize> = (0..m).collect();
+    let r = factor_front(&mut fm, m, nfs, &mut perm, params, par);
+    let ne = r.ne;
+    let findex: Vec<usize> = perm.iter().map(|&p| index[p]).collect();
+    outcome.entries += trapezoid_entries(m, ne);
+    outcome.flops += front_flops(m, ne);
+    outcome.delayed += nfs - ne;
+    outcome.n2x2 += r.n2x2;
+    outcome.n_static += r.n_static;
+    outcome.nulls.extend(r.nulls.iter().map(|&p| ctx.sym.perm[findex[p]]));
+    outcome.max_front = outcome.max_front.max(m);
+    // contribution block: rows and columns ne..m
+    let k = m - ne;
+    let cb = if root {
+        None
+    } else {
+        let mut data = vec![0.0f64; k * k];
+        for b in 0..k {
+            data[b * k + b..(b + 1) * k].copy_from_slice(&fm[(ne + b) + (ne + b) * m..(ne + b) * m + m]);
+        }
+        ctx.alloc((8 * k * k) as u64);
+        Some(ContributionBlock { index: findex[ne..].to_vec(), delayed: nfs - ne, data })
+    };
+    // the panel: the first ne columns
+    fm.truncate(m * ne);
+    fm.shrink_to_fit();
+    ctx.store.put(s, FrontFactor { index: findex, ne, l: fm, pivots: r.pivots })?;
+    ctx.free(front_bytes);
+    Ok((cb, outcome))
+}
+
+/// Inertia of D.
+fn inertia_of(pivots: &[Pivot], out: &mut Inertia) {
+    for p in pivots {
+        match *p {
+            Pivot::One(d) => {
+                if d > 0.0 {
+                    out.positive += 1;
+                } else if d < 0.0 {
+                    out.negative += 1;
+                } else {
+                    out.zero += 1;
+                }
+            }
+            Pivot::Two([a, b, c]) => {
+                let det = a * c - b * b;
+                if det < 0.0 {
+                    out.positive += 1;
+                    out.negative += 1;
+                } else if a + c > 0.0 {
+                    out.positive += 2;
+                } else {
+                    out.negative += 2;
+                }
+            }
+        }
+    }
+}
+
+/// Factors A (its lower entries in the analysis's order) into an in-core store.
+pub fn factor_values(sym: &Symbolic, values: &[f64], opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
+    factor_values_into(sym, values, opts, Box::new(InCoreStore::new(sym.fronts.len())))
+}
+
+/// Factors A into the given store.
+pub fn factor_values_into(sym: &Symbolic, values: &[f64], opts: &FactorOptions, store: Box<dyn FactorStore>) -> Result<NumericFactor, FactorError> {
+    if values.len() != sym.a_nnz {
+        return Err(FactorError::PatternMismatch(format!("{} values for {} analysed entries", values.len(), sym.a_nnz)));
+    }
+    let t = Instant::now();
+    let amax = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let null_tol = opts.null_pivot_tol * amax;
+    let static_pivot = opts.static_pivoting.then(|| f64::EPSILON.sqrt() * amax);
+    let base = PivotParams { u: opts.threshold, null_tol, static_pivot, force: false, block: opts.block };
+    let mut subtree_flops = vec![0.0; sym.fronts.len()];
+    for (s, f) in sym.fronts.iter().enumerate() {
+        subtree_flops[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
+        if let Some(p) = f.parent {
+            let v = subtree_flops[s];
+            subtree_flops[p] += v;
+        }
+    }
+    let ctx = Ctx {
+        sym,
+        values,
+        opts,
+        params_inner: base.clone(),
+        params_root: PivotParams { force: true, ..base },
+        store: store.as_ref(),
+        subtree_flops,
+        active: AtomicU64::new(0),
+        peak: AtomicU64::new(0),
+    };
+    let roots: Vec<usize> = (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none()).collect();
+    let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> =
+        if opts.parallel { roots.par_iter().map(|&r| process(&ctx, r)).collect() } else { roots.iter().map(|&r| process(&ctx, r)).collect() };
+    let mut total = FrontOutcome::default();
+    for r in results {
+        total = total.merge(r?.1);
+    }
+    let mut inertia = Inertia::default();
+    for s in 0..sym.fronts.len() {
+        inertia_of(&store.get(s)?.pivots, &mut inertia);
+    }
+    let time_s = t.elapsed().as_secs_f64();
+    let peak = ctx.peak.load(AtomicOrdering::Relaxed);
+    let mut nulls = total.nulls;
+    nulls.sort_unstable();
+    let stats = FactorStats {
+        factor_entries: total.entries,
+        factor_bytes: store.bytes_in_core(),
+        flops: total.flops,
+        delayed_pivots: total.delayed,
+        two_by_two_pivots: total.n2x2,
+        static_pivots: total.n_static,
+        null_pivots: nulls.len(),
+        null_pivot_dofs: nulls.iter().take(100).copied().collect(),
+        inertia,
+        peak_active_bytes: peak,
+        max_front: total.max_front,
+        time_s,
+        gflops: total.flops / time_s.max(1e-9) / 1e9,
+    };
+    if stats.null_pivots > 0 && !opts.allow_singular {
+        return Err(FactorError::Singular { count: stats.null_pivots, dofs: stats.null_pivot_dofs.clone(), positive: inertia.positive, negative: inertia.negative });
+    }
+    Ok(NumericFactor { store, stats })
+}
+
+impl NumericFactor {
+    /// Solves A X = B in place for `k` right-hand sides stored column-major (n × k) in the
+    /// original numbering. Null pivots give zero components (a least-norm-like choice).
+    pub fn solve_in_place(&self, sym: &Symbolic, x: &mut [f64], k: usize) -> Result<(), FactorError> {
+        let n = sym.n;
+        if x.len() != n * k {
+            return Err(FactorError::DimMismatch(format!("{} values for {n} × {k} right-hand sides", x.len())));
+        }
+        // permuted copy, row-major blocks per front gather (n × k column-major)
+        let mut xp = vec![0.0; n * k];
+        for c in 0..k {
+            for (new, &old) in sym.perm.iter().enumerate() {
+                xp[new + c * n] = x[old + c * n];
+            }
+        }
+        let nf = sym.fronts.len();
+        let mut buf: Vec<f64> = Vec::new();
+        // forward: L y = b, children first
+        for s in 0..nf {
+            let p = self.store.get(s)?;
+            let (m, ne) = (p.m(), p.ne);
+            if ne == 0 {
+                continue;
+            }
+            gather(&xp, n, k, &p.index, &mut buf);
+            {
+                let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
+                let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
+                let (mut y1, mut y2) = y.as_mut().split_at_row_mut(ne);
+                faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l.subrows(0, ne), y1.as_mut(), Par::Seq);
+                if m > ne {
+                    faer::linalg::matmul::matmul(y2.as_mut(), faer::Accum::Add, l.subrows(ne, m - ne), y1.as_ref(), -1.0, Par::Seq);
+                }
+            }
+            scatter(&mut xp, n, k, &p.index, &buf);
+        }
+        // D
+        for s in 0..nf {
+            let p = self.store.get(s)?;
+            let mut q = 0;
+            for piv in &p.pivots {
+                match *piv {
+                    Pivot::One(d) => {
+                        let r = p.index[q];
+                        for c in 0..k {
+                            let v = &mut xp[r + c * n];
+                            *v = if d != 0.0 { *v / d } else { 0.0 };
+                        }
+                        q += 1;
+                    }
+                    Pivot::Two([a, b, d]) => {
+                        let (r1, r2) = (p.index[q], p.index[q + 1]);
+                        let det = a * d - b * b;
+                        for c in 0..k {
+                            let (u, v) = (xp[r1 + c * n], xp[r2 + c * n]);
+                            xp[r1 + c * n] = (d * u - b * v) / det;
+                            xp[r2 + c * n] = (a * v - b * u) / det;
+                        }
+                        q += 2;
+                    }
+                }
+            }
+        }
+        // backward: Lᵀ x = y, parents first
+        for s in (0..nf).rev() {
+            let p = self.store.get(s)?;
+            let (m, ne) = (p.m(), p.ne);
+            if ne == 0 {
+                continue;
+            }
+            gather(&xp, n, k, &p.index, &mut buf);
+            {
+                let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
+                let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
+                let (mut y1, y2) = y.as_mut().split_at_row_mut(ne);
+                if m > ne {
+                    faer::linalg::matmul::matmul(y1.as_mut(), faer::Accum::Add, l.subrows(ne, m - ne).transpose(), y2.as_ref(), -1.0, Par::Seq);
+                }
+                faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(l.subrows(0, ne).transpose(), y1.as_mut(), Par::Seq);
+            }
+            scatter_rows(&mut xp, n, k, &p.index[..ne], &buf, m);
+        }
+        for c in 0..k {
+            for (new, &old) in sym.perm.iter().enumerate() {
+                x[old + c * n] = xp[new + c * n];
+            }
+        }
+        Ok(())
+    }
+
+    /// Inertia of the factored matrix.
+    pub fn inertia(&self) -> Inertia {
+        self.stats.inertia
+    }
+}
+
+fn gather(x: &[f64], n: usize, k: usize, index: &[usize], buf: &mut Vec<f64>) {
+    let m = index.len();
+    buf.clear();
+    buf.resize(m * k, 0.0);
+    for c in 0..k {
+        let col = &x[c * n..(c + 1) * n];
+        for (t, &r) in index.iter().enumerate() {
+            buf[t + c * m] = col[r];
+        }
+    }
+}
+
+fn scatter(x: &mut [f64], n: usize, k: usize, index: &[usize], buf: &[f64]) {
+    scatter_rows(x, n, k, index, buf, index.len());
+}
+
+/// Writes the first `rows.len()` rows of the m-row block `buf` to `x` at `rows`.
+fn scatter_rows(x: &mut [f64], n: usize, k: usize, rows: &[usize], buf: &[f64], m: usize) {
+    for c in 0..k {
+        let col = &mut x[c * n..(c + 1) * n];
+        for (t, &r) in rows.iter().enumerate() {
+            col[r] = buf[t + c * m];
+        }
+    }
+}
+
+/// Shared handle for factors that outlive the analysis object they came from.
+pub type SharedSymbolic = Arc<Symbolic>;

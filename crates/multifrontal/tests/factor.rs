@@ -1,0 +1,221 @@
+//! The multifrontal factorization against dense references on small matrices: SPD,
+//! indefinite, near-singular, 2×2-pivot (KKT) and singular systems; inertia against a
+//! dense eigendecomposition; predictions against what the numeric phase did.
+
+use faer::linalg::solvers::Solve;
+use faer::Mat;
+use femor_distmat::{Comm, DistCsr, DistMultiVec, RowMap};
+use femor_multifrontal::symbolic::Amalgamation;
+use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorError, FactorOptions, Ordering, RefineOptions};
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn to_dist(comm: &Comm, a: &Mat<f64>) -> DistCsr {
+    let n = a.nrows();
+    let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
+    for i in 0..n {
+        for j in 0..n {
+            if a[(i, j)] != 0.0 || i == j {
+                r.push(i);
+                c.push(j);
+                v.push(a[(i, j)]);
+            }
+        }
+    }
+    let map = RowMap::uniform(n, comm.size());
+    DistCsr::from_triplets(comm, map.clone(), map, &r, &c, &v).unwrap().with_symmetric(true)
+}
+
+/// A random sparse symmetric matrix: `shift` on the diagonal plus random couplings.
+fn random_sym(n: usize, density: f64, shift: f64, seed: u64) -> Mat<f64> {
+    let mut rng = Rng(seed);
+    let mut a = Mat::<f64>::zeros(n, n);
+    for i in 0..n {
+        for j in 0..i {
+            if rng.next() < density {
+                let v = rng.next() * 2.0 - 1.0;
+                a[(i, j)] = v;
+                a[(j, i)] = v;
+            }
+        }
+        a[(i, i)] += shift + rng.next();
+    }
+    a
+}
+
+fn dense_inertia(a: &Mat<f64>) -> (usize, usize, usize) {
+    let ev = a.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
+    let scale = ev.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let tol = 1e-13 * scale;
+    (ev.iter().filter(|&&v| v > tol).count(), ev.iter().filter(|&&v| v < -tol).count(), ev.iter().filter(|&&v| v.abs() <= tol).count())
+}
+
+fn solve_check(a: &Mat<f64>, opts: &AnalysisOptions, fopts: &FactorOptions) -> femor_multifrontal::FactorStats {
+    solve_check_tol(a, opts, fopts, 1e-8)
+}
+
+/// `ftol`: forward error allowed relative to ‖x‖ (≈ cond(A)·ε).
+fn solve_check_tol(a: &Mat<f64>, opts: &AnalysisOptions, fopts: &FactorOptions, ftol: f64) -> femor_multifrontal::FactorStats {
+    let comm = Comm::single();
+    let n = a.nrows();
+    let d = to_dist(&comm, a);
+    let an = Analysis::new(&comm, &d, opts).unwrap();
+    let f = Factor::new(&comm, &an, &d, fopts).unwrap();
+    let b = DistMultiVec::from_fn(&comm, d.row_map().clone(), 3, |i, c| ((i * 7 + c * 3) % 5) as f64 - 2.0);
+    let (x, rep) = f.solve_refined(&comm, &d, &b, &RefineOptions::default()).unwrap();
+    for c in 0..3 {
+        assert!(rep.backward_error[c] <= 1e-14, "n = {n}: backward error {:?} (initial {:?})", rep.backward_error, rep.initial_backward_error);
+    }
+    // forward error against a dense solve
+    let bd = Mat::from_fn(n, 3, |i, c| ((i * 7 + c * 3) % 5) as f64 - 2.0);
+    let xd = a.full_piv_lu().solve(&bd);
+    let xnorm = xd.norm_max();
+    for c in 0..3 {
+        for i in 0..n {
+            assert!((x.col(c)[i] - xd[(i, c)]).abs() <= ftol * xnorm.max(1.0), "forward error at ({i},{c})");
+        }
+    }
+    let (p, q, z) = dense_inertia(a);
+    let i = f.inertia();
+    assert_eq!((i.positive, i.negative, i.zero), (p, q, z), "inertia");
+    f.stats().clone()
+}
+
+#[test]
+fn spd_and_indefinite_with_every_ordering() {
+    for (n, dens, shift) in [(1, 0.0, 1.0), (2, 1.0, 3.0), (3, 1.0, -0.2), (30, 0.2, 5.0), (120, 0.05, 0.0), (200, 0.03, -0.5)] {
+        let a = random_sym(n, dens, shift, n as u64);
+        for ord in [Ordering::Metis, Ordering::Amd, Ordering::Natural] {
+            solve_check(&a, &AnalysisOptions { ordering: ord, ..Default::default() }, &FactorOptions::default());
+        }
+        let user: Vec<usize> = (0..n).rev().collect();
+        solve_check(&a, &AnalysisOptions { ordering: Ordering::User(user), ..Default::default() }, &FactorOptions::default());
+    }
+}
+
+#[test]
+fn predictions_match_the_numeric_phase_without_delays() {
+    let a = random_sym(300, 0.02, 10.0, 7);
+    for amalg in [Amalgamation::default(), Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] }] {
+        let comm = Comm::single();
+        let d = to_dist(&comm, &a);
+        let an = Analysis::new(&comm, &d, &AnalysisOptions { ordering: Ordering::Metis, amalgamation: amalg }).unwrap();
+        let f = Factor::new(&comm, &an, &d, &FactorOptions::default()).unwrap();
+        let (p, s) = (an.prediction(), f.stats());
+        assert_eq!(s.delayed_pivots, 0);
+        assert_eq!(p.factor_entries, s.factor_entries);
+        assert!((p.flops - s.flops).abs() <= 1e-9 * p.flops);
+        assert_eq!(p.max_front, s.max_front);
+        assert!(s.peak_active_bytes <= p.peak_active_bytes.max(1) * 2, "active memory {} vs predicted {}", s.peak_active_bytes, p.peak_active_bytes);
+    }
+}
+
+#[test]
+fn zero_diagonal_needs_two_by_two_pivots_and_delays() {
+    // [[0, B], [Bᵀ, 0]] blocks and a KKT system [[K, Cᵀ], [C, 0]]
+    let n = 40;
+    let mut a = Mat::<f64>::zeros(n, n);
+    for k in 0..n / 2 {
+        a[(2 * k + 1, 2 * k)] = 1.0 + k as f64 * 0.1;
+        a[(2 * k, 2 * k + 1)] = 1.0 + k as f64 * 0.1;
+    }
+    let s = solve_check(&a, &AnalysisOptions::default(), &FactorOptions::default());
+    assert!(s.two_by_two_pivots > 0 || s.delayed_pivots > 0);
+    let nk = 60;
+    let nc = 10;
+    let mut kkt = Mat::<f64>::zeros(nk + nc, nk + nc);
+    let k = random_sym(nk, 0.1, 4.0, 3);
+    let mut rng = Rng(99);
+    for i in 0..nk {
+        for j in 0..nk {
+            kkt[(i, j)] = k[(i, j)];
+        }
+    }
+    for c in 0..nc {
+        for t in 0..3 {
+            let i = ((c * 13 + t * 7) % nk) as usize;
+            let v = rng.next() + 0.5;
+            kkt[(nk + c, i)] = v;
+            kkt[(i, nk + c)] = v;
+        }
+    }
+    let s = solve_check(&kkt, &AnalysisOptions::default(), &FactorOptions::default());
+    assert_eq!(s.inertia.negative, nc);
+}
+
+#[test]
+fn near_singular_shift_and_singular_matrices() {
+    // K − σM with σ within 1e-10 relative of an eigenvalue of a 1D Laplacian
+    let n = 50;
+    let lap = Mat::from_fn(n, n, |i, j| if i == j { 2.0 } else if i.abs_diff(j) == 1 { -1.0 } else { 0.0 });
+    let lam3 = 2.0 - 2.0 * (3.0 * std::f64::consts::PI / (n + 1) as f64).cos();
+    let shifted = Mat::from_fn(n, n, |i, j| lap[(i, j)] - if i == j { lam3 * (1.0 + 1e-10) } else { 0.0 });
+    // cond ≈ 1e10 · ‖A‖: the forward error is ≈ 1e-6, the backward error still ≤ 1e-14
+    solve_check_tol(&shifted, &AnalysisOptions::default(), &FactorOptions::default(), 1e-4);
+    // singular: a free 1D chain (Neumann Laplacian) has one null pivot
+    let free = Mat::from_fn(n, n, |i, j| {
+        if i == j {
+            if i == 0 || i == n - 1 { 1.0 } else { 2.0 }
+        } else if i.abs_diff(j) == 1 {
+            -1.0
+        } else {
+            0.0
+        }
+    });
+    let comm = Comm::single();
+    let d = to_dist(&comm, &free);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    match Factor::new(&comm, &an, &d, &FactorOptions::default()) {
+        Err(FactorError::Singular { count, positive, negative, .. }) => {
+            assert_eq!((count, positive, negative), (1, n - 1, 0));
+        }
+        other => panic!("expected a singular error, got {:?}", other.map(|f| f.stats().clone())),
+    }
+    // an orphan DOF (zero row and column) is reported by its index
+    let mut orphan = random_sym(10, 0.3, 5.0, 1);
+    for j in 0..10 {
+        orphan[(4, j)] = 0.0;
+        orphan[(j, 4)] = 0.0;
+    }
+    let d = to_dist(&comm, &orphan);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    match Factor::new(&comm, &an, &d, &FactorOptions::default()) {
+        Err(FactorError::Singular { count: 1, dofs, .. }) => assert_eq!(dofs, vec![4]),
+        other => panic!("expected one null pivot at DOF 4, got {:?}", other.map(|f| f.stats().clone())),
+    }
+    let f = Factor::new(&comm, &an, &d, &FactorOptions { allow_singular: true, ..Default::default() }).unwrap();
+    assert_eq!(f.inertia().zero, 1);
+}
+
+#[test]
+fn static_pivoting_counts_replacements() {
+    let n = 30;
+    let mut a = Mat::<f64>::zeros(n, n);
+    for k in 0..n / 2 {
+        a[(2 * k + 1, 2 * k)] = 1.0;
+        a[(2 * k, 2 * k + 1)] = 1.0;
+    }
+    let comm = Comm::single();
+    let d = to_dist(&comm, &a);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    let f = Factor::new(&comm, &an, &d, &FactorOptions { static_pivoting: true, ..Default::default() }).unwrap();
+    assert!(f.stats().static_pivots > 0);
+    assert_eq!(f.stats().delayed_pivots, 0);
+}
+
+#[test]
+fn empty_matrix() {
+    let comm = Comm::single();
+    let map = RowMap::uniform(0, 1);
+    let d = DistCsr::from_triplets(&comm, map.clone(), map.clone(), &[], &[], &[]).unwrap();
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    let f = Factor::new(&comm, &an, &d, &FactorOptions::default()).unwrap();
+    let b = DistMultiVec::zeros(&comm, map, 2);
+    assert_eq!(f.solve(&comm, &b).unwrap().nrows(), 0);
+}
