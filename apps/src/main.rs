@@ -5,6 +5,7 @@
 
 mod bench;
 mod cmd_demo;
+mod cmd_factor;
 mod cmd_generate;
 mod cmd_import;
 mod cmd_info;
@@ -30,6 +31,8 @@ enum Command {
     Generate(cmd_generate::Args),
     /// Import Matrix Market or CalculiX files into an HDF5 model file.
     Import(cmd_import::Args),
+    /// Factor A = K − λM, solve random right-hand sides, refine, report the figures.
+    Factor(cmd_factor::Args),
     /// Sizes, nonzeros, symmetry error, sets, mass and bounding box of a model file.
     Info(cmd_info::Args),
     /// The main job on a built-in model (what `make demo` runs).
@@ -57,6 +60,7 @@ fn main() {
     let result: Result<()> = match cli.command {
         Command::Generate(a) => cmd_generate::run(&comm, a),
         Command::Import(a) => cmd_import::run(&comm, a),
+        Command::Factor(a) => cmd_factor::run(&comm, a),
         Command::Info(a) => cmd_info::run(&comm, a),
         Command::Demo(a) => cmd_demo::run(&comm, &rt, a),
         Command::Bench(a) => bench::run(&comm, a),

@@ -43,13 +43,16 @@ pub struct PivotParams {
     pub static_pivot: Option<f64>,
     /// eliminate every fully summed variable (root fronts)
     pub force: bool,
+    /// roots: 1×1 candidates smaller than this are deferred to the final, rank-revealing
+    /// pass (largest diagonal first), so that near-null directions are eliminated last
+    pub defer_tol: f64,
     /// panel width
     pub block: usize,
 }
 
 impl Default for PivotParams {
     fn default() -> Self {
-        PivotParams { u: 0.01, null_tol: 0.0, static_pivot: None, force: true, block: 64 }
+        PivotParams { u: 0.01, null_tol: 0.0, static_pivot: None, force: true, defer_tol: 0.0, block: 64 }
     }
 }
 
@@ -196,7 +199,17 @@ fn trailing_update(f: &mut [f64], m: usize, p0: usize, pivots: &[Pivot], pend: u
     let l21 = MatRef::from_column_major_slice_with_stride(&head[at(m, pend, p0)..], m2, e, m);
     let w = MatRef::from_column_major_slice(&work[..], m2, e);
     let f22 = MatMut::from_column_major_slice_with_stride_mut(&mut tail[pend..], m2, m2, m);
-    tri_matmul(f22, BlockStructure::TriangularLower, Accum::Add, l21, BlockStructure::Rectangular, w.transpose(), BlockStructure::Rectangular, -1.0, par);
+    tri_matmul(
+        f22,
+        BlockStructure::TriangularLower,
+        Accum::Add,
+        l21,
+        BlockStructure::Rectangular,
+        w.transpose(),
+        BlockStructure::Rectangular,
+        -1.0,
+        par,
+    );
 }
 
 /// Partial factorization of the front (see the module docs). `perm` tracks the variables
@@ -228,29 +241,72 @@ pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], par
                     j += 1;
                     continue;
                 }
-                let a = f[at(m, j, j)];
-                let (gamma, _) = col_max_excl(f, m, j, j, usize::MAX);
                 if forced_mode {
-                    if a.abs() <= params.null_tol && gamma <= params.null_tol {
-                        // null pivot: nothing to eliminate in this column
-                        for i in j + 1..m {
-                            f[at(m, i, j)] = 0.0;
+                    // rank-revealing complete pivoting on the remaining block: the largest
+                    // diagonal when it is within u of the largest entry, else a 2×2 pivot on
+                    // the largest entry; everything null when the block is below null_tol
+                    let (mut dmax, mut q) = (0.0f64, j);
+                    let (mut omax, mut oi, mut oj) = (0.0f64, j, j);
+                    for c in j..active_end {
+                        let d = f[at(m, c, c)].abs();
+                        if d > dmax {
+                            dmax = d;
+                            q = c;
                         }
-                        f[at(m, j, j)] = 0.0;
-                        res.nulls.push(j);
-                        panel_pivots.push(Pivot::One(0.0));
-                        j += 1;
+                        for r in c + 1..active_end {
+                            let v = f[at(m, r, c)].abs();
+                            if v > omax {
+                                omax = v;
+                                oi = r;
+                                oj = c;
+                            }
+                        }
+                    }
+                    if dmax.max(omax) <= params.null_tol {
+                        for t in j..active_end {
+                            for i in t + 1..m {
+                                f[at(m, i, t)] = 0.0;
+                            }
+                            f[at(m, t, t)] = 0.0;
+                            res.nulls.push(t);
+                            panel_pivots.push(Pivot::One(0.0));
+                        }
+                        j = active_end;
                         continue;
                     }
+                    if dmax >= u * omax {
+                        swap_sym(f, m, j, q, perm);
+                        panel_pivots.push(Pivot::One(f[at(m, j, j)]));
+                        eliminate_1x1(f, m, j, pend);
+                        j += 1;
+                    } else {
+                        swap_sym(f, m, j, oj, perm);
+                        let oi = if oi == j { oj } else { oi };
+                        swap_sym(f, m, j + 1, oi, perm);
+                        let d = eliminate_2x2(f, m, j, pend);
+                        panel_pivots.push(Pivot::Two(d));
+                        res.n2x2 += 1;
+                        j += 2;
+                    }
+                    continue;
                 }
-                if a != 0.0 && a.abs() >= u * gamma {
+                let a = f[at(m, j, j)];
+                let (gamma, _) = col_max_excl(f, m, j, j, usize::MAX);
+                let small = params.force && a.abs() <= params.defer_tol;
+                if !small && a != 0.0 && a.abs() >= u * gamma {
                     panel_pivots.push(Pivot::One(a));
                     eliminate_1x1(f, m, j, pend);
                     j += 1;
                     continue;
                 }
-                // 2×2 with the largest off-diagonal entry among the active candidates
+                // 2×2 with the largest off-diagonal entry among the active candidates (not
+                // for deferred small root candidates: they wait for the final pass)
                 let mut r = usize::MAX;
+                if small {
+                    active_end -= 1;
+                    swap_sym(f, m, j, active_end, perm);
+                    continue;
+                }
                 let mut best = 0.0;
                 for k in j + 1..active_end {
                     let v = f[at(m, k, j)].abs();
@@ -276,39 +332,6 @@ pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], par
                         j += 2;
                         continue;
                     }
-                }
-                if forced_mode {
-                    // no acceptable pivot among the candidates: take the largest |a_qq|
-                    let q = (j..active_end).max_by(|&x, &y| f[at(m, x, x)].abs().partial_cmp(&f[at(m, y, y)].abs()).unwrap()).unwrap();
-                    if f[at(m, q, q)].abs() > params.null_tol {
-                        swap_sym(f, m, j, q, perm);
-                        panel_pivots.push(Pivot::One(f[at(m, j, j)]));
-                        eliminate_1x1(f, m, j, pend);
-                        j += 1;
-                        continue;
-                    }
-                    if r != usize::MAX {
-                        let (a11, a21, a22) = (f[at(m, j, j)], f[at(m, r, j)], f[at(m, r, r)]);
-                        let det = a11 * a22 - a21 * a21;
-                        if det.abs() > params.null_tol * params.null_tol && a21.abs() > params.null_tol {
-                            swap_sym(f, m, j + 1, r, perm);
-                            let d = eliminate_2x2(f, m, j, pend);
-                            panel_pivots.push(Pivot::Two(d));
-                            res.n2x2 += 1;
-                            j += 2;
-                            continue;
-                        }
-                    }
-                    // every remaining entry of the column is below the null tolerance
-                    let q = j;
-                    for i in q + 1..m {
-                        f[at(m, i, q)] = 0.0;
-                    }
-                    f[at(m, q, q)] = 0.0;
-                    res.nulls.push(q);
-                    panel_pivots.push(Pivot::One(0.0));
-                    j += 1;
-                    continue;
                 }
                 // reject: rotate to the back of the active candidates
                 active_end -= 1;
@@ -412,7 +435,17 @@ mod tests {
         let spd = sym(7, |i, j| if i == j { 4.0 + i as f64 } else { 1.0 / (1.0 + (i + j) as f64) });
         let r = check_full(&spd, 7, &PivotParams::default());
         assert_eq!(r.n2x2, 0);
-        let ind = sym(9, |i, j| if i == j { if i % 2 == 0 { -1.0 } else { 2.0 } } else { ((i * 3 + j * 5) % 7) as f64 * 0.1 });
+        let ind = sym(9, |i, j| {
+            if i == j {
+                if i % 2 == 0 {
+                    -1.0
+                } else {
+                    2.0
+                }
+            } else {
+                ((i * 3 + j * 5) % 7) as f64 * 0.1
+            }
+        });
         check_full(&ind, 9, &PivotParams { block: 2, ..Default::default() });
         // KKT: [[I, B], [Bᵀ, 0]] needs 2×2 pivots or delayed choices
         let kkt = sym(6, |i, j| match (i, j) {
@@ -440,7 +473,15 @@ mod tests {
     fn partial_factorization_delays_bad_pivots() {
         // fully summed block [[0, 0], [0, 0]] coupled to a non-fully-summed row: both
         // candidates fail the threshold test and stay uneliminated
-        let a = sym(3, |i, j| if i == 2 && j < 2 { 1.0 } else if i == 2 && j == 2 { 5.0 } else { 0.0 });
+        let a = sym(3, |i, j| {
+            if i == 2 && j < 2 {
+                1.0
+            } else if i == 2 && j == 2 {
+                5.0
+            } else {
+                0.0
+            }
+        });
         let mut f = a.clone();
         let mut perm = vec![0, 1, 2];
         let r = factor_front(&mut f, 3, 2, &mut perm, &PivotParams { force: false, ..Default::default() }, Par::Seq);

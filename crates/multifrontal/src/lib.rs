@@ -186,26 +186,47 @@ impl Factor {
         let (code, msg, stats) = match &outcome {
             Ok(Some(f)) => (0u8, String::new(), Some(f.stats.clone())),
             Ok(None) => (0u8, String::new(), None),
-            Err(FactorError::Singular { count, dofs, positive, negative }) => {
-                let s = FactorStats { null_pivots: *count, null_pivot_dofs: dofs.clone(), inertia: Inertia { positive: *positive, negative: *negative, zero: *count }, ..Default::default() };
+            Err(FactorError::Singular { count, dofs, tiny, positive, negative }) => {
+                let s = FactorStats {
+                    null_pivots: *count,
+                    null_pivot_dofs: dofs.clone(),
+                    tiny_pivots: *tiny,
+                    inertia: Inertia { positive: *positive, negative: *negative, zero: *count },
+                    ..Default::default()
+                };
                 (1u8, String::new(), Some(s))
             }
             Err(e) => (2u8, e.to_string(), None),
         };
         let mut code = [code];
         comm.broadcast(&mut code, 0);
-        let mut payload = if comm.is_root() { if code[0] == 2 { msg.into_bytes() } else { serde_json::to_vec(&stats).unwrap() } } else { Vec::new() };
+        let mut payload = if comm.is_root() {
+            if code[0] == 2 {
+                msg.into_bytes()
+            } else {
+                serde_json::to_vec(&stats).unwrap()
+            }
+        } else {
+            Vec::new()
+        };
         comm.broadcast_vec(&mut payload, 0);
         match code[0] {
             0 => {
-                let stats: Option<FactorStats> = serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
+                let stats: Option<FactorStats> =
+                    serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
                 let stats = stats.unwrap_or_default();
                 Ok(Factor { sym: analysis.sym.clone(), num: outcome?, stats, n: a.nrows() })
             }
             1 => {
                 let s: Option<FactorStats> = serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
                 let s = s.unwrap_or_default();
-                Err(FactorError::Singular { count: s.null_pivots, dofs: s.null_pivot_dofs, positive: s.inertia.positive, negative: s.inertia.negative })
+                Err(FactorError::Singular {
+                    count: s.null_pivots,
+                    dofs: s.null_pivot_dofs,
+                    tiny: s.tiny_pivots,
+                    positive: s.inertia.positive,
+                    negative: s.inertia.negative,
+                })
             }
             _ => match outcome {
                 Err(e) => Err(e),
@@ -246,7 +267,13 @@ impl Factor {
 
     /// Solves with iterative refinement on the distributed residual until the normwise
     /// backward error reaches `opts.tol` or stops improving. Collective.
-    pub fn solve_refined(&self, comm: &Comm, a: &DistCsr, b: &DistMultiVec, opts: &RefineOptions) -> Result<(DistMultiVec, RefinementReport), FactorError> {
+    pub fn solve_refined(
+        &self,
+        comm: &Comm,
+        a: &DistCsr,
+        b: &DistMultiVec,
+        opts: &RefineOptions,
+    ) -> Result<(DistMultiVec, RefinementReport), FactorError> {
         let k = b.ncols();
         let anorm = a.norm_inf(comm);
         let mut x = self.solve(comm, b)?;
@@ -261,7 +288,16 @@ impl Factor {
             r.axpy(-1.0, &ax)?;
             let rn = col_inf_norms(comm, &r);
             let xn = col_inf_norms(comm, &x);
-            let new_err: Vec<f64> = (0..k).map(|c| { let den = anorm * xn[c] + bnorm[c]; if den == 0.0 { 0.0 } else { rn[c] / den } }).collect();
+            let new_err: Vec<f64> = (0..k)
+                .map(|c| {
+                    let den = anorm * xn[c] + bnorm[c];
+                    if den == 0.0 {
+                        0.0
+                    } else {
+                        rn[c] / den
+                    }
+                })
+                .collect();
             if step == 0 {
                 report.initial_backward_error = new_err.clone();
             }

@@ -25,7 +25,7 @@ use std::time::Instant;
 use faer::{MatMut, MatRef, Par};
 use rayon::prelude::*;
 
-use crate::dense::{factor_front, PivotParams, Pivot};
+use crate::dense::{factor_front, Pivot, PivotParams};
 use crate::error::FactorError;
 use crate::store::{FactorStore, FrontFactor, InCoreStore};
 use crate::symbolic::{front_flops, trapezoid_entries, Symbolic};
@@ -41,6 +41,10 @@ pub struct FactorOptions {
     pub null_pivot_tol: f64,
     /// return a factor with null pivots (D = 0) instead of an error
     pub allow_singular: bool,
+    /// pivots below tol·max|aᵢⱼ| are counted as tiny (reported with a singular matrix)
+    pub tiny_pivot_tol: f64,
+    /// roots: 1×1 pivots below tol·max|aᵢⱼ| wait for the rank-revealing final pass
+    pub root_defer_tol: f64,
     /// panel width of the dense kernel
     pub block: usize,
     /// factor independent subtrees in parallel and use parallel dense kernels
@@ -49,7 +53,16 @@ pub struct FactorOptions {
 
 impl Default for FactorOptions {
     fn default() -> Self {
-        FactorOptions { threshold: 0.01, static_pivoting: false, null_pivot_tol: 1e-11, allow_singular: false, block: 64, parallel: true }
+        FactorOptions {
+            threshold: 0.01,
+            static_pivoting: false,
+            null_pivot_tol: 1e-11,
+            allow_singular: false,
+            tiny_pivot_tol: 1e-7,
+            root_defer_tol: 1e-5,
+            block: 64,
+            parallel: true,
+        }
     }
 }
 
@@ -73,6 +86,8 @@ pub struct FactorStats {
     pub null_pivots: usize,
     /// original indices of the DOF with null pivots (first 100)
     pub null_pivot_dofs: Vec<usize>,
+    /// nonzero pivots with |d| ≤ tiny_pivot_tol·max|aᵢⱼ| (near-singular directions)
+    pub tiny_pivots: usize,
     pub inertia: Inertia,
     pub peak_active_bytes: u64,
     pub max_front: usize,
@@ -193,7 +208,8 @@ fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontO
     for (ci, cb) in cbs.iter().enumerate() {
         let child = &ctx.sym.fronts[f.children[ci]];
         let k = cb.index.len();
-        let pos: Vec<usize> = (0..k).map(|t| if t < cb.delayed { del_off + t } else { shift(child.parent_map[t - cb.delayed]) }).collect();
+        let pos: Vec<usize> =
+            (0..k).map(|t| if t < cb.delayed { del_off + t } else { shift(child.parent_map[t - cb.delayed]) }).collect();
         del_off += cb.delayed;
         for b in 0..k {
             let pb = pos[b];
@@ -278,7 +294,12 @@ pub fn factor_values(sym: &Symbolic, values: &[f64], opts: &FactorOptions) -> Re
 }
 
 /// Factors A into the given store.
-pub fn factor_values_into(sym: &Symbolic, values: &[f64], opts: &FactorOptions, store: Box<dyn FactorStore>) -> Result<NumericFactor, FactorError> {
+pub fn factor_values_into(
+    sym: &Symbolic,
+    values: &[f64],
+    opts: &FactorOptions,
+    store: Box<dyn FactorStore>,
+) -> Result<NumericFactor, FactorError> {
     if values.len() != sym.a_nnz {
         return Err(FactorError::PatternMismatch(format!("{} values for {} analysed entries", values.len(), sym.a_nnz)));
     }
@@ -286,7 +307,14 @@ pub fn factor_values_into(sym: &Symbolic, values: &[f64], opts: &FactorOptions, 
     let amax = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let null_tol = opts.null_pivot_tol * amax;
     let static_pivot = opts.static_pivoting.then(|| f64::EPSILON.sqrt() * amax);
-    let base = PivotParams { u: opts.threshold, null_tol, static_pivot, force: false, block: opts.block };
+    let base = PivotParams {
+        u: opts.threshold,
+        null_tol,
+        static_pivot,
+        force: false,
+        defer_tol: opts.root_defer_tol * amax,
+        block: opts.block,
+    };
     let mut subtree_flops = vec![0.0; sym.fronts.len()];
     for (s, f) in sym.fronts.iter().enumerate() {
         subtree_flops[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
@@ -307,15 +335,22 @@ pub fn factor_values_into(sym: &Symbolic, values: &[f64], opts: &FactorOptions, 
         peak: AtomicU64::new(0),
     };
     let roots: Vec<usize> = (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none()).collect();
-    let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> =
-        if opts.parallel { roots.par_iter().map(|&r| process(&ctx, r)).collect() } else { roots.iter().map(|&r| process(&ctx, r)).collect() };
+    let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> = if opts.parallel {
+        roots.par_iter().map(|&r| process(&ctx, r)).collect()
+    } else {
+        roots.iter().map(|&r| process(&ctx, r)).collect()
+    };
     let mut total = FrontOutcome::default();
     for r in results {
         total = total.merge(r?.1);
     }
     let mut inertia = Inertia::default();
+    let tiny_abs = opts.tiny_pivot_tol * amax;
+    let mut tiny = 0usize;
     for s in 0..sym.fronts.len() {
-        inertia_of(&store.get(s)?.pivots, &mut inertia);
+        let p = store.get(s)?;
+        inertia_of(&p.pivots, &mut inertia);
+        tiny += p.pivots.iter().filter(|piv| matches!(piv, Pivot::One(d) if *d != 0.0 && d.abs() <= tiny_abs)).count();
     }
     let time_s = t.elapsed().as_secs_f64();
     let peak = ctx.peak.load(AtomicOrdering::Relaxed);
@@ -330,6 +365,7 @@ pub fn factor_values_into(sym: &Symbolic, values: &[f64], opts: &FactorOptions, 
         static_pivots: total.n_static,
         null_pivots: nulls.len(),
         null_pivot_dofs: nulls.iter().take(100).copied().collect(),
+        tiny_pivots: tiny,
         inertia,
         peak_active_bytes: peak,
         max_front: total.max_front,
@@ -337,7 +373,13 @@ pub fn factor_values_into(sym: &Symbolic, values: &[f64], opts: &FactorOptions, 
         gflops: total.flops / time_s.max(1e-9) / 1e9,
     };
     if stats.null_pivots > 0 && !opts.allow_singular {
-        return Err(FactorError::Singular { count: stats.null_pivots, dofs: stats.null_pivot_dofs.clone(), positive: inertia.positive, negative: inertia.negative });
+        return Err(FactorError::Singular {
+            count: stats.null_pivots,
+            dofs: stats.null_pivot_dofs.clone(),
+            tiny: tiny,
+            positive: inertia.positive,
+            negative: inertia.negative,
+        });
     }
     Ok(NumericFactor { store, stats })
 }
@@ -373,7 +415,14 @@ impl NumericFactor {
                 let (mut y1, mut y2) = y.as_mut().split_at_row_mut(ne);
                 faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l.subrows(0, ne), y1.as_mut(), Par::Seq);
                 if m > ne {
-                    faer::linalg::matmul::matmul(y2.as_mut(), faer::Accum::Add, l.subrows(ne, m - ne), y1.as_ref(), -1.0, Par::Seq);
+                    faer::linalg::matmul::matmul(
+                        y2.as_mut(),
+                        faer::Accum::Add,
+                        l.subrows(ne, m - ne),
+                        y1.as_ref(),
+                        -1.0,
+                        Par::Seq,
+                    );
                 }
             }
             scatter(&mut xp, n, k, &p.index, &buf);
@@ -418,9 +467,20 @@ impl NumericFactor {
                 let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
                 let (mut y1, y2) = y.as_mut().split_at_row_mut(ne);
                 if m > ne {
-                    faer::linalg::matmul::matmul(y1.as_mut(), faer::Accum::Add, l.subrows(ne, m - ne).transpose(), y2.as_ref(), -1.0, Par::Seq);
+                    faer::linalg::matmul::matmul(
+                        y1.as_mut(),
+                        faer::Accum::Add,
+                        l.subrows(ne, m - ne).transpose(),
+                        y2.as_ref(),
+                        -1.0,
+                        Par::Seq,
+                    );
                 }
-                faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(l.subrows(0, ne).transpose(), y1.as_mut(), Par::Seq);
+                faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(
+                    l.subrows(0, ne).transpose(),
+                    y1.as_mut(),
+                    Par::Seq,
+                );
             }
             scatter_rows(&mut xp, n, k, &p.index[..ne], &buf, m);
         }

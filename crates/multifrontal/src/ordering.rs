@@ -127,7 +127,15 @@ pub fn metis_nd(g: &Graph, weights: &[i32]) -> Result<Vec<usize>, FactorError> {
             // METIS cannot handle a graph without edges: any order is optimal
             return Ok((0..n).collect());
         }
-        metis_sys::METIS_NodeND(&mut nv, xadj.as_mut_ptr(), adjncy.as_mut_ptr(), vwgt.as_mut_ptr(), options.as_mut_ptr(), perm.as_mut_ptr(), iperm.as_mut_ptr())
+        metis_sys::METIS_NodeND(
+            &mut nv,
+            xadj.as_mut_ptr(),
+            adjncy.as_mut_ptr(),
+            vwgt.as_mut_ptr(),
+            options.as_mut_ptr(),
+            perm.as_mut_ptr(),
+            iperm.as_mut_ptr(),
+        )
     };
     if status != metis_sys::rstatus_et_METIS_OK {
         return Err(FactorError::Metis(status));
@@ -190,10 +198,18 @@ mod tests {
             let p = v / 3;
             let (x, y) = (p % nx, p / nx);
             let mut nb = vec![p];
-            if x > 0 { nb.push(p - 1); }
-            if x + 1 < nx { nb.push(p + 1); }
-            if y > 0 { nb.push(p - nx); }
-            if y + 1 < nx { nb.push(p + nx); }
+            if x > 0 {
+                nb.push(p - 1);
+            }
+            if x + 1 < nx {
+                nb.push(p + 1);
+            }
+            if y > 0 {
+                nb.push(p - nx);
+            }
+            if y + 1 < nx {
+                nb.push(p + nx);
+            }
             for q in nb {
                 for d in 0..3 {
                     adj.push(3 * q + d);

@@ -323,7 +323,8 @@ pub fn amalgamate(sn_parent: &[usize], cols: &[usize], rows: &[usize], rule: &Am
             let nz = (entries(c[ch], rows[ch]) - zeros[ch]) + (entries(c[p], rows[p]) - zeros[p]);
             let z_new = e_new - nz;
             let frac = z_new / e_new;
-            let ok = cn <= rule.always || (0..3).any(|q| cn <= rule.ncols[q] && frac <= rule.zeros[q]) || frac <= rule.zeros[2] * 0.2;
+            let ok =
+                cn <= rule.always || (0..3).any(|q| cn <= rule.ncols[q] && frac <= rule.zeros[q]) || frac <= rule.zeros[2] * 0.2;
             if ok {
                 into[ch] = p;
                 c[p] = cn;
@@ -396,7 +397,8 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
         }
     }
     let sn_last = |s: usize| if s + 1 < nsn { starts[s + 1] - 1 } else { ns - 1 };
-    let sn_parent: Vec<usize> = (0..nsn).map(|s| parent[sn_last(s)]).map(|p| if p == usize::MAX { p } else { sn_of[p] }).collect();
+    let sn_parent: Vec<usize> =
+        (0..nsn).map(|s| parent[sn_last(s)]).map(|p| if p == usize::MAX { p } else { sn_of[p] }).collect();
     let structs = supernode_structures(&lg, &starts, &sn_parent);
     debug_assert!((0..nsn).all(|s| structs[s].len() == count[sn_last(s)]));
     // 7: amalgamation in DOF weights
@@ -414,7 +416,8 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
     for s in 0..nsn {
         members[gid[into[s]]].push(s);
     }
-    let gparent: Vec<usize> = groups.iter().map(|&s| sn_parent[s]).map(|p| if p == usize::MAX { p } else { gid[into[p]] }).collect();
+    let gparent: Vec<usize> =
+        groups.iter().map(|&s| sn_parent[s]).map(|p| if p == usize::MAX { p } else { gid[into[p]] }).collect();
     let gpost = postorder(&gparent);
     let mut fpos = vec![0usize; nf];
     for (k, &gq) in gpost.iter().enumerate() {
@@ -445,7 +448,15 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
         let mut rows: Vec<usize> = structs[top].iter().flat_map(|&sv| sv_new_start[sv]..sv_new_start[sv] + lweight[sv]).collect();
         rows.sort_unstable();
         let parent = if gparent[gq] == usize::MAX { None } else { Some(fpos[gparent[gq]]) };
-        fronts.push(Front { col_start: col_ranges[k].0, col_end: col_ranges[k].1, rows, parent, children: vec![], parent_map: vec![], a_entries: vec![] });
+        fronts.push(Front {
+            col_start: col_ranges[k].0,
+            col_end: col_ranges[k].1,
+            rows,
+            parent,
+            children: vec![],
+            parent_map: vec![],
+            a_entries: vec![],
+        });
     }
     for k in 0..nf {
         if let Some(p) = fronts[k].parent {
@@ -459,7 +470,13 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
             let map: Vec<u32> = fronts[k]
                 .rows
                 .iter()
-                .map(|&r| if (pc0..pc1).contains(&r) { (r - pc0) as u32 } else { (pc1 - pc0 + prow.binary_search(&r).expect("a child's rows lie in its parent's front")) as u32 })
+                .map(|&r| {
+                    if (pc0..pc1).contains(&r) {
+                        (r - pc0) as u32
+                    } else {
+                        (pc1 - pc0 + prow.binary_search(&r).expect("a child's rows lie in its parent's front")) as u32
+                    }
+                })
                 .collect();
             fronts[k].parent_map = map;
         }
@@ -481,7 +498,11 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
             let (r, c) = if a >= b { (a, b) } else { (b, a) };
             let f = &mut fronts[front_of_col[c]];
             let lc = (c - f.col_start) as u32;
-            let lr = if r < f.col_end { (r - f.col_start) as u32 } else { (f.ncols() + f.rows.binary_search(&r).expect("A's entries lie in the front of their column")) as u32 };
+            let lr = if r < f.col_end {
+                (r - f.col_start) as u32
+            } else {
+                (f.ncols() + f.rows.binary_search(&r).expect("A's entries lie in the front of their column")) as u32
+            };
             f.a_entries.push((lr, lc, src));
             src += 1;
         }
@@ -594,7 +615,10 @@ mod tests {
             }
             let p = lower_of_dense(&a);
             for ord in [Ordering::Natural, Ordering::Amd, Ordering::Metis] {
-                let opts = AnalysisOptions { ordering: ord.clone(), amalgamation: Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] } };
+                let opts = AnalysisOptions {
+                    ordering: ord.clone(),
+                    amalgamation: Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] },
+                };
                 let s = analyze_pattern(&p, &opts).unwrap();
                 assert_eq!(s.prediction.factor_entries, dense_fill(&a, &s.perm), "n = {n}, {ord:?}");
                 // every front's columns are contiguous and cover 0..n in order
@@ -615,7 +639,8 @@ mod tests {
         let n: usize = 60;
         let a: Vec<Vec<bool>> = (0..n).map(|i| (0..n).map(|j| i.abs_diff(j) <= 2 || (i + j) % 17 == 0).collect()).collect();
         let p = lower_of_dense(&a);
-        let none = AnalysisOptions { ordering: Ordering::Amd, amalgamation: Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] } };
+        let none =
+            AnalysisOptions { ordering: Ordering::Amd, amalgamation: Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] } };
         let s0 = analyze_pattern(&p, &none).unwrap();
         let s1 = analyze_pattern(&p, &AnalysisOptions { ordering: Ordering::Amd, ..Default::default() }).unwrap();
         assert!(s1.fronts.len() < s0.fronts.len());

@@ -53,7 +53,11 @@ fn dense_inertia(a: &Mat<f64>) -> (usize, usize, usize) {
     let ev = a.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
     let scale = ev.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let tol = 1e-13 * scale;
-    (ev.iter().filter(|&&v| v > tol).count(), ev.iter().filter(|&&v| v < -tol).count(), ev.iter().filter(|&&v| v.abs() <= tol).count())
+    (
+        ev.iter().filter(|&&v| v > tol).count(),
+        ev.iter().filter(|&&v| v < -tol).count(),
+        ev.iter().filter(|&&v| v.abs() <= tol).count(),
+    )
 }
 
 fn solve_check(a: &Mat<f64>, opts: &AnalysisOptions, fopts: &FactorOptions) -> femor_multifrontal::FactorStats {
@@ -70,7 +74,12 @@ fn solve_check_tol(a: &Mat<f64>, opts: &AnalysisOptions, fopts: &FactorOptions, 
     let b = DistMultiVec::from_fn(&comm, d.row_map().clone(), 3, |i, c| ((i * 7 + c * 3) % 5) as f64 - 2.0);
     let (x, rep) = f.solve_refined(&comm, &d, &b, &RefineOptions::default()).unwrap();
     for c in 0..3 {
-        assert!(rep.backward_error[c] <= 1e-14, "n = {n}: backward error {:?} (initial {:?})", rep.backward_error, rep.initial_backward_error);
+        assert!(
+            rep.backward_error[c] <= 1e-14,
+            "n = {n}: backward error {:?} (initial {:?})",
+            rep.backward_error,
+            rep.initial_backward_error
+        );
     }
     // forward error against a dense solve
     let bd = Mat::from_fn(n, 3, |i, c| ((i * 7 + c * 3) % 5) as f64 - 2.0);
@@ -112,7 +121,12 @@ fn predictions_match_the_numeric_phase_without_delays() {
         assert_eq!(p.factor_entries, s.factor_entries);
         assert!((p.flops - s.flops).abs() <= 1e-9 * p.flops);
         assert_eq!(p.max_front, s.max_front);
-        assert!(s.peak_active_bytes <= p.peak_active_bytes.max(1) * 2, "active memory {} vs predicted {}", s.peak_active_bytes, p.peak_active_bytes);
+        assert!(
+            s.peak_active_bytes <= p.peak_active_bytes.max(1) * 2,
+            "active memory {} vs predicted {}",
+            s.peak_active_bytes,
+            p.peak_active_bytes
+        );
     }
 }
 
@@ -153,7 +167,15 @@ fn zero_diagonal_needs_two_by_two_pivots_and_delays() {
 fn near_singular_shift_and_singular_matrices() {
     // K − σM with σ within 1e-10 relative of an eigenvalue of a 1D Laplacian
     let n = 50;
-    let lap = Mat::from_fn(n, n, |i, j| if i == j { 2.0 } else if i.abs_diff(j) == 1 { -1.0 } else { 0.0 });
+    let lap = Mat::from_fn(n, n, |i, j| {
+        if i == j {
+            2.0
+        } else if i.abs_diff(j) == 1 {
+            -1.0
+        } else {
+            0.0
+        }
+    });
     let lam3 = 2.0 - 2.0 * (3.0 * std::f64::consts::PI / (n + 1) as f64).cos();
     let shifted = Mat::from_fn(n, n, |i, j| lap[(i, j)] - if i == j { lam3 * (1.0 + 1e-10) } else { 0.0 });
     // cond ≈ 1e10 · ‖A‖: the forward error is ≈ 1e-6, the backward error still ≤ 1e-14
@@ -161,7 +183,11 @@ fn near_singular_shift_and_singular_matrices() {
     // singular: a free 1D chain (Neumann Laplacian) has one null pivot
     let free = Mat::from_fn(n, n, |i, j| {
         if i == j {
-            if i == 0 || i == n - 1 { 1.0 } else { 2.0 }
+            if i == 0 || i == n - 1 {
+                1.0
+            } else {
+                2.0
+            }
         } else if i.abs_diff(j) == 1 {
             -1.0
         } else {

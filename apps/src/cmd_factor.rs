@@ -1,0 +1,141 @@
+//! `femor factor`: factor A = K − λM of a model, solve random right-hand sides, refine,
+//! and report the solver's figures (the command solver researchers use directly).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use femor_distmat::{Comm, DistCsr, DistMultiVec};
+use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, Ordering, RefineOptions};
+use serde_json::json;
+
+use crate::util;
+
+#[derive(clap::Args)]
+#[command(after_help = "Example:\n  femor factor crank.h5 --shift-hz 2000 --nrhs 24 --json")]
+pub struct Args {
+    /// Model file
+    model: PathBuf,
+    /// Shift λ in rad²/s² (A = K − λM)
+    #[arg(long, allow_hyphen_values = true, conflicts_with = "shift_hz")]
+    shift: Option<f64>,
+    /// Shift as a frequency f in Hz (λ = (2πf)²)
+    #[arg(long)]
+    shift_hz: Option<f64>,
+    /// Number of random right-hand sides
+    #[arg(long, default_value_t = 1)]
+    nrhs: usize,
+    /// metis, amd or natural
+    #[arg(long, default_value = "metis")]
+    ordering: Ordering,
+    /// Threads (default: all cores)
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Pivot threshold u
+    #[arg(long, default_value_t = 0.01)]
+    threshold: f64,
+    /// Static pivoting instead of delayed pivots
+    #[arg(long)]
+    static_pivoting: bool,
+    /// Null-pivot tolerance relative to max |aᵢⱼ|
+    #[arg(long, default_value_t = FactorOptions::default().null_pivot_tol)]
+    null_tol: f64,
+    /// Maximum refinement steps
+    #[arg(long, default_value_t = 10)]
+    refine: usize,
+    /// Print one JSON object on stdout
+    #[arg(long)]
+    json: bool,
+}
+
+/// A = K − λM with the combination plan (pattern shared for every shift).
+pub fn shifted(comm: &Comm, k: &DistCsr, m: &DistCsr, lambda: f64) -> Result<DistCsr> {
+    let (a, _) = DistCsr::linear_combination(comm, 1.0, k, -lambda, m)?;
+    Ok(a.with_symmetric(true))
+}
+
+pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    if let Some(t) = a.threads {
+        if t == 0 {
+            bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().ok();
+    }
+    let lambda = match (a.shift, a.shift_hz) {
+        (Some(l), None) => l,
+        (None, Some(f)) => (2.0 * std::f64::consts::PI * f).powi(2),
+        (None, None) => 0.0,
+        _ => unreachable!(),
+    };
+    let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    let mat = shifted(comm, &model.k, &model.m, lambda)?;
+    let pb = util::spinner(comm, "analysis");
+    let t = Instant::now();
+    let analysis = Analysis::new(comm, &mat, &AnalysisOptions { ordering: a.ordering.clone(), ..Default::default() })?;
+    let t_an = util::secs(t);
+    pb.set_message("numeric factorization");
+    let fopts = FactorOptions {
+        threshold: a.threshold,
+        static_pivoting: a.static_pivoting,
+        null_pivot_tol: a.null_tol,
+        ..Default::default()
+    };
+    let t = Instant::now();
+    let factor =
+        Factor::new(comm, &analysis, &mat, &fopts).map_err(|e| anyhow::anyhow!("factorization of K − {lambda:.6e}·M: {e}"))?;
+    let t_fac = util::secs(t);
+    pb.set_message("solve");
+    let b = DistMultiVec::from_fn(comm, mat.row_map().clone(), a.nrhs, |i, c| {
+        // deterministic pseudo-random right-hand sides
+        let x = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (c as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+        ((x >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    });
+    let t = Instant::now();
+    let _x0 = factor.solve(comm, &b)?;
+    let t_solve = util::secs(t);
+    let t = Instant::now();
+    let (_, rep) = factor.solve_refined(comm, &mat, &b, &RefineOptions { max_steps: a.refine, ..Default::default() })?;
+    let t_refined = util::secs(t);
+    pb.finish_and_clear();
+    let s = factor.stats();
+    let p = analysis.prediction();
+    let worst = rep.backward_error.iter().copied().fold(0.0, f64::max);
+    let v = json!({
+        "n": mat.nrows(), "nnz": mat.global_nnz(comm), "shift": lambda, "ordering": format!("{:?}", a.ordering).to_lowercase(),
+        "ranks": comm.size(), "threads": rayon::current_num_threads(),
+        "factor_entries": s.factor_entries, "predicted_factor_entries": p.factor_entries, "factor_bytes": s.factor_bytes,
+        "flops": s.flops, "predicted_flops": p.flops, "delayed_pivots": s.delayed_pivots, "two_by_two_pivots": s.two_by_two_pivots,
+        "static_pivots": s.static_pivots, "null_pivots": s.null_pivots,
+        "inertia": {"positive": s.inertia.positive, "negative": s.inertia.negative, "zero": s.inertia.zero},
+        "backward_error": worst, "backward_error_initial": rep.initial_backward_error.iter().copied().fold(0.0, f64::max),
+        "refinement_steps": rep.steps.iter().copied().max().unwrap_or(0),
+        "times_s": {"analysis": t_an, "factor": t_fac, "solve": t_solve, "solve_refined": t_refined},
+        "gflops_factor": s.flops / t_fac / 1e9, "max_front": s.max_front, "n_fronts": p.n_fronts,
+        "peak_active_bytes": s.peak_active_bytes, "predicted_peak_active_bytes": p.peak_active_bytes,
+        "peak_rss_bytes": util::peak_rss_per_rank(comm),
+    });
+    if a.json {
+        util::print_json(comm, &v);
+    } else if comm.is_root() {
+        println!("A = K − {lambda:.6e}·M: n = {}, {} nonzeros", mat.nrows(), mat.global_nnz(comm));
+        println!(
+            "analysis   {t_an:.3} s  ({} fronts, largest {}, predicted {} entries, {:.3e} flops)",
+            p.n_fronts, p.max_front, p.factor_entries, p.flops
+        );
+        println!(
+            "factor     {t_fac:.3} s  ({:.2} GFLOP/s, {} entries, {} delayed, {} 2×2, {} null pivots)",
+            s.flops / t_fac / 1e9,
+            s.factor_entries,
+            s.delayed_pivots,
+            s.two_by_two_pivots,
+            s.null_pivots
+        );
+        println!("inertia    +{} −{} 0:{}", s.inertia.positive, s.inertia.negative, s.inertia.zero);
+        println!(
+            "solve      {t_solve:.3} s for {} right-hand sides; refined: worst backward error {worst:.2e} in ≤ {} steps",
+            a.nrhs,
+            rep.steps.iter().max().unwrap_or(&0)
+        );
+    }
+    Ok(())
+}
