@@ -110,6 +110,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "backward_error": worst, "backward_error_initial": rep.initial_backward_error.iter().copied().fold(0.0, f64::max),
         "refinement_steps": rep.steps.iter().copied().max().unwrap_or(0),
         "times_s": {"analysis": t_an, "factor": t_fac, "solve": t_solve, "solve_refined": t_refined},
+        "factor_thread_seconds": {"assembly": s.time_assembly_s, "dense": s.time_dense_s, "copy": s.time_copy_s},
         "gflops_factor": s.flops / t_fac / 1e9, "max_front": s.max_front, "n_fronts": p.n_fronts,
         "peak_active_bytes": s.peak_active_bytes, "predicted_peak_active_bytes": p.peak_active_bytes,
         "peak_rss_bytes": util::peak_rss_per_rank(comm),

@@ -5,6 +5,7 @@
 //! rank with all threads and under `mpiexec -n 2` with one thread per rank, so that MPI
 //! initialization stays one per process and layouts are compared in the same run.
 
+mod factor;
 mod spmm;
 
 use std::path::{Path, PathBuf};
@@ -14,11 +15,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm"];
+pub const SUITES: &[&str] = &["spmm", "factor"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm
+    /// Suites to run (default: all): spmm, factor
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -159,6 +160,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         eprintln!("femor bench: suite {suite} ({mode}, {reps} repetitions)");
         let (figures, markdown) = match suite.as_str() {
             "spmm" => spmm::drive(a.quick, reps)?,
+            "factor" => factor::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         let result = json!({
@@ -218,6 +220,7 @@ fn render_report(out: &Path) -> Result<()> {
 pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
     let v = match a.suite.as_str() {
         "spmm" => spmm::worker(comm, a.dofs, a.reps)?,
+        "factor" => factor::worker(comm, a.dofs, a.reps)?,
         s => bail!("unknown worker suite {s:?}"),
     };
     crate::util::print_json(comm, &v);

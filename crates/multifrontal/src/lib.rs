@@ -103,10 +103,7 @@ impl Analysis {
         }
         // agree on the outcome and share the prediction
         let ok = comm.all_ok(result.is_ok());
-        let sym = match result {
-            Ok(s) => s,
-            Err(e) => return Err(e),
-        };
+        let sym = result?;
         if !ok {
             return Err(FactorError::DimMismatch("the analysis failed on rank 0".into()));
         }

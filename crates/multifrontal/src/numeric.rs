@@ -92,6 +92,10 @@ pub struct FactorStats {
     pub peak_active_bytes: u64,
     pub max_front: usize,
     pub time_s: f64,
+    /// thread-seconds in assembly (A entries, extend-add), dense kernels, panel copies
+    pub time_assembly_s: f64,
+    pub time_dense_s: f64,
+    pub time_copy_s: f64,
     pub gflops: f64,
 }
 
@@ -120,6 +124,10 @@ struct Ctx<'a> {
     subtree_flops: Vec<f64>,
     active: AtomicU64,
     peak: AtomicU64,
+    /// nanoseconds in assembly, dense factorization, and copying panels and blocks out
+    t_assemble: AtomicU64,
+    t_dense: AtomicU64,
+    t_copy: AtomicU64,
 }
 
 impl Ctx<'_> {
@@ -157,6 +165,57 @@ impl FrontOutcome {
     }
 }
 
+/// A vector of `len` copies of nothing yet, with transparent huge pages requested for
+/// large sizes: first-touch page faults on 4 KiB pages cost more than copying a panel.
+fn alloc_large(len: usize) -> Vec<f64> {
+    let v: Vec<f64> = Vec::with_capacity(len);
+    const HUGE: usize = 2 << 20;
+    let bytes = len * 8;
+    if bytes >= 2 * HUGE {
+        let start = v.as_ptr() as usize;
+        let aligned = (start + HUGE - 1) & !(HUGE - 1);
+        let end = (start + bytes) & !(HUGE - 1);
+        if end > aligned {
+            // SAFETY: the range lies inside the allocation just made; madvise only gives
+            // the kernel a hint and never changes the memory's contents or validity.
+            unsafe {
+                libc::madvise(aligned as *mut libc::c_void, end - aligned, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    v
+}
+
+thread_local! {
+    /// The reusable frontal-matrix buffer of this thread.
+    static FRONT_BUFFER: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Contribution-block buffers returned after their extend-add, for reuse.
+    static CB_POOL: std::cell::RefCell<Vec<Vec<f64>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A buffer of length `len` (contents unspecified) from this thread's pool, or a new one.
+fn take_cb_buffer(len: usize) -> Vec<f64> {
+    let found = CB_POOL.with(|p| {
+        let mut p = p.borrow_mut();
+        let best = p.iter().enumerate().filter(|(_, b)| b.capacity() >= len).min_by_key(|(_, b)| b.capacity()).map(|(i, _)| i);
+        best.map(|i| p.swap_remove(i))
+    });
+    let mut v = found.unwrap_or_else(|| alloc_large(len));
+    v.clear();
+    v.resize(len, 0.0);
+    v
+}
+
+/// Returns a buffer to this thread's pool (bounded, so the pool never hoards memory).
+fn give_cb_buffer(v: Vec<f64>) {
+    CB_POOL.with(|p| {
+        let mut p = p.borrow_mut();
+        if p.len() < 32 {
+            p.push(v);
+        }
+    });
+}
+
 /// Subtrees with less work than this are factored sequentially.
 const PARALLEL_SUBTREE_FLOPS: f64 = 2e7;
 /// Fronts of at least this order use parallel dense kernels.
@@ -188,9 +247,22 @@ fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontO
         index.extend_from_slice(&cb.index[..cb.delayed]);
     }
     index.extend_from_slice(&f.rows);
+    let t_start = Instant::now();
     let front_bytes = (8 * m * m) as u64;
     ctx.alloc(front_bytes);
-    let mut fm = vec![0.0f64; m * m];
+    // one front buffer per thread, reused: fresh pages for every front cost more (page
+    // faults and zeroing by the kernel) than the arithmetic of most fronts
+    let mut fm = FRONT_BUFFER.with(|b| std::mem::take(&mut *b.borrow_mut()));
+    if fm.capacity() < m * m {
+        fm = alloc_large(m * m);
+    }
+    // only the lower triangle is ever read: zero just that
+    if fm.len() < m * m {
+        fm.resize(m * m, 0.0);
+    }
+    for c in 0..m {
+        fm[c * m + c..(c + 1) * m].fill(0.0);
+    }
     let shift = |nominal: u32| -> usize {
         let p = nominal as usize;
         if p < ncol {
@@ -211,26 +283,41 @@ fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontO
         let pos: Vec<usize> =
             (0..k).map(|t| if t < cb.delayed { del_off + t } else { shift(child.parent_map[t - cb.delayed]) }).collect();
         del_off += cb.delayed;
-        for b in 0..k {
-            let pb = pos[b];
-            let col = &cb.data[b * k..(b + 1) * k];
-            for a in b..k {
-                let v = col[a];
-                if v != 0.0 {
+        if pos.windows(2).all(|w| w[0] < w[1]) {
+            // the usual case: positions increase, so the lower triangle maps into the
+            // lower triangle and each column is one scattered axpy
+            for b in 0..k {
+                let dst = &mut fm[pos[b] * m..(pos[b] + 1) * m];
+                let col = &cb.data[b * k..(b + 1) * k];
+                for a in b..k {
+                    dst[pos[a]] += col[a];
+                }
+            }
+        } else {
+            for b in 0..k {
+                let pb = pos[b];
+                let col = &cb.data[b * k..(b + 1) * k];
+                for a in b..k {
                     let pa = pos[a];
                     let (r, c) = if pa >= pb { (pa, pb) } else { (pb, pa) };
-                    fm[r + c * m] += v;
+                    fm[r + c * m] += col[a];
                 }
             }
         }
         ctx.free((8 * k * k) as u64);
     }
-    drop(cbs);
+    for cb in cbs {
+        give_cb_buffer(cb.data);
+    }
     let root = f.parent.is_none();
     let params = if root { &ctx.params_root } else { &ctx.params_inner };
     let par = if ctx.opts.parallel && m >= PARALLEL_FRONT { Par::rayon(0) } else { Par::Seq };
     let mut perm: Vec<usize> = (0..m).collect();
+    let t_dense = Instant::now();
+    ctx.t_assemble.fetch_add((t_dense - t_start).as_nanos() as u64, AtomicOrdering::Relaxed);
     let r = factor_front(&mut fm, m, nfs, &mut perm, params, par);
+    let t_copy = Instant::now();
+    ctx.t_dense.fetch_add((t_copy - t_dense).as_nanos() as u64, AtomicOrdering::Relaxed);
     let ne = r.ne;
     let findex: Vec<usize> = perm.iter().map(|&p| index[p]).collect();
     outcome.entries += trapezoid_entries(m, ne);
@@ -245,7 +332,7 @@ fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontO
     let cb = if root {
         None
     } else {
-        let mut data = vec![0.0f64; k * k];
+        let mut data = take_cb_buffer(k * k);
         for b in 0..k {
             data[b * k + b..(b + 1) * k].copy_from_slice(&fm[(ne + b) + (ne + b) * m..(ne + b) * m + m]);
         }
@@ -253,10 +340,13 @@ fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontO
         Some(ContributionBlock { index: findex[ne..].to_vec(), delayed: nfs - ne, data })
     };
     // the panel: the first ne columns
-    fm.truncate(m * ne);
-    fm.shrink_to_fit();
-    ctx.store.put(s, FrontFactor { index: findex, ne, l: fm, pivots: r.pivots })?;
+    let mut panel = alloc_large(m * ne);
+    panel.extend_from_slice(&fm[..m * ne]);
+    fm.truncate(m * m);
+    FRONT_BUFFER.with(|b| *b.borrow_mut() = fm);
+    ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: r.pivots })?;
     ctx.free(front_bytes);
+    ctx.t_copy.fetch_add(t_copy.elapsed().as_nanos() as u64, AtomicOrdering::Relaxed);
     Ok((cb, outcome))
 }
 
@@ -333,6 +423,9 @@ pub fn factor_values_into(
         subtree_flops,
         active: AtomicU64::new(0),
         peak: AtomicU64::new(0),
+        t_assemble: AtomicU64::new(0),
+        t_dense: AtomicU64::new(0),
+        t_copy: AtomicU64::new(0),
     };
     let roots: Vec<usize> = (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none()).collect();
     let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> = if opts.parallel {
@@ -353,6 +446,8 @@ pub fn factor_values_into(
         tiny += p.pivots.iter().filter(|piv| matches!(piv, Pivot::One(d) if *d != 0.0 && d.abs() <= tiny_abs)).count();
     }
     let time_s = t.elapsed().as_secs_f64();
+    let ns = |a: &AtomicU64| a.load(AtomicOrdering::Relaxed) as f64 * 1e-9;
+    let (time_assembly_s, time_dense_s, time_copy_s) = (ns(&ctx.t_assemble), ns(&ctx.t_dense), ns(&ctx.t_copy));
     let peak = ctx.peak.load(AtomicOrdering::Relaxed);
     let mut nulls = total.nulls;
     nulls.sort_unstable();
@@ -370,13 +465,16 @@ pub fn factor_values_into(
         peak_active_bytes: peak,
         max_front: total.max_front,
         time_s,
+        time_assembly_s,
+        time_dense_s,
+        time_copy_s,
         gflops: total.flops / time_s.max(1e-9) / 1e9,
     };
     if stats.null_pivots > 0 && !opts.allow_singular {
         return Err(FactorError::Singular {
             count: stats.null_pivots,
             dofs: stats.null_pivot_dofs.clone(),
-            tiny: tiny,
+            tiny,
             positive: inertia.positive,
             negative: inertia.negative,
         });

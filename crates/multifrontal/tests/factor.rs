@@ -153,7 +153,7 @@ fn zero_diagonal_needs_two_by_two_pivots_and_delays() {
     }
     for c in 0..nc {
         for t in 0..3 {
-            let i = ((c * 13 + t * 7) % nk) as usize;
+            let i = (c * 13 + t * 7) % nk;
             let v = rng.next() + 0.5;
             kkt[(nk + c, i)] = v;
             kkt[(i, nk + c)] = v;

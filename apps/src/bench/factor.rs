@@ -1,0 +1,215 @@
+//! Suite `factor`: femor's multifrontal LDLᵀ against faer's sparse LLᵀ (SPD shift) and
+//! faer's sparse LBLᵀ (indefinite shift) in the same process, with the same ordering
+//! (femor's METIS permutation handed to faer), and against faer's dense GEMM rate.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, CholeskySymbolicParams, SymmetricOrdering};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Mat, Par, Side};
+use femor_distmat::{Comm, DistCsr, DistMultiVec};
+use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions};
+use serde_json::{json, Value};
+
+use super::{run_worker, Layout};
+use crate::util::median_spread;
+
+/// faer's dense GEMM rate (GFLOP/s) for n × n matrices with the current thread count.
+pub fn gemm_rate(n: usize, reps: usize) -> f64 {
+    let a = Mat::<f64>::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 13) as f64);
+    let b = Mat::<f64>::from_fn(n, n, |i, j| ((i + 2 * j) % 11) as f64);
+    let mut c = Mat::<f64>::zeros(n, n);
+    let mut best = f64::INFINITY;
+    for _ in 0..reps.max(2) {
+        let t = Instant::now();
+        faer::linalg::matmul::matmul(c.as_mut(), faer::Accum::Replace, a.as_ref(), b.as_ref(), 1.0, Par::rayon(0));
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(&c);
+    2.0 * (n as f64).powi(3) / best / 1e9
+}
+
+/// The lower triangle of A by columns in the original numbering.
+fn lower_csc(a: &DistCsr) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+    let n = a.nrows();
+    let mut colptr = vec![0usize];
+    let mut rows = Vec::new();
+    let mut vals = Vec::new();
+    for j in 0..n {
+        let mut col: Vec<(usize, f64)> = a.row(j).filter(|&(i, _)| i >= j).collect();
+        col.sort_unstable_by_key(|e| e.0);
+        for (i, v) in col {
+            rows.push(i);
+            vals.push(v);
+        }
+        colptr.push(rows.len());
+    }
+    (colptr, rows, vals)
+}
+
+/// faer's numeric factorization time (median of reps) with femor's permutation.
+fn faer_time(a: &DistCsr, perm: &[usize], lblt: bool, reps: usize) -> Result<Vec<f64>> {
+    let n = a.nrows();
+    let (colptr, rows, vals) = lower_csc(a);
+    let sym = SymbolicSparseColMatRef::new_checked(n, n, &colptr, None, &rows);
+    let mat = SparseColMatRef::new(sym, &vals);
+    let mut inv = vec![0usize; n];
+    for (k, &p) in perm.iter().enumerate() {
+        inv[p] = k;
+    }
+    let ordering = SymmetricOrdering::Custom(PermRef::new_checked(perm, &inv, n));
+    let symbolic = factorize_symbolic_cholesky(mat.symbolic(), Side::Lower, ordering, CholeskySymbolicParams::default())
+        .map_err(|e| anyhow::anyhow!("faer symbolic: {e:?}"))?;
+    let par = Par::rayon(0);
+    let mut times = Vec::new();
+    for _ in 0..reps {
+        let mut l = vec![0.0f64; symbolic.len_val()];
+        let t = Instant::now();
+        if lblt {
+            let mut sub = vec![0.0f64; n];
+            let (mut pf, mut pi) = (vec![0usize; n], vec![0usize; n]);
+            let mut mem = MemBuffer::new(symbolic.factorize_numeric_intranode_lblt_scratch::<f64>(par, Default::default()));
+            symbolic.factorize_numeric_intranode_lblt(
+                &mut l,
+                &mut sub,
+                &mut pf,
+                &mut pi,
+                mat,
+                Side::Lower,
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            );
+        } else {
+            let mut mem = MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
+            symbolic
+                .factorize_numeric_llt(
+                    &mut l,
+                    mat,
+                    Side::Lower,
+                    Default::default(),
+                    par,
+                    MemStack::new(&mut mem),
+                    Default::default(),
+                )
+                .map_err(|_| anyhow::anyhow!("faer LLᵀ: not positive definite"))?;
+        }
+        times.push(t.elapsed().as_secs_f64());
+    }
+    Ok(times)
+}
+
+/// One measurement: femor (analysis once, numeric reps) vs faer on one matrix.
+fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
+    let t = Instant::now();
+    let analysis = Analysis::new(comm, a, &AnalysisOptions::default())?;
+    let t_an = t.elapsed().as_secs_f64();
+    let mut times = Vec::new();
+    let mut factor = None;
+    for _ in 0..reps {
+        let t = Instant::now();
+        let f = Factor::new(comm, &analysis, a, &FactorOptions::default())?;
+        times.push(t.elapsed().as_secs_f64());
+        factor = Some(f);
+    }
+    let f = factor.context("at least one repetition")?;
+    let b = DistMultiVec::from_fn(comm, a.row_map().clone(), 24, |i, c| (((i * 31 + c * 17) % 97) as f64) / 97.0 - 0.5);
+    let mut st = Vec::new();
+    for _ in 0..reps {
+        let t = Instant::now();
+        let _ = f.solve(comm, &b)?;
+        st.push(t.elapsed().as_secs_f64());
+    }
+    let (_, rep) = f.solve_refined(comm, a, &b, &RefineOptions::default())?;
+    let perm = analysis.symbolic().context("rank 0 holds the analysis")?.perm.clone();
+    let ft = faer_time(a, &perm, lblt, reps)?;
+    let (fm, flo, fhi) = median_spread(&times);
+    let (gm, glo, ghi) = median_spread(&ft);
+    let (sm, _, _) = median_spread(&st);
+    let s = f.stats();
+    Ok(json!({
+        "n": a.nrows(), "nnz": a.global_nnz(comm), "analysis_s": t_an,
+        "femor_factor_s": fm, "femor_factor_spread": [flo, fhi], "faer_factor_s": gm, "faer_factor_spread": [glo, ghi],
+        "ratio_femor_over_faer": fm / gm, "femor_solve24_s": sm, "gflops": s.flops / fm / 1e9, "flops": s.flops,
+        "factor_entries": s.factor_entries, "predicted_factor_entries": analysis.prediction().factor_entries,
+        "delayed_pivots": s.delayed_pivots, "two_by_two_pivots": s.two_by_two_pivots,
+        "inertia": s.inertia, "backward_error": rep.backward_error.iter().copied().fold(0.0, f64::max),
+        "peak_active_bytes": s.peak_active_bytes, "predicted_peak_active_bytes": analysis.prediction().peak_active_bytes,
+        "thread_seconds": {"assembly": s.time_assembly_s, "dense": s.time_dense_s, "copy": s.time_copy_s},
+    }))
+}
+
+pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
+    // the largest shared model when present, plus a generated 3D elasticity model
+    let mut models: Vec<(String, femor_io::FeModel, f64)> = Vec::new();
+    let shared = std::path::Path::new("../shared/models/crankshaft-s");
+    if shared.is_dir() {
+        let spec = femor_io::import::MtxImport { k: shared.join("K.mtx.gz"), m: shared.join("M.mtx.gz"), ..Default::default() };
+        let (m, _) = femor_io::import::import_mtx(comm, &spec, &Default::default())?;
+        // halfway between the 10th and 11th elastic frequencies of CalculiX (modes 16, 17)
+        let text = std::fs::read_to_string(shared.join("reference_freqs_free.txt"))?;
+        let f: Vec<f64> =
+            text.lines().filter(|l| !l.starts_with('#')).filter_map(|l| l.split_whitespace().nth(2)?.parse().ok()).collect();
+        let hz = 0.5 * (f[15] + f[16]);
+        models.push(("crankshaft-s (shared, CalculiX)".into(), m, hz));
+    }
+    let g = generate(comm, &GeneratorSpec::new(Shape::Crankshaft, ElementKind::Tet10, dofs))?;
+    models.push((format!("generated tet10 crankshaft {}", g.n()), g, 3000.0));
+    let mut out = Vec::new();
+    for (name, m, hz) in &models {
+        let sigma = (2.0 * std::f64::consts::PI * hz).powi(2);
+        let spd_shift = -(2.0 * std::f64::consts::PI).powi(2);
+        let (apd, _) = DistCsr::linear_combination(comm, 1.0, &m.k, -spd_shift, &m.m)?;
+        let (aind, _) = DistCsr::linear_combination(comm, 1.0, &m.k, -sigma, &m.m)?;
+        let spd = measure(comm, &apd, false, reps)?;
+        let ind = measure(comm, &aind, true, reps)?;
+        out.push(json!({"model": name, "shift_hz": hz, "spd": spd, "indefinite": ind}));
+    }
+    Ok(json!({"ranks": comm.size(), "threads": rayon::current_num_threads(), "gemm_gflops": gemm_rate(2000, 3), "models": out,
+        "peak_rss_bytes": crate::util::peak_rss_per_rank(comm)}))
+}
+
+pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
+    let dofs = if quick { 20_000 } else { 400_000 };
+    let extra = vec!["--dofs".to_string(), dofs.to_string(), "--reps".into(), reps.to_string()];
+    let v = run_worker(Layout { ranks: 1, threads: 2 }, "factor", &extra)?;
+    let gemm = v["gemm_gflops"].as_f64().unwrap_or(0.0);
+    let mut md = format!(
+        "Numeric factorization of A = K + (2π·1 Hz)²M (SPD) and A = K − σM (indefinite; σ halfway between the 10th and 11th elastic eigenfrequency for the shared model, (2π·3000 Hz)² for the generated one), 1 rank × 2 threads. faer runs in the same process with femor's METIS permutation: sparse LLᵀ for the SPD case, sparse intranode LBLᵀ for the indefinite one. faer's dense GEMM (n = 2000) reaches {gemm:.1} GFLOP/s in the same run.\n\n"
+    );
+    md.push_str("| model | case | n | femor factor (s) | faer factor (s) | femor / faer | femor GFLOP/s | % of GEMM | 24-RHS solve (s) | factor entries (pred.) | delayed | 2×2 | inertia −/+ | backward error |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|\n");
+    for m in v["models"].as_array().unwrap() {
+        for (case, key) in [("SPD", "spd"), ("indefinite", "indefinite")] {
+            let r = &m[key];
+            md.push_str(&format!(
+                "| {} | {case} | {} | {:.3} ({:.3}–{:.3}) | {:.3} | {:.2} | {:.1} | {:.0} % | {:.3} | {} ({}) | {} | {} | {}/{} | {:.1e} |\n",
+                m["model"].as_str().unwrap(),
+                r["n"],
+                r["femor_factor_s"].as_f64().unwrap(),
+                r["femor_factor_spread"][0].as_f64().unwrap(),
+                r["femor_factor_spread"][1].as_f64().unwrap(),
+                r["faer_factor_s"].as_f64().unwrap(),
+                r["ratio_femor_over_faer"].as_f64().unwrap(),
+                r["gflops"].as_f64().unwrap(),
+                100.0 * r["gflops"].as_f64().unwrap() / gemm,
+                r["femor_solve24_s"].as_f64().unwrap(),
+                r["factor_entries"],
+                r["predicted_factor_entries"],
+                r["delayed_pivots"],
+                r["two_by_two_pivots"],
+                r["inertia"]["negative"],
+                r["inertia"]["positive"],
+                r["backward_error"].as_f64().unwrap()
+            ));
+        }
+    }
+    md.push_str(&format!(
+        "\nPeak RSS of the worker (both models, femor and faer): {}.\n",
+        crate::util::fmt_bytes(v["peak_rss_bytes"][0].as_u64().unwrap_or(0))
+    ));
+    Ok((v, md))
+}
