@@ -1,13 +1,16 @@
 //! `femor demo`: the main job on a built-in model, no input needed.
 //!
 //! Generates a crankshaft-like model, stores it in HDF5, reads it back in parallel and
-//! runs every stage femor has on it, printing a table of what each took.
+//! runs every stage femor has on it — checks, SpMM, the multifrontal analysis, an
+//! indefinite factorization with its inertia, refined solves — printing a table of what
+//! each took. (Reduction methods join the table as they land.)
 
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use femor_distmat::{Comm, DistMultiVec, Runtime};
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions};
 
 use crate::util;
 
@@ -67,6 +70,40 @@ pub fn run(comm: &Comm, rt: &Runtime, a: Args) -> Result<()> {
         "SpMM K·X, 8 columns".into(),
         dt,
         format!("{:.2} GFLOP/s", 2.0 * back.k.global_nnz(comm) as f64 * 8.0 / dt / 1e9),
+    ));
+    // the sparse direct solver on A = K − σM, σ = (2π·2 kHz)²: indefinite
+    let sigma = (2.0 * std::f64::consts::PI * 2000.0f64).powi(2);
+    let (a_mat, _) = femor_distmat::DistCsr::linear_combination(comm, 1.0, &back.k, -sigma, &back.m)?;
+    let t = Instant::now();
+    let analysis = Analysis::new(comm, &a_mat, &AnalysisOptions::default())?;
+    let p = analysis.prediction().clone();
+    rows.push((
+        "analysis (METIS, assembly tree)".into(),
+        util::secs(t),
+        format!("{} fronts, predicted {} factor entries, {:.2e} flops", p.n_fronts, p.factor_entries, p.flops),
+    ));
+    let t = Instant::now();
+    let factor = Factor::new(comm, &analysis, &a_mat, &FactorOptions::default())?;
+    let dt = util::secs(t);
+    let st = factor.stats().clone();
+    rows.push((
+        "factor K − (2π·2 kHz)²M".into(),
+        dt,
+        format!(
+            "{:.1} GFLOP/s, inertia +{}/−{} (−: modes below 2 kHz, rigid ones included), {} 2×2 pivots",
+            st.flops / dt / 1e9,
+            st.inertia.positive,
+            st.inertia.negative,
+            st.two_by_two_pivots
+        ),
+    ));
+    let b = DistMultiVec::from_fn(comm, a_mat.row_map().clone(), 8, |i, c| (((i * 17 + c * 29) % 101) as f64) / 101.0 - 0.5);
+    let t = Instant::now();
+    let (_, rep) = factor.solve_refined(comm, &a_mat, &b, &RefineOptions::default())?;
+    rows.push((
+        "solve 8 RHS + refinement".into(),
+        util::secs(t),
+        format!("backward error {:.1e}", rep.backward_error.iter().copied().fold(0.0, f64::max)),
     ));
     if root {
         println!("\n| step | time (s) | result |\n|---|---:|---|");

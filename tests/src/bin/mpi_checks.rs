@@ -64,6 +64,8 @@ fn run(case: &str, comm: &Comm) -> Check {
         "csr-ops" => check_csr_ops(comm),
         "multivec" => check_multivec(comm),
         "bad-input" => check_bad_input(comm),
+        "factor" => check_factor(comm),
+        "io" => check_io(comm),
         other => Err(format!("unknown check {other:?}")),
     }
 }
@@ -386,5 +388,102 @@ fn check_bad_input(comm: &Comm) -> Check {
     let a = DistCsr::from_triplets(comm, map.clone(), map.clone(), &[], &[], &[]).map_err(|e| e.to_string())?;
     let mut y = DistMultiVec::zeros(comm, map, 1);
     ensure!(matches!(a.spmm(comm, &x, &mut y), Err(DistError::MapMismatch { .. })), "mismatched maps accepted");
+    Ok(())
+}
+
+/// The multifrontal solver on several ranks: same solution as a dense solve, the same
+/// inertia on every rank, a singular matrix reported identically on every rank.
+fn check_factor(comm: &Comm) -> Check {
+    use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorError, FactorOptions, RefineOptions};
+    let p = comm.size();
+    let n = 60;
+    let map = uneven_map(n, p);
+    // indefinite: random symmetric with a diagonal shift inside the spectrum
+    let mut t = random_matrix(n, &map, 0.1, 21, true);
+    for k in 0..t.r.len() {
+        if t.r[k] == t.c[k] {
+            t.v[k] += if t.r[k] % 3 == 0 { -2.0 } else { 2.5 };
+        }
+    }
+    let a = assemble(comm, &map, &map, &t)?.with_symmetric(true);
+    let ad = dense(n, n, &t);
+    let an = Analysis::new(comm, &a, &AnalysisOptions::default()).map_err(|e| e.to_string())?;
+    let f = Factor::new(comm, &an, &a, &FactorOptions::default()).map_err(|e| e.to_string())?;
+    let b = DistMultiVec::from_fn(comm, map.clone(), 3, |i, c| ((i + c * 5) % 7) as f64 - 3.0);
+    let (x, rep) = f.solve_refined(comm, &a, &b, &RefineOptions::default()).map_err(|e| e.to_string())?;
+    ensure!(rep.backward_error.iter().all(|&e| e <= 1e-14), "backward error {:?}", rep.backward_error);
+    // A x = b checked against the dense matrix on this rank's rows
+    let full = x.gather(comm, 0);
+    let xs = DistMultiVec::scatter(comm, map.clone(), 0, full.as_ref().map(|m| m.as_ref())).map_err(|e| e.to_string())?;
+    ensure!(xs == x, "gather/scatter of the solution");
+    let xall = {
+        let parts = comm.allgatherv(x.local_data());
+        let mut m = Mat::<f64>::zeros(n, 3);
+        for (r, part) in parts.iter().enumerate() {
+            let range = map.range(r);
+            for c in 0..3 {
+                for (i, g) in range.clone().enumerate() {
+                    m[(g, c)] = part[c * range.len() + i];
+                }
+            }
+        }
+        m
+    };
+    let bd = Mat::from_fn(n, 3, |i, c| ((i + c * 5) % 7) as f64 - 3.0);
+    ensure!((&ad * &xall - &bd).norm_max() <= 1e-10 * bd.norm_max(), "dense residual of the distributed solution");
+    let ev = ad.self_adjoint_eigenvalues(faer::Side::Lower).map_err(|e| format!("{e:?}"))?;
+    let neg = ev.iter().filter(|&&v| v < 0.0).count();
+    ensure!(f.inertia().negative == neg && f.inertia().positive == n - neg, "inertia {:?} vs {neg} negative", f.inertia());
+    // singular: a zero row and column at DOF 7, reported on every rank
+    let keep: Vec<usize> = (0..t.r.len()).filter(|&k| t.r[k] != 7 && t.c[k] != 7).collect();
+    let ts = Triplets {
+        r: keep.iter().map(|&k| t.r[k]).collect(),
+        c: keep.iter().map(|&k| t.c[k]).collect(),
+        v: keep.iter().map(|&k| t.v[k]).collect(),
+    };
+    let s = assemble(comm, &map, &map, &ts)?.with_symmetric(true);
+    let an = Analysis::new(comm, &s, &AnalysisOptions::default()).map_err(|e| e.to_string())?;
+    match Factor::new(comm, &an, &s, &FactorOptions::default()) {
+        Err(FactorError::Singular { count: 1, dofs, .. }) if dofs == vec![7] => Ok(()),
+        Err(e) => Err(format!("unexpected error {e}")),
+        Ok(_) => Err("a singular matrix was factored without an error".into()),
+    }
+}
+
+/// Parallel Matrix Market parsing by byte ranges and the HDF5 store under MPI.
+fn check_io(comm: &Comm) -> Check {
+    use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+    let model = generate(comm, &GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 2000)).map_err(|e| e.to_string())?;
+    let mut pid = [std::process::id()];
+    comm.broadcast(&mut pid, 0);
+    let dir = std::env::temp_dir().join(format!("femor-mpi-io-{}", pid[0]));
+    if comm.is_root() {
+        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+    }
+    comm.barrier();
+    let mtx = dir.join("k.mtx");
+    femor_io::mtx::write_matrix(comm, &model.k, &mtx, "mpi check").map_err(|e| e.to_string())?;
+    let back = femor_io::mtx::read_matrix(comm, &mtx, femor_io::mtx::Triangle::Both).map_err(|e| e.to_string())?;
+    ensure!(back.global_nnz(comm) == model.k.global_nnz(comm), "nnz after a parallel Matrix Market round trip");
+    let x = DistMultiVec::from_fn(comm, model.k.row_map().clone(), 1, |i, _| (i % 13) as f64);
+    let mut y1 = DistMultiVec::zeros(comm, model.k.row_map().clone(), 1);
+    model.k.spmm(comm, &x, &mut y1).map_err(|e| e.to_string())?;
+    let xb = x.redistribute(comm, back.row_map()).map_err(|e| e.to_string())?;
+    let mut y2 = DistMultiVec::zeros(comm, back.row_map().clone(), 1);
+    back.spmm(comm, &xb, &mut y2).map_err(|e| e.to_string())?;
+    let y2 = y2.redistribute(comm, model.k.row_map()).map_err(|e| e.to_string())?;
+    for (a, b) in y1.col(0).iter().zip(y2.col(0)) {
+        ensure!((a - b).abs() <= 1e-12 * (1.0 + a.abs()), "K·x differs after the round trip: {a} vs {b}");
+    }
+    let h5 = dir.join("m.h5");
+    femor_io::h5store::write_model(comm, &model, &h5).map_err(|e| e.to_string())?;
+    let m2 = femor_io::h5store::read_model(comm, &h5).map_err(|e| e.to_string())?;
+    ensure!(m2.n() == model.n() && m2.sets == model.sets, "model after the HDF5 round trip");
+    let mass = m2.total_mass(comm).map_err(|e| e.to_string())?;
+    ensure!((mass - 7850.0 * 0.1 * 0.1 * 1.0).abs() <= 1e-9 * mass, "mass {mass}");
+    comm.barrier();
+    if comm.is_root() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     Ok(())
 }
