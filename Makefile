@@ -24,6 +24,7 @@ lint: bootstrap
 # (mpiexec -n 2, 3, 4, launched by tests/ through the harness), the MPI-free build
 # and the benchmark smoke run.
 test: lint
+	$(CARGO) build --release --workspace --bins
 	$(CARGO) test --release --workspace
 	$(CARGO) check --release --workspace --no-default-features
 	$(FEMOR) bench --quick --discard
