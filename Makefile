@@ -1,4 +1,5 @@
 # femor — the two set-up commands are `make demo` and `make test` (see README.md).
+SHELL := /bin/bash
 CARGO ?= cargo
 # Pin the MPI implementation (see .cargo/config.toml); override to build against Open MPI.
 export MPI_PKG_CONFIG ?= mpich
@@ -25,9 +26,10 @@ lint: bootstrap
 # and the benchmark smoke run.
 test: lint
 	$(CARGO) build --release --workspace --bins
-	$(CARGO) test --release --workspace
+	set -o pipefail; $(CARGO) test --release --workspace 2>&1 | tee target/test.log
 	$(CARGO) check --release --workspace --no-default-features
 	$(FEMOR) bench --quick --discard
+	@bash scripts/test-summary target/test.log
 
 bench: build
 	$(FEMOR) bench --full
