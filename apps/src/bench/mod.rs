@@ -6,6 +6,7 @@
 //! initialization stays one per process and layouts are compared in the same run.
 
 mod factor;
+mod import;
 mod spmm;
 
 use std::path::{Path, PathBuf};
@@ -15,11 +16,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor"];
+pub const SUITES: &[&str] = &["spmm", "factor", "import"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor
+    /// Suites to run (default: all): spmm, factor, import
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -161,6 +162,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         let (figures, markdown) = match suite.as_str() {
             "spmm" => spmm::drive(a.quick, reps)?,
             "factor" => factor::drive(a.quick, reps)?,
+            "import" => import::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         let result = json!({
@@ -221,6 +223,7 @@ pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
     let v = match a.suite.as_str() {
         "spmm" => spmm::worker(comm, a.dofs, a.reps)?,
         "factor" => factor::worker(comm, a.dofs, a.reps)?,
+        "import" => import::worker(comm, a.dofs, a.reps)?,
         s => bail!("unknown worker suite {s:?}"),
     };
     crate::util::print_json(comm, &v);

@@ -10,6 +10,7 @@
 //! ```
 
 pub mod calculix;
+pub mod config;
 pub mod generate;
 pub mod h5store;
 pub mod import;

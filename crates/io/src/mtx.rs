@@ -28,6 +28,9 @@ use femor_distmat::{Comm, DistCsr, ReduceOp, RowMap};
 
 use crate::IoError;
 
+/// Largest number of rows or columns accepted (row pointers alone would need 128 GiB).
+pub const MAX_DIMENSION: usize = 1 << 34;
+
 /// Value type of a coordinate file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Field {
@@ -165,6 +168,13 @@ pub fn read_header(path: &Path) -> Result<MtxHeader, IoError> {
             let nnz = num("entry count")?;
             if it.next().is_some() {
                 return Err(perr(path, line_no, "size line: expected `rows columns entries`"));
+            }
+            if nrows > MAX_DIMENSION || ncols > MAX_DIMENSION {
+                return Err(perr(
+                    path,
+                    line_no,
+                    format!("size {nrows} × {ncols} exceeds femor's limit of {MAX_DIMENSION} rows or columns"),
+                ));
             }
             let (field, symmetry) = banner.unwrap();
             if symmetry == Symmetry::Symmetric && nrows != ncols {
@@ -499,6 +509,14 @@ pub(crate) fn read_shares(
         ));
     }
     Ok(trip)
+}
+
+/// Parses the file's entries, each rank its share (collective): header and 0-based
+/// triplets as stored (a symmetric file's lower triangle).
+pub fn read_triplets(comm: &Comm, path: &Path) -> Result<(MtxHeader, Triplets), IoError> {
+    let header = read_header(path)?;
+    let t = read_shares(comm, path, &header, header.symmetry == Symmetry::Symmetric, false)?;
+    Ok((header, t))
 }
 
 /// Reads a matrix into a row-distributed CSR on a uniform row map (collective). For a

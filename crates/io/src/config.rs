@@ -1,0 +1,314 @@
+//! The configuration of a whole run, from TOML or from XML of the same structure.
+//!
+//! ```
+//! use femor_io::config::RunConfig;
+//! let c = RunConfig::from_toml_str("model = \"crank.h5\"\n[solver]\nordering = \"amd\"\n", "run.toml").unwrap();
+//! assert_eq!(c.model, "crank.h5");
+//! assert_eq!(c.eigen.tol, 1e-8);
+//! let e = RunConfig::from_toml_str("model = \"m.h5\"\n[solver]\nthreshhold = 0.1\n", "run.toml").unwrap_err();
+//! assert!(e.to_string().contains("threshhold") && e.to_string().contains("threshold"));
+//! ```
+//!
+//! Every key and its default is documented in `docs/config.md`. Unknown keys are errors
+//! that name the key and list the valid ones (users coming from Morembs++ keep XML
+//! configurations: `<femor><model>crank.h5</model><solver><ordering>amd</ordering></solver></femor>`).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::IoError;
+
+/// Fill-reducing ordering.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum OrderingChoice {
+    #[default]
+    Metis,
+    Amd,
+}
+
+/// Options of the sparse direct solver.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverConfig {
+    pub ordering: OrderingChoice,
+    pub threshold: f64,
+    pub static_pivoting: bool,
+    pub null_pivot_tol: f64,
+    /// 0: all cores
+    pub threads: usize,
+    pub refinement_steps: usize,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        SolverConfig {
+            ordering: OrderingChoice::Metis,
+            threshold: 0.01,
+            static_pivoting: false,
+            null_pivot_tol: 1e-11,
+            threads: 0,
+            refinement_steps: 10,
+        }
+    }
+}
+
+/// Options of the eigensolver.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EigenConfig {
+    /// shift λ in rad²/s²; `None`: a negative shift below the spectrum
+    pub shift: Option<f64>,
+    pub block_size: usize,
+    /// 0: automatic (3·nev / block size)
+    pub num_blocks: usize,
+    pub tol: f64,
+    pub max_restarts: usize,
+}
+
+impl Default for EigenConfig {
+    fn default() -> Self {
+        EigenConfig { shift: None, block_size: 1, num_blocks: 0, tol: 1e-8, max_restarts: 100 }
+    }
+}
+
+/// Reduction methods.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodKind {
+    Modal,
+    CraigBampton,
+    MomentMatching,
+}
+
+/// One reduction to compute; keys not used by its kind must be absent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MethodConfig {
+    pub kind: MethodKind,
+    /// modal: number of modes; Craig–Bampton: number of fixed-interface modes
+    #[serde(default)]
+    pub n: Option<usize>,
+    /// modal: all modes up to this frequency instead of `n`
+    #[serde(default)]
+    pub f_max_hz: Option<f64>,
+    /// modal: add static correction modes K⁻¹B
+    #[serde(default)]
+    pub static_correction: bool,
+    /// Craig–Bampton and moment matching: the named DOF set of the interface
+    #[serde(default)]
+    pub interface: Option<String>,
+    /// Craig–Bampton: M-orthonormalize V
+    #[serde(default)]
+    pub orthonormalize: bool,
+    /// moment matching: expansion frequencies
+    #[serde(default)]
+    pub frequencies_hz: Vec<f64>,
+    /// moment matching: moments per expansion point (one value for all, or one each)
+    #[serde(default)]
+    pub moments: Vec<usize>,
+}
+
+/// The transfer-function error computation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TfcConfig {
+    pub enabled: bool,
+    /// upper end of the band; `None`: 1.2 × the highest retained frequency
+    pub f_max_hz: Option<f64>,
+    pub points: usize,
+}
+
+impl Default for TfcConfig {
+    fn default() -> Self {
+        TfcConfig { enabled: true, f_max_hz: None, points: 200 }
+    }
+}
+
+/// What to write.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    /// result file (HDF5)
+    pub file: String,
+    /// also store the projection V (N × n)
+    pub write_v: bool,
+    /// directory for CSV tables and plots ("": none)
+    pub plots_dir: String,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig { file: "reduced.h5".into(), write_v: false, plots_dir: String::new() }
+    }
+}
+
+/// A whole run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// the model file (HDF5 from `femor import` / `femor generate`)
+    pub model: String,
+    #[serde(default)]
+    pub solver: SolverConfig,
+    #[serde(default)]
+    pub eigen: EigenConfig,
+    #[serde(default)]
+    pub methods: Vec<MethodConfig>,
+    #[serde(default)]
+    pub tfc: TfcConfig,
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+impl RunConfig {
+    /// Parses TOML; `name` is used in error messages.
+    pub fn from_toml_str(text: &str, name: &str) -> Result<RunConfig, IoError> {
+        let c: RunConfig = toml::from_str(text)
+            .map_err(|e| IoError::Format { path: name.into(), msg: e.to_string().trim_end().replace('\n', " ") })?;
+        c.validate(name)?;
+        Ok(c)
+    }
+
+    /// Parses XML with root element `<femor>` and the same structure as the TOML.
+    pub fn from_xml_str(text: &str, name: &str) -> Result<RunConfig, IoError> {
+        let c: RunConfig =
+            quick_xml::de::from_str(text).map_err(|e| IoError::Format { path: name.into(), msg: e.to_string() })?;
+        c.validate(name)?;
+        Ok(c)
+    }
+
+    /// Reads a `.toml` or `.xml` file.
+    pub fn from_path(path: &Path) -> Result<RunConfig, IoError> {
+        let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+        let name = path.display().to_string();
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("xml") => RunConfig::from_xml_str(&text, &name),
+            Some("toml") | None => RunConfig::from_toml_str(&text, &name),
+            Some(other) => {
+                Err(IoError::Format { path: name, msg: format!("unknown configuration format .{other} (use .toml or .xml)") })
+            }
+        }
+    }
+
+    /// Checks values that parse but make no sense.
+    fn validate(&self, name: &str) -> Result<(), IoError> {
+        let bad = |msg: String| Err(IoError::Format { path: name.into(), msg });
+        if self.model.is_empty() {
+            return bad("`model` must name a model file".into());
+        }
+        if !(self.solver.threshold > 0.0 && self.solver.threshold <= 0.5) {
+            return bad(format!("solver.threshold = {} must lie in (0, 0.5]", self.solver.threshold));
+        }
+        if !(self.eigen.tol > 0.0 && self.eigen.tol < 1.0) || self.eigen.block_size == 0 {
+            return bad("eigen.tol must lie in (0, 1) and eigen.block_size be at least 1".into());
+        }
+        for (k, m) in self.methods.iter().enumerate() {
+            let key = |s: &str| format!("methods[{k}] ({:?}): {s}", m.kind);
+            match m.kind {
+                MethodKind::Modal => {
+                    if m.n.is_none() == m.f_max_hz.is_none() {
+                        return bad(key("give exactly one of `n` and `f_max_hz`"));
+                    }
+                    if m.interface.is_some() || !m.frequencies_hz.is_empty() || !m.moments.is_empty() || m.orthonormalize {
+                        return bad(key("`interface`, `frequencies_hz`, `moments`, `orthonormalize` do not apply"));
+                    }
+                }
+                MethodKind::CraigBampton => {
+                    if m.interface.is_none() || m.n.is_none() {
+                        return bad(key("needs `interface` (a DOF set name) and `n` (fixed-interface modes)"));
+                    }
+                    if !m.frequencies_hz.is_empty() || !m.moments.is_empty() || m.f_max_hz.is_some() || m.static_correction {
+                        return bad(key("`frequencies_hz`, `moments`, `f_max_hz`, `static_correction` do not apply"));
+                    }
+                }
+                MethodKind::MomentMatching => {
+                    if m.frequencies_hz.is_empty()
+                        || m.moments.is_empty()
+                        || (m.moments.len() != 1 && m.moments.len() != m.frequencies_hz.len())
+                    {
+                        return bad(key("needs `frequencies_hz` and `moments` (one value, or one per frequency)"));
+                    }
+                    if m.n.is_some() || m.f_max_hz.is_some() || m.static_correction || m.orthonormalize {
+                        return bad(key("`n`, `f_max_hz`, `static_correction`, `orthonormalize` do not apply"));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TOML: &str = r#"
+model = "crank.h5"
+[solver]
+ordering = "amd"
+threshold = 0.1
+[eigen]
+shift = -1e4
+block_size = 4
+[[methods]]
+kind = "modal"
+n = 20
+static_correction = true
+[[methods]]
+kind = "craig-bampton"
+interface = "interface"
+n = 10
+[[methods]]
+kind = "moment-matching"
+interface = "interface"
+frequencies_hz = [100.0, 2000.0]
+moments = [2]
+[tfc]
+points = 150
+[output]
+file = "out.h5"
+write_v = true
+"#;
+
+    const XML: &str = r#"<femor>
+  <model>crank.h5</model>
+  <solver><ordering>amd</ordering><threshold>0.1</threshold></solver>
+  <eigen><shift>-1e4</shift><block_size>4</block_size></eigen>
+  <methods><kind>modal</kind><n>20</n><static_correction>true</static_correction></methods>
+  <methods><kind>craig-bampton</kind><interface>interface</interface><n>10</n></methods>
+  <methods><kind>moment-matching</kind><interface>interface</interface>
+    <frequencies_hz>100.0</frequencies_hz><frequencies_hz>2000.0</frequencies_hz><moments>2</moments></methods>
+  <tfc><points>150</points></tfc>
+  <output><file>out.h5</file><write_v>true</write_v></output>
+</femor>"#;
+
+    #[test]
+    fn toml_and_xml_give_the_same_run() {
+        let t = RunConfig::from_toml_str(TOML, "a.toml").unwrap();
+        let x = RunConfig::from_xml_str(XML, "a.xml").unwrap();
+        assert_eq!(t, x);
+        assert_eq!(t.methods.len(), 3);
+        assert_eq!(t.solver.ordering, OrderingChoice::Amd);
+        assert_eq!(t.solver.null_pivot_tol, 1e-11);
+        assert_eq!(t.tfc.points, 150);
+        assert!(t.tfc.enabled);
+    }
+
+    #[test]
+    fn unknown_keys_name_the_key_and_the_valid_ones() {
+        let e = RunConfig::from_toml_str("model = \"m\"\n[eigen]\nnev_typo = 3\n", "b.toml").unwrap_err().to_string();
+        assert!(e.contains("nev_typo") && e.contains("block_size") && e.contains("b.toml"), "{e}");
+        let e = RunConfig::from_toml_str("model = \"m\"\nmodle = 1\n", "b.toml").unwrap_err().to_string();
+        assert!(e.contains("modle") && e.contains("solver"), "{e}");
+        let e = RunConfig::from_xml_str("<femor><model>m</model><solver><order>amd</order></solver></femor>", "b.xml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("order") && e.contains("ordering"), "{e}");
+        let e = RunConfig::from_toml_str("model = \"m\"\n[[methods]]\nkind = \"modal\"\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("exactly one of `n` and `f_max_hz`"), "{e}");
+        let e = RunConfig::from_toml_str("model = \"m\"\n[[methods]]\nkind = \"guyan\"\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("guyan") && e.contains("craig-bampton"), "{e}");
+    }
+}
