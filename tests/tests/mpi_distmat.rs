@@ -16,6 +16,11 @@ fn comm_collectives() {
 }
 
 #[test]
+fn collectives_with_messages_in_small_chunks() {
+    check("comm-small-chunks");
+}
+
+#[test]
 fn spmm_matches_dense() {
     check("spmm");
 }

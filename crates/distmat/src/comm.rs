@@ -114,13 +114,32 @@ impl std::fmt::Debug for Comm {
 }
 
 /// Largest message in bytes one MPI call can carry with `int` counts.
+#[cfg(feature = "mpi")]
 const MAX_MPI_BYTES: usize = i32::MAX as usize;
 
+/// Size of the pieces large messages travel in (below MPI's `int` count limit);
+/// `FEMOR_MPI_CHUNK_BYTES` lowers it so that tests exercise the chunked path.
+#[cfg(feature = "mpi")]
+fn chunk_bytes() -> usize {
+    static CHUNK: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *CHUNK.get_or_init(|| {
+        std::env::var("FEMOR_MPI_CHUNK_BYTES").ok().and_then(|v| v.parse().ok()).filter(|&v| v > 0).unwrap_or(1 << 30)
+    })
+}
+
+/// Tag of the point-to-point messages behind the variable-size collectives (the
+/// collectives run in the same order on every rank, and MPI keeps messages between two
+/// ranks with one tag in order, so consecutive collectives never mix).
+#[cfg(feature = "mpi")]
+const COLLECTIVE_TAG: i32 = 0x7f00;
+
+#[cfg(feature = "mpi")]
 fn to_count(bytes: usize) -> i32 {
     assert!(bytes <= MAX_MPI_BYTES, "message of {bytes} bytes exceeds the MPI int count limit (2 GiB)");
     bytes as i32
 }
 
+#[cfg(feature = "mpi")]
 fn displacements(counts: &[i32]) -> Vec<i32> {
     let mut d = Vec::with_capacity(counts.len());
     let mut acc: usize = 0;
@@ -229,34 +248,47 @@ impl Comm {
     }
 
     /// Gathers each rank's slice on `root`: `Some(parts)` there (parts\[r\] from rank r), `None` elsewhere.
+    #[cfg_attr(not(feature = "mpi"), allow(unused_variables))]
     pub fn gatherv<T: Pod>(&self, local: &[T], root: usize) -> Option<Vec<Vec<T>>> {
         match &self.inner {
             Inner::Single(_) => Some(vec![local.to_vec()]),
             #[cfg(feature = "mpi")]
             Inner::Mpi(c) => {
-                use mpi::datatype::PartitionMut;
                 use mpi::traits::*;
-                let bytes: &[u8] = bytemuck::cast_slice(local);
-                let mut counts = vec![0i32; self.size()];
-                let my = [to_count(bytes.len())];
                 let proc = c.process_at_rank(root as i32);
+                let my = [local.len() as u64];
                 if self.rank() == root {
+                    let mut counts = vec![0u64; self.size()];
                     proc.gather_into_root(&my[..], &mut counts[..]);
-                    let displs = displacements(&counts);
-                    let total: usize = counts.iter().map(|&x| x as usize).sum();
-                    let mut recv = vec![0u8; total];
-                    {
-                        let mut part = PartitionMut::new(&mut recv[..], &counts[..], &displs[..]);
-                        proc.gather_varcount_into_root(bytes, &mut part);
-                    }
-                    Some(split_parts(&recv, &counts))
+                    let mut parts: Vec<Vec<T>> = counts.iter().map(|&n| vec![T::zeroed(); n as usize]).collect();
+                    parts[root].copy_from_slice(local);
+                    let mut recvs: Vec<(usize, &mut [u8])> = parts
+                        .iter_mut()
+                        .enumerate()
+                        .filter(|(r, p)| *r != root && !p.is_empty())
+                        .map(|(r, p)| (r, bytemuck::cast_slice_mut::<T, u8>(p)))
+                        .collect();
+                    self.exchange_chunked(&[], &mut recvs, COLLECTIVE_TAG);
+                    Some(parts)
                 } else {
                     proc.gather_into(&my[..]);
-                    proc.gather_varcount_into(bytes);
+                    let bytes: &[u8] = bytemuck::cast_slice(local);
+                    let sends: Vec<(usize, &[u8])> = if bytes.is_empty() { vec![] } else { vec![(root, bytes)] };
+                    self.exchange_chunked(&sends, &mut [], COLLECTIVE_TAG);
                     None
                 }
             }
         }
+    }
+
+    /// Point-to-point exchange of byte messages of any size: each message travels in
+    /// chunks below MPI's `int` count limit. Both sides know every message's length.
+    #[cfg(feature = "mpi")]
+    fn exchange_chunked(&self, sends: &[(usize, &[u8])], recvs: &mut [(usize, &mut [u8])], tag: i32) {
+        let s: Vec<(usize, &[u8])> = sends.iter().flat_map(|(d, b)| b.chunks(chunk_bytes()).map(move |c| (*d, c))).collect();
+        let mut r: Vec<(usize, &mut [u8])> =
+            recvs.iter_mut().flat_map(|(src, b)| b.chunks_mut(chunk_bytes()).map(move |c| (*src, c))).collect();
+        self.exchange(&s, &mut r, tag, || ());
     }
 
     /// Gathers each rank's slice on every rank (parts\[r\] from rank r).
@@ -268,6 +300,15 @@ impl Comm {
                 use mpi::datatype::PartitionMut;
                 use mpi::traits::*;
                 let bytes: &[u8] = bytemuck::cast_slice(local);
+                let total = self.allreduce(bytes.len() as u64, ReduceOp::Sum);
+                if total as usize >= chunk_bytes() {
+                    // too large for one MPI call: gather to rank 0, then broadcast each part
+                    let mut parts = self.gatherv(local, 0).unwrap_or_else(|| vec![Vec::new(); self.size()]);
+                    for p in parts.iter_mut() {
+                        self.broadcast_vec(p, 0);
+                    }
+                    return parts;
+                }
                 let mut counts = vec![0i32; self.size()];
                 c.all_gather_into(&[to_count(bytes.len())][..], &mut counts[..]);
                 let displs = displacements(&counts);
@@ -284,31 +325,35 @@ impl Comm {
 
     /// Sends `parts[r]` from `root` to rank r; every rank returns its own part.
     /// `parts` is read on `root` only (pass `None` elsewhere).
+    #[cfg_attr(not(feature = "mpi"), allow(unused_variables))]
     pub fn scatterv<T: Pod>(&self, parts: Option<&[Vec<T>]>, root: usize) -> Vec<T> {
         match &self.inner {
             Inner::Single(_) => parts.map(|p| p[0].clone()).unwrap_or_default(),
             #[cfg(feature = "mpi")]
             Inner::Mpi(c) => {
-                use mpi::datatype::Partition;
                 use mpi::traits::*;
                 let proc = c.process_at_rank(root as i32);
-                let mut my = [0i32];
+                let mut my = [0u64];
                 if self.rank() == root {
                     let parts = parts.expect("scatterv: root must pass the parts");
                     assert_eq!(parts.len(), self.size(), "scatterv: one part per rank");
-                    let counts: Vec<i32> = parts.iter().map(|p| to_count(std::mem::size_of_val(p.as_slice()))).collect();
+                    let counts: Vec<u64> = parts.iter().map(|p| p.len() as u64).collect();
                     proc.scatter_into_root(&counts[..], &mut my[..]);
-                    let displs = displacements(&counts);
-                    let flat: Vec<u8> = parts.iter().flat_map(|p| bytemuck::cast_slice::<T, u8>(p).iter().copied()).collect();
-                    let mut recv = vec![0u8; my[0] as usize];
-                    let part = Partition::new(&flat[..], &counts[..], &displs[..]);
-                    proc.scatter_varcount_into_root(&part, &mut recv[..]);
-                    vec_from_bytes(&recv)
+                    let sends: Vec<(usize, &[u8])> = parts
+                        .iter()
+                        .enumerate()
+                        .filter(|(r, p)| *r != root && !p.is_empty())
+                        .map(|(r, p)| (r, bytemuck::cast_slice::<T, u8>(p)))
+                        .collect();
+                    self.exchange_chunked(&sends, &mut [], COLLECTIVE_TAG);
+                    parts[root].clone()
                 } else {
                     proc.scatter_into(&mut my[..]);
-                    let mut recv = vec![0u8; my[0] as usize];
-                    proc.scatter_varcount_into(&mut recv[..]);
-                    vec_from_bytes(&recv)
+                    let mut v = vec![T::zeroed(); my[0] as usize];
+                    if !v.is_empty() {
+                        self.exchange_chunked(&[], &mut [(root, bytemuck::cast_slice_mut::<T, u8>(&mut v))], COLLECTIVE_TAG);
+                    }
+                    v
                 }
             }
         }
@@ -321,22 +366,27 @@ impl Comm {
             Inner::Single(_) => vec![send[0].clone()],
             #[cfg(feature = "mpi")]
             Inner::Mpi(c) => {
-                use mpi::datatype::{Partition, PartitionMut};
                 use mpi::traits::*;
-                let scounts: Vec<i32> = send.iter().map(|p| to_count(std::mem::size_of_val(p.as_slice()))).collect();
-                let mut rcounts = vec![0i32; self.size()];
+                let me = self.rank();
+                let scounts: Vec<u64> = send.iter().map(|p| p.len() as u64).collect();
+                let mut rcounts = vec![0u64; self.size()];
                 c.all_to_all_into(&scounts[..], &mut rcounts[..]);
-                let sdispl = displacements(&scounts);
-                let rdispl = displacements(&rcounts);
-                let flat: Vec<u8> = send.iter().flat_map(|p| bytemuck::cast_slice::<T, u8>(p).iter().copied()).collect();
-                let total: usize = rcounts.iter().map(|&x| x as usize).sum();
-                let mut recv = vec![0u8; total];
-                {
-                    let sp = Partition::new(&flat[..], &scounts[..], &sdispl[..]);
-                    let mut rp = PartitionMut::new(&mut recv[..], &rcounts[..], &rdispl[..]);
-                    c.all_to_all_varcount_into(&sp, &mut rp);
-                }
-                split_parts(&recv, &rcounts)
+                let mut out: Vec<Vec<T>> = rcounts.iter().map(|&n| vec![T::zeroed(); n as usize]).collect();
+                out[me].copy_from_slice(&send[me]);
+                let sends: Vec<(usize, &[u8])> = send
+                    .iter()
+                    .enumerate()
+                    .filter(|(r, p)| *r != me && !p.is_empty())
+                    .map(|(r, p)| (r, bytemuck::cast_slice::<T, u8>(p)))
+                    .collect();
+                let mut recvs: Vec<(usize, &mut [u8])> = out
+                    .iter_mut()
+                    .enumerate()
+                    .filter(|(r, p)| *r != me && !p.is_empty())
+                    .map(|(r, p)| (r, bytemuck::cast_slice_mut::<T, u8>(p)))
+                    .collect();
+                self.exchange_chunked(&sends, &mut recvs, COLLECTIVE_TAG);
+                out
             }
         }
     }
@@ -386,6 +436,7 @@ impl Comm {
     /// Neighbour exchange: posts all `sends` and `recvs` (rank, buffer) at once, runs
     /// `overlap` while the messages travel, then waits. Receive buffers must have the exact
     /// size of the matching message. This is how a halo exchange hides behind local work.
+    #[cfg_attr(not(feature = "mpi"), allow(unused_variables))]
     pub fn exchange<T: Pod, R>(
         &self,
         sends: &[(usize, &[T])],
@@ -428,6 +479,7 @@ impl Comm {
 
     /// Splits into sub-communicators: ranks with equal `color` form one, ordered by `key`
     /// (ties by old rank).
+    #[cfg_attr(not(feature = "mpi"), allow(unused_variables))]
     pub fn split(&self, color: u32, key: i32) -> Comm {
         match &self.inner {
             Inner::Single(_) => Comm::single(),
@@ -463,6 +515,7 @@ impl Comm {
     }
 }
 
+#[cfg(feature = "mpi")]
 fn split_parts<T: Pod>(recv: &[u8], counts: &[i32]) -> Vec<Vec<T>> {
     let mut out = Vec::with_capacity(counts.len());
     let mut off = 0usize;

@@ -22,6 +22,9 @@ macro_rules! ensure {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let case = args.get(1).cloned().unwrap_or_default();
+    if case == "comm-small-chunks" {
+        std::env::set_var("FEMOR_MPI_CHUNK_BYTES", "7");
+    }
     let expect: Option<usize> =
         args.iter().position(|a| a == "--expect-ranks").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok());
     let rt = match Runtime::init() {
@@ -61,6 +64,8 @@ fn main() {
 fn run(case: &str, comm: &Comm) -> Check {
     match case {
         "comm" => check_comm(comm),
+        // the same with every message split into 7-byte pieces (set before the first use)
+        "comm-small-chunks" => check_comm(comm).and_then(|_| check_spmm(comm)).and_then(|_| check_multivec(comm)),
         "spmm" => check_spmm(comm),
         "csr-ops" => check_csr_ops(comm),
         "multivec" => check_multivec(comm),
