@@ -16,6 +16,7 @@ pub mod h5store;
 pub mod import;
 pub mod model;
 pub mod mtx;
+pub mod result;
 
 pub use model::{DofTable, FeModel, NodeTable, Provenance, SourceFile, Units};
 
