@@ -72,12 +72,33 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
     let t_write = t.elapsed().as_secs_f64();
     let n = g.n();
     let nnz = g.k.global_nnz(comm);
+    // the generated model as Matrix Market files, imported back: MTX → model → HDF5
+    let (kp, mp) = (dir.join("gen_k.mtx"), dir.join("gen_m.mtx"));
+    femor_io::mtx::write_matrix(comm, &g.k, &kp, "generated K")?;
+    femor_io::mtx::write_matrix(comm, &g.m, &mp, "generated M")?;
     drop(g);
+    let mtx_bytes = (std::fs::metadata(&kp)?.len() + std::fs::metadata(&mp)?.len()) as f64;
+    let t = Instant::now();
+    let (imported, _) = femor_io::import::import_mtx(
+        comm,
+        &femor_io::import::MtxImport { k: kp.clone(), m: mp.clone(), ..Default::default() },
+        &Default::default(),
+    )?;
+    let t_import = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    femor_io::h5store::write_model(comm, &imported, &dir.join("gen_imported.h5"))?;
+    let t_import_write = t.elapsed().as_secs_f64();
+    drop(imported);
+    let t = Instant::now();
+    let _ = femor_io::mtx::read_triplets(comm, &kp)?;
+    let t_parse = t.elapsed().as_secs_f64();
+    let k_bytes = std::fs::metadata(&kp)?.len() as f64;
     let t = Instant::now();
     let back = femor_io::h5store::read_model(comm, &h5)?;
     let t_read = t.elapsed().as_secs_f64();
     drop(back);
-    out["generated"] = json!({"n": n, "nnz": nnz, "generate_s": t_gen, "dofs_per_minute": n as f64 / t_gen * 60.0, "write_h5_s": t_write, "read_h5_s": t_read});
+    out["generated"] = json!({"n": n, "nnz": nnz, "generate_s": t_gen, "dofs_per_minute": n as f64 / t_gen * 60.0, "write_h5_s": t_write, "read_h5_s": t_read,
+        "mtx_bytes": mtx_bytes, "import_mtx_s": t_import, "import_write_h5_s": t_import_write, "parse_mb_per_s_per_rank": k_bytes / t_parse / 1e6 / comm.size() as f64});
     out["peak_rss_bytes"] = json!(crate::util::peak_rss_per_rank(comm));
     comm.barrier();
     if comm.is_root() {
@@ -95,13 +116,13 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         runs.push((l, run_worker(l, "import", &extra)?));
     }
     let mut md = String::from("Import and model-file figures; medians of the repetitions. The parse rate is that of one rank on its byte range of a plain Matrix Market file (the shared K written back uncompressed), per core.\n\n");
-    md.push_str("| layout | shared: import MTX.gz → model (s) | write HDF5 (s) | read HDF5 → DistCsr (s) | parse MB/s per core | generated n | generate (s) | DOF per minute | write HDF5 (s) | read HDF5 (s) | peak RSS per rank |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
+    md.push_str("| layout | shared: import MTX.gz → model (s) | write HDF5 (s) | read HDF5 → DistCsr (s) | parse MB/s per core | generated n | generate (s) | DOF per minute | write HDF5 (s) | read HDF5 → DistCsr (s) | import its MTX → model, s (MTX size, GB) | → HDF5 (s) | parse MB/s per core | peak RSS per rank |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
     for (l, v) in &runs {
         let s = &v["shared"];
         let g = &v["generated"];
         let f = |x: &Value| x.as_f64().map(|v| format!("{v:.3}")).unwrap_or_else(|| "–".into());
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.2e} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.2e} | {} | {} | {} ({:.2}) | {} | {:.0} | {} |\n",
             l.label(),
             f(&s["import_mtx_gz_s"]),
             f(&s["write_h5_s"]),
@@ -112,6 +133,10 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             g["dofs_per_minute"].as_f64().unwrap_or(0.0),
             f(&g["write_h5_s"]),
             f(&g["read_h5_s"]),
+            f(&g["import_mtx_s"]),
+            g["mtx_bytes"].as_f64().unwrap_or(0.0) / 1e9,
+            f(&g["import_write_h5_s"]),
+            g["parse_mb_per_s_per_rank"].as_f64().unwrap_or(0.0),
             v["peak_rss_bytes"]
                 .as_array()
                 .map(|a| a.iter().map(|b| fmt_bytes(b.as_u64().unwrap_or(0))).collect::<Vec<_>>().join(", "))

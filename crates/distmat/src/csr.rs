@@ -130,6 +130,91 @@ impl DistCsr {
         DistCsr::from_local_rows(comm, row_map, col_map, indptr, gcols, gvals)
     }
 
+    /// Builds a symmetric matrix (both triangles stored) from this rank's rows of its lower
+    /// triangle (global columns j ≤ i): the mirrored entries stay on this rank where it owns
+    /// their row and travel to the owner otherwise. Memory stays near the size of the
+    /// result (no triplet list, no global sort). Collective.
+    pub fn from_lower_rows(
+        comm: &Comm,
+        row_map: RowMap,
+        indptr: &[usize],
+        cols: &[usize],
+        vals: &[f64],
+    ) -> Result<DistCsr, DistError> {
+        row_map.check_comm(comm)?;
+        let rank = comm.rank();
+        let start = row_map.start(rank);
+        let nloc = row_map.local_len(rank);
+        let mut check = Ok(());
+        if indptr.len() != nloc + 1 || cols.len() != vals.len() || indptr[nloc] != cols.len() {
+            check = Err(DistError::DimMismatch { what: format!("lower CSR arrays for {nloc} rows") });
+        }
+        let mut count = vec![0usize; nloc];
+        let mut out: Vec<Vec<Triplet>> = vec![Vec::new(); comm.size()];
+        if check.is_ok() {
+            'rows: for li in 0..nloc {
+                let i = start + li;
+                for k in indptr[li]..indptr[li + 1] {
+                    let j = cols[k];
+                    if j > i {
+                        check = Err(DistError::Invalid(format!("entry ({i}, {j}) is above the diagonal of a lower triangle")));
+                        break 'rows;
+                    }
+                    if !vals[k].is_finite() {
+                        check = Err(DistError::NotFinite { row: i, col: j, value: vals[k] });
+                        break 'rows;
+                    }
+                    count[li] += 1;
+                    if j < i {
+                        let o = row_map.owner(j);
+                        if o == rank {
+                            count[j - start] += 1;
+                        } else {
+                            out[o].push(Triplet { row: j as u64, col: i as u64, val: vals[k] });
+                        }
+                    }
+                }
+            }
+        }
+        if !comm.all_ok(check.is_ok()) {
+            check?;
+            return Err(DistError::Invalid("another rank was given an invalid lower triangle".into()));
+        }
+        let recv = comm.alltoallv(&out);
+        drop(out);
+        for t in recv.iter().flatten() {
+            count[t.row as usize - start] += 1;
+        }
+        let mut full_ptr = vec![0usize; nloc + 1];
+        for li in 0..nloc {
+            full_ptr[li + 1] = full_ptr[li] + count[li];
+        }
+        let nnz = full_ptr[nloc];
+        let mut gcols = vec![0usize; nnz];
+        let mut gvals = vec![0.0f64; nnz];
+        let mut cursor: Vec<usize> = full_ptr[..nloc].to_vec();
+        let mut put = |r: usize, c: usize, v: f64, cursor: &mut Vec<usize>| {
+            let p = cursor[r];
+            gcols[p] = c;
+            gvals[p] = v;
+            cursor[r] += 1;
+        };
+        for li in 0..nloc {
+            let i = start + li;
+            for k in indptr[li]..indptr[li + 1] {
+                let j = cols[k];
+                put(li, j, vals[k], &mut cursor);
+                if j < i && row_map.owner(j) == rank {
+                    put(j - start, i, vals[k], &mut cursor);
+                }
+            }
+        }
+        for t in recv.into_iter().flatten() {
+            put(t.row as usize - start, t.col as usize, t.val, &mut cursor);
+        }
+        Ok(DistCsr::from_local_rows(comm, row_map.clone(), row_map, full_ptr, gcols, gvals)?.with_symmetric(true))
+    }
+
     /// Builds a matrix from this rank's rows given with global column indices (each row's
     /// columns unique, in any order) and builds the import plan. Collective.
     pub fn from_local_rows(
@@ -798,6 +883,25 @@ mod tests {
         assert_eq!(e, DistError::ColOutOfRange { col: 5, ncols: 2 });
         let e = DistCsr::from_triplets(&comm, m.clone(), m, &[0], &[0], &[f64::NAN]).unwrap_err();
         assert!(matches!(e, DistError::NotFinite { .. }));
+    }
+
+    #[test]
+    fn from_lower_rows_mirrors() {
+        let comm = Comm::single();
+        let m = RowMap::uniform(3, 1);
+        // lower triangle of [[2, -1, 0], [-1, 2, -1], [0, -1, 2]]
+        let a =
+            DistCsr::from_lower_rows(&comm, m.clone(), &[0, 1, 3, 5], &[0, 0, 1, 1, 2], &[2.0, -1.0, 2.0, -1.0, 2.0]).unwrap();
+        let (r, c, v) = lap(3);
+        let b = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &r, &c, &v).unwrap();
+        for i in 0..3 {
+            let mut x: Vec<_> = a.row(i).collect();
+            let mut y: Vec<_> = b.row(i).collect();
+            x.sort_by_key(|e| e.0);
+            y.sort_by_key(|e| e.0);
+            assert_eq!(x, y);
+        }
+        assert!(DistCsr::from_lower_rows(&comm, m, &[0, 1, 1, 1], &[2], &[1.0]).is_err());
     }
 
     #[test]

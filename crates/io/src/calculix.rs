@@ -108,9 +108,10 @@ fn read_storage_matrix(comm: &Comm, path: &Path, dofs: &CalculixDofs) -> Result<
         out.cols.push(j);
         out.vals.push(t.vals[k]);
     }
-    mtx::mirror_lower(&mut out);
     let map = RowMap::uniform(n, comm.size());
-    Ok(DistCsr::from_triplets(comm, map.clone(), map, &out.rows, &out.cols, &out.vals)?.with_symmetric(true))
+    let lower = DistCsr::from_triplets(comm, map.clone(), map, &out.rows, &out.cols, &out.vals)?;
+    drop(out);
+    Ok(mtx::expand_lower(comm, &lower)?)
 }
 
 /// Reads K (`JOB.sti`), M (`JOB.mas`) and the DOF map (`JOB.dof`). Collective.

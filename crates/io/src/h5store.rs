@@ -302,29 +302,17 @@ fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowM
     } else {
         (vec![], vec![])
     };
-    let mut r = Vec::with_capacity(2 * cols.len());
-    let mut c = Vec::with_capacity(2 * cols.len());
-    let mut v = Vec::with_capacity(2 * cols.len());
+    let indptr: Vec<usize> = ptr.iter().map(|&p| (p - ptr[0]) as usize).collect();
+    let cols: Vec<usize> = cols.into_iter().map(|c| c as usize).collect();
     for (li, i) in rows.clone().enumerate() {
-        for k in (ptr[li] - ptr[0]) as usize..(ptr[li + 1] - ptr[0]) as usize {
-            let j = cols[k] as usize;
-            if j > i || j >= map.n() {
-                return Err(IoError::Format {
-                    path: path.display().to_string(),
-                    msg: format!("{g}: entry ({i}, {j}) is not in the lower triangle"),
-                });
-            }
-            r.push(i);
-            c.push(j);
-            v.push(vals[k]);
-            if j != i {
-                r.push(j);
-                c.push(i);
-                v.push(vals[k]);
-            }
+        if let Some(&j) = cols[indptr[li]..indptr[li + 1]].iter().find(|&&j| j > i || j >= map.n()) {
+            return Err(IoError::Format {
+                path: path.display().to_string(),
+                msg: format!("{g}: entry ({i}, {j}) is not in the lower triangle"),
+            });
         }
     }
-    Ok(DistCsr::from_triplets(comm, map.clone(), map.clone(), &r, &c, &v)?.with_symmetric(true))
+    Ok(DistCsr::from_lower_rows(comm, map.clone(), &indptr, &cols, &vals)?)
 }
 
 /// Reads a model (collective): each rank reads its block of rows of a uniform row map.

@@ -538,23 +538,28 @@ pub fn read_matrix_with(
     cols: RowMap,
 ) -> Result<DistCsr, IoError> {
     let sym = header.symmetry == Symmetry::Symmetric;
-    let mut t = read_shares(comm, path, header, sym, false)?;
+    let t = read_shares(comm, path, header, sym, false)?;
+    let stored = DistCsr::from_triplets(comm, rows, cols, &t.rows, &t.cols, &t.vals)?;
+    drop(t);
     if sym && tri == Triangle::Both {
-        mirror_lower(&mut t);
+        return Ok(expand_lower(comm, &stored)?);
     }
-    Ok(DistCsr::from_triplets(comm, rows, cols, &t.rows, &t.cols, &t.vals)?.with_symmetric(sym && tri == Triangle::Both))
+    Ok(stored)
 }
 
-/// Appends (j, i, v) for every off-diagonal (i, j, v).
-pub(crate) fn mirror_lower(t: &mut Triplets) {
-    let n = t.rows.len();
-    for k in 0..n {
-        if t.rows[k] != t.cols[k] {
-            t.rows.push(t.cols[k]);
-            t.cols.push(t.rows[k]);
-            t.vals.push(t.vals[k]);
+/// Both triangles of a symmetric matrix from its stored lower triangle (collective).
+pub(crate) fn expand_lower(comm: &Comm, lower: &DistCsr) -> Result<DistCsr, femor_distmat::DistError> {
+    let mut indptr = vec![0usize];
+    let mut cols = Vec::with_capacity(lower.local_nnz());
+    let mut vals = Vec::with_capacity(lower.local_nnz());
+    for i in 0..lower.local_nrows() {
+        for (j, v) in lower.row(i) {
+            cols.push(j);
+            vals.push(v);
         }
+        indptr.push(cols.len());
     }
+    DistCsr::from_lower_rows(comm, lower.row_map().clone(), &indptr, &cols, &vals)
 }
 
 /// Writes a matrix (collective): a symmetric one as its lower triangle with the
