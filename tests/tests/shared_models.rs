@@ -88,3 +88,34 @@ fn calculix_import_reproduces_matrix_market_exactly() {
     let mass = mm.total_mass(&comm).unwrap();
     assert!((mass - 19.43).abs() < 0.01, "mass {mass}");
 }
+
+/// The shared model factors at an SPD and an indefinite shift with a backward error of at
+/// most 1e-14 after refinement, and the inertia counts the modes below the shift (six
+/// rigid-body modes plus the elastic ones CalculiX reports below it).
+#[test]
+fn shared_model_factors_to_backward_error_1e14() {
+    use femor_distmat::{DistCsr, DistMultiVec};
+    use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions};
+    let d = model_dir();
+    let comm = Comm::single();
+    let (mm, _) = import_mtx(
+        &comm,
+        &MtxImport { k: d.join("K.mtx.gz"), m: d.join("M.mtx.gz"), ..Default::default() },
+        &ImportOptions::default(),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(d.join("reference_freqs_free.txt")).unwrap();
+    let f: Vec<f64> =
+        text.lines().filter(|l| !l.starts_with('#')).filter_map(|l| l.split_whitespace().nth(2)?.parse().ok()).collect();
+    let (a0, _) = DistCsr::linear_combination(&comm, 1.0, &mm.k, (2.0 * std::f64::consts::PI).powi(2), &mm.m).unwrap();
+    let analysis = Analysis::new(&comm, &a0, &AnalysisOptions::default()).unwrap();
+    for (hz, below) in [(-1.0, 0usize), (0.5 * (f[15] + f[16]), 16)] {
+        let sigma = (2.0 * std::f64::consts::PI * hz).powi(2) * hz.signum();
+        let (a, _) = DistCsr::linear_combination(&comm, 1.0, &mm.k, -sigma, &mm.m).unwrap();
+        let factor = Factor::new(&comm, &analysis, &a, &FactorOptions::default()).unwrap();
+        assert_eq!(factor.inertia().negative, below, "eigenvalues below {hz} Hz");
+        let b = DistMultiVec::from_fn(&comm, a.row_map().clone(), 4, |i, c| (((i * 13 + c * 7) % 31) as f64) - 15.0);
+        let (_, rep) = factor.solve_refined(&comm, &a, &b, &RefineOptions::default()).unwrap();
+        assert!(rep.backward_error.iter().all(|&e| e <= 1e-14), "backward errors {:?}", rep.backward_error);
+    }
+}
