@@ -487,6 +487,15 @@ fn check_io(comm: &Comm) -> Check {
     ensure!(m2.n() == model.n() && m2.sets == model.sets, "model after the HDF5 round trip");
     let mass = m2.total_mass(comm).map_err(|e| e.to_string())?;
     ensure!((mass - 7850.0 * 0.1 * 0.1 * 1.0).abs() <= 1e-9 * mass, "mass {mass}");
+    // a result file with V written by the ranks in turn, read back on every rank's rows
+    let v = DistMultiVec::from_fn(comm, m2.k.row_map().clone(), 3, |i, c| (i * 3 + c) as f64 * 0.5);
+    let r = femor_io::result::ReducedModel { method: "modal".into(), n_full: m2.n() as u64, frequencies_hz: vec![1.0, 2.0, 3.0], ..Default::default() };
+    let rp = dir.join("r.h5");
+    femor_io::result::write_result(comm, &r, Some(&v), &rp).map_err(|e| e.to_string())?;
+    let back = femor_io::result::read_result(&rp).map_err(|e| e.to_string())?;
+    ensure!(back.method == "modal" && back.frequencies_hz == r.frequencies_hz, "result metadata");
+    let v2 = femor_io::result::read_v_columns(comm, &rp, v.map().clone(), 0, 3).map_err(|e| e.to_string())?;
+    ensure!(v2 == v, "V after the result-file round trip");
     comm.barrier();
     if comm.is_root() {
         let _ = std::fs::remove_dir_all(&dir);
