@@ -489,7 +489,12 @@ fn check_io(comm: &Comm) -> Check {
     ensure!((mass - 7850.0 * 0.1 * 0.1 * 1.0).abs() <= 1e-9 * mass, "mass {mass}");
     // a result file with V written by the ranks in turn, read back on every rank's rows
     let v = DistMultiVec::from_fn(comm, m2.k.row_map().clone(), 3, |i, c| (i * 3 + c) as f64 * 0.5);
-    let r = femor_io::result::ReducedModel { method: "modal".into(), n_full: m2.n() as u64, frequencies_hz: vec![1.0, 2.0, 3.0], ..Default::default() };
+    let r = femor_io::result::ReducedModel {
+        method: "modal".into(),
+        n_full: m2.n() as u64,
+        frequencies_hz: vec![1.0, 2.0, 3.0],
+        ..Default::default()
+    };
     let rp = dir.join("r.h5");
     femor_io::result::write_result(comm, &r, Some(&v), &rp).map_err(|e| e.to_string())?;
     let back = femor_io::result::read_result(&rp).map_err(|e| e.to_string())?;
