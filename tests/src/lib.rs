@@ -105,3 +105,13 @@ pub fn run_mpi(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Res
     }
     Ok(stdout)
 }
+
+/// Runs `case` of the `mpi-checks` binary `bin` on 2, 3 and 4 ranks; panics with the
+/// failing ranks' messages.
+pub fn check_on_2_3_4_ranks(bin: &str, case: &str, timeout: Duration) {
+    for ranks in [2, 3, 4] {
+        if let Err(e) = run_mpi(bin, ranks, &[case], timeout) {
+            panic!("{e}");
+        }
+    }
+}

@@ -3,11 +3,7 @@
 use std::time::Duration;
 
 fn check(case: &str) {
-    for ranks in [2, 3, 4] {
-        if let Err(e) = femor_tests::run_mpi(env!("CARGO_BIN_EXE_mpi-checks"), ranks, &[case], Duration::from_secs(180)) {
-            panic!("{e}");
-        }
-    }
+    femor_tests::check_on_2_3_4_ranks(env!("CARGO_BIN_EXE_mpi-checks"), case, Duration::from_secs(180));
 }
 
 #[test]
