@@ -165,6 +165,23 @@ fn eliminate_2x2(f: &mut [f64], m: usize, j: usize, pend: usize) -> [f64; 3] {
     [a, b, c]
 }
 
+/// Takes the 2×2 pivot (j, r): moves r next to j, eliminates both, records D.
+fn take_2x2(
+    f: &mut [f64],
+    m: usize,
+    j: usize,
+    r: usize,
+    pend: usize,
+    perm: &mut [usize],
+    pivots: &mut Vec<Pivot>,
+    res: &mut PartialResult,
+) {
+    swap_sym(f, m, j + 1, r, perm);
+    let d = eliminate_2x2(f, m, j, pend);
+    pivots.push(Pivot::Two(d));
+    res.n2x2 += 1;
+}
+
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
 /// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ (lower triangle), one GEMM.
 fn trailing_update(f: &mut [f64], m: usize, p0: usize, pivots: &[Pivot], pend: usize, work: &mut Vec<f64>, par: Par) {
@@ -282,10 +299,7 @@ pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], par
                     } else {
                         swap_sym(f, m, j, oj, perm);
                         let oi = if oi == j { oj } else { oi };
-                        swap_sym(f, m, j + 1, oi, perm);
-                        let d = eliminate_2x2(f, m, j, pend);
-                        panel_pivots.push(Pivot::Two(d));
-                        res.n2x2 += 1;
+                        take_2x2(f, m, j, oi, pend, perm, &mut panel_pivots, &mut res);
                         j += 2;
                     }
                     continue;
@@ -325,10 +339,7 @@ pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], par
                         (a22.abs() * gq + a21.abs() * gr) <= ad / u && (a21.abs() * gq + a11.abs() * gr) <= ad / u
                     };
                     if ok {
-                        swap_sym(f, m, j + 1, r, perm);
-                        let d = eliminate_2x2(f, m, j, pend);
-                        panel_pivots.push(Pivot::Two(d));
-                        res.n2x2 += 1;
+                        take_2x2(f, m, j, r, pend, perm, &mut panel_pivots, &mut res);
                         j += 2;
                         continue;
                     }
