@@ -1,0 +1,164 @@
+//! Checks that do not trust the solver: true residuals of the original problem, the
+//! inertia count that proves no eigenvalue was missed, and the null space of M.
+
+use femor_distmat::{Comm, DistCsr, DistMultiVec};
+use femor_multifrontal::{Analysis, FactorError, FactorOptions};
+
+use crate::st::ShiftedMatrix;
+use crate::EigenError;
+
+/// Rayleigh quotients λ = xᵀKx / xᵀMx and true relative residuals
+/// ‖Kx − λMx‖ / (|λ|‖Mx‖ + ‖Kx‖) of the columns of `x`.
+///
+/// For a rigid-body mode (λ ≈ 0, ‖Kx‖ below 1e-6·‖K‖₁‖x‖) that quotient is ≈ 1 by
+/// cancellation whatever the accuracy, so there the denominator is ‖K‖₁‖x‖ (the
+/// backward error of the eigenvalue 0). Collective.
+pub fn true_residuals(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    k_norm1: f64,
+    x: &DistMultiVec,
+) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
+    let c = x.ncols();
+    let mut kx = DistMultiVec::zeros(comm, x.map().clone(), c);
+    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), c);
+    k.spmm(comm, x, &mut kx)?;
+    m.spmm(comm, x, &mut mx)?;
+    let xkx = DistMultiVec::column_dots(comm, x, &kx)?;
+    let xmx = DistMultiVec::column_dots(comm, x, &mx)?;
+    let lambda: Vec<f64> = (0..c).map(|j| if xmx[j] != 0.0 { xkx[j] / xmx[j] } else { f64::INFINITY }).collect();
+    let kn = kx.column_norms(comm);
+    let mn = mx.column_norms(comm);
+    let xn = x.column_norms(comm);
+    let mut r = kx;
+    for j in 0..c {
+        let l = lambda[j];
+        let mc = mx.col(j).to_vec();
+        for (a, b) in r.col_mut(j).iter_mut().zip(mc) {
+            *a -= l * b;
+        }
+    }
+    let rn = r.column_norms(comm);
+    let res = (0..c)
+        .map(|j| {
+            let rigid = kn[j] < 1e-6 * k_norm1 * xn[j];
+            let den = if rigid { k_norm1 * xn[j] } else { lambda[j].abs() * mn[j] + kn[j] };
+            if den > 0.0 {
+                rn[j] / den
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Ok((lambda, res))
+}
+
+/// The number of eigenvalues of (K, M) below σ: the negative inertia of K − σM
+/// (Sylvester; M positive semi-definite). Refills `shifted` and factors it. Collective.
+pub fn count_below(
+    comm: &Comm,
+    shifted: &mut ShiftedMatrix,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    sigma: f64,
+    opts: &FactorOptions,
+) -> Result<usize, EigenError> {
+    shifted.set_shift(k, m, sigma)?;
+    let f = shifted.factor(comm, analysis, opts)?;
+    Ok(f.inertia().negative)
+}
+
+/// Outcome of the completeness check over the window (lo, hi).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Completeness {
+    pub lo: f64,
+    pub hi: f64,
+    /// eigenvalues in (lo, hi) by the inertia counts
+    pub expected: usize,
+    /// computed eigenvalues in (lo, hi)
+    pub found: usize,
+    pub complete: bool,
+    pub message: String,
+}
+
+/// Compares the computed eigenvalues in (lo, hi) with ν(K − hi·M) − ν(K − lo·M).
+/// `count_lo` is ν(K − lo·M) when already known (e.g. from the factorization at the shift).
+/// A bound that lands on an eigenvalue (singular factor) is moved by 1e-6 relative
+/// outward. Collective.
+#[allow(clippy::too_many_arguments)]
+pub fn check_completeness(
+    comm: &Comm,
+    shifted: &mut ShiftedMatrix,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    opts: &FactorOptions,
+    computed: &[f64],
+    lo: f64,
+    count_lo: Option<usize>,
+    hi: f64,
+) -> Result<Completeness, EigenError> {
+    let mut count = |mut s: f64, up: bool| -> Result<(f64, usize), EigenError> {
+        for _ in 0..5 {
+            match count_below(comm, shifted, k, m, analysis, s, opts) {
+                Ok(c) => return Ok((s, c)),
+                Err(EigenError::Factor { source: FactorError::Singular { .. }, .. }) => {
+                    let step = 1e-6 * s.abs().max(1e-300);
+                    s = if up { s + step } else { s - step };
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Err(EigenError::Invalid(format!("K − σM stays singular near σ = {s:e}")))
+    };
+    let (lo, nlo) = match count_lo {
+        Some(c) => (lo, c),
+        None => count(lo, false)?,
+    };
+    let (hi, nhi) = count(hi, true)?;
+    let expected = nhi.saturating_sub(nlo);
+    let found = computed.iter().filter(|&&l| l > lo && l < hi).count();
+    let complete = expected == found;
+    let message = if complete {
+        format!("no eigenvalue missed: {found} eigenvalue(s) in ({lo:.6e}, {hi:.6e}), as the inertia counts say")
+    } else {
+        format!(
+            "eigenvalue count off: the inertia counts say {expected} in ({lo:.6e}, {hi:.6e}) (ν = {nlo} at the lower, {nhi} at the upper bound), {found} were computed"
+        )
+    };
+    Ok(Completeness { lo, hi, expected, found, complete, message })
+}
+
+/// The dimension of M's null space (and whether M is indefinite): M is factored on the
+/// pattern of `shifted` with null pivots allowed. Collective.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MassCheck {
+    pub null_dimension: usize,
+    pub negative_eigenvalues: usize,
+    /// DOF where null pivots were found (first 100)
+    pub null_pivot_dofs: Vec<usize>,
+}
+
+pub fn mass_check(
+    comm: &Comm,
+    shifted: &mut ShiftedMatrix,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    opts: &FactorOptions,
+) -> Result<MassCheck, EigenError> {
+    let sigma = shifted.sigma;
+    shifted.refill(k, m, 0.0, 1.0)?;
+    let o = FactorOptions { allow_singular: true, ..opts.clone() };
+    let f = femor_multifrontal::Factor::new(comm, analysis, &shifted.a, &o).map_err(|e| EigenError::factor(f64::INFINITY, e));
+    shifted.set_shift(k, m, sigma)?;
+    let f = f?;
+    let s = f.stats();
+    Ok(MassCheck {
+        null_dimension: s.inertia.zero,
+        negative_eigenvalues: s.inertia.negative,
+        null_pivot_dofs: s.null_pivot_dofs.clone(),
+    })
+}

@@ -1,0 +1,362 @@
+//! Block Krylov–Schur (Zhou & Saad 2008) for the eigenvalues nearest σ of K φ = λ M φ.
+//!
+//! The loop over the layers: the spectral transformation ([`ShiftInvert`]) expands the
+//! basis block by block, the [`Orthogonalizer`] keeps it M-orthonormal, the projected
+//! problem ([`ritz_pairs`]) gives Ritz pairs. Convergence is tested after every block
+//! (so the basis grows only as far as needed and a large enough basis never restarts);
+//! when the basis is full, a Krylov–Schur restart keeps the wanted Ritz vectors and locks
+//! the converged ones (their coupling to the residual block is set to zero and they stay
+//! in the basis for orthogonalization only). Every reported pair is purified
+//! (x ← x + θ⁻¹ V₊ b — one step of S applied for free, which removes components in the
+//! null space of a singular M) and accepted only on its *true* residual.
+
+use std::time::Instant;
+
+use faer::Mat;
+use femor_distmat::{Comm, DistCsr, DistMultiVec};
+
+use crate::basis::{random_block, InnerProduct, Orthogonalizer};
+use crate::check::true_residuals;
+use crate::dense::{residual_estimates, ritz_pairs};
+use crate::st::{Operator, ShiftInvert};
+use crate::EigenError;
+
+/// Parameters of block Krylov–Schur.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct KrylovSchurOptions {
+    /// number of wanted eigenpairs n_EV
+    pub nev: usize,
+    /// block size n_BS
+    pub block_size: usize,
+    /// basis size n_K = n_BS · n_B; `None`: 3·n_EV rounded up to whole blocks (as Anasazi)
+    pub basis_size: Option<usize>,
+    /// tolerance τ on the true relative residual
+    pub tol: f64,
+    pub max_restarts: usize,
+    /// seed of the start block
+    pub seed: u64,
+}
+
+impl Default for KrylovSchurOptions {
+    fn default() -> Self {
+        KrylovSchurOptions { nev: 10, block_size: 1, basis_size: None, tol: 1e-8, max_restarts: 100, seed: 1 }
+    }
+}
+
+impl KrylovSchurOptions {
+    /// The basis size used: given, or 3·n_EV (at least n_EV + 2 blocks), whole blocks.
+    pub fn effective_basis_size(&self, n: usize, n_deflated: usize) -> usize {
+        let b = self.block_size.max(1);
+        let want = self.basis_size.unwrap_or((3 * self.nev).max(self.nev + 2 * b).max(2 * b));
+        let nk = want.div_ceil(b) * b;
+        nk.min((n.saturating_sub(n_deflated + b)) / b * b + n_deflated)
+    }
+}
+
+/// Figures of one eigensolver run.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct EigenStats {
+    /// columns solved with the factorization, n_sol
+    pub n_solves: usize,
+    /// Krylov–Schur restarts n_r
+    pub n_restarts: usize,
+    pub basis_size: usize,
+    pub block_size: usize,
+    /// number of blocks n_B = n_K / n_BS
+    pub num_blocks: usize,
+    /// block columns replaced by random vectors after deflation
+    pub deflated_columns: usize,
+    pub time_solve_s: f64,
+    pub time_orthogonalization_s: f64,
+    pub time_dense_s: f64,
+    pub time_residual_s: f64,
+    pub time_total_s: f64,
+}
+
+/// The computed eigenpairs, by increasing eigenvalue.
+pub struct EigenSolution {
+    /// λ (rad²/s² for FE models), Rayleigh quotients of the purified vectors
+    pub eigenvalues: Vec<f64>,
+    /// M-normalized eigenvectors
+    pub vectors: DistMultiVec,
+    /// true relative residuals
+    pub residuals: Vec<f64>,
+    /// the nearest Ritz value not returned (an estimate of the next eigenvalue)
+    pub next_estimate: Option<f64>,
+    pub stats: EigenStats,
+}
+
+/// Eigenvalues nearest σ of (K, M) with S = (K − σM)⁻¹M. `deflate`: M-orthonormal vectors
+/// already known to be eigenvectors (e.g. exact rigid-body modes) with their eigenvalues;
+/// they are locked from the start and count towards n_EV. Collective.
+pub fn krylov_schur(
+    comm: &Comm,
+    op: &mut ShiftInvert<'_>,
+    k: &DistCsr,
+    m: &DistCsr,
+    opts: &KrylovSchurOptions,
+    deflate: Option<(&DistMultiVec, &[f64])>,
+) -> Result<EigenSolution, EigenError> {
+    let t_total = Instant::now();
+    let n = k.nrows();
+    let b = opts.block_size;
+    let nev = opts.nev;
+    let ndefl = deflate.map(|d| d.0.ncols()).unwrap_or(0);
+    if b == 0 {
+        return Err(EigenError::Invalid("the block size must be at least 1".into()));
+    }
+    if nev == 0 {
+        return Err(EigenError::Invalid("at least one eigenpair must be asked for".into()));
+    }
+    if !(opts.tol > 0.0 && opts.tol < 1.0) {
+        return Err(EigenError::Invalid(format!("the tolerance must lie in (0, 1), got {}", opts.tol)));
+    }
+    if nev > n {
+        return Err(EigenError::Invalid(format!("{nev} eigenpairs asked for, the problem has {n} DOF")));
+    }
+    let nk = opts.effective_basis_size(n, ndefl);
+    if nk < nev + b && nev < n {
+        return Err(EigenError::Invalid(format!("the basis size {nk} must be at least n_EV + n_BS = {} (n = {n})", nev + b)));
+    }
+    let sigma = op.sigma();
+    let k_norm1 = k.norm_one(comm);
+    let mut orth = Orthogonalizer::new(InnerProduct::Matrix(m));
+    let mut stats = EigenStats { basis_size: nk, block_size: b, num_blocks: nk / b, ..Default::default() };
+    let map = k.row_map().clone();
+
+    // locked output: purified vectors and their θ
+    let mut out_x = DistMultiVec::zeros(comm, map.clone(), 0);
+    let mut out_theta: Vec<f64> = Vec::new();
+    let mut v = DistMultiVec::zeros(comm, map.clone(), 0);
+    if let Some((d, lam)) = deflate {
+        v.append(d)?;
+        out_x.append(d)?;
+        out_theta.extend(lam.iter().map(|&l| 1.0 / (l - sigma)));
+    }
+    let mut nlock = ndefl;
+    let mut seed = opts.seed;
+
+    // start block: S·random, so that it lies in the range of S (free of M's null space)
+    let start = random_block(comm, &map, b, seed);
+    let w = op.apply(comm, &start)?;
+    let q = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?.0;
+    v.append(&q)?;
+    let mut mcols = nlock; // columns of V in the Krylov relation (the residual block follows)
+    let mut h = Mat::<f64>::zeros(nk + 2 * b, nk + b);
+    let mut tol_int = opts.tol;
+    let mut t_dense = 0.0;
+    let mut t_res = 0.0;
+
+    loop {
+        // expansion, with a convergence test after every block
+        let mut finished = None;
+        while mcols + b <= nk {
+            let qb = v.columns(mcols, mcols + b);
+            let w = op.apply(comm, &qb)?;
+            let (q, coeff, r) = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?;
+            for i in 0..mcols + b {
+                for j in 0..b {
+                    h[(i, mcols + j)] = coeff[(i, j)];
+                }
+            }
+            for i in 0..b {
+                for j in 0..b {
+                    h[(mcols + b + i, mcols + j)] = r[(i, j)];
+                }
+            }
+            v.append(&q)?;
+            mcols += b;
+            let td = Instant::now();
+            let rp = ritz_pairs(h.as_ref().submatrix(nlock, nlock, mcols - nlock, mcols - nlock))?;
+            let est = residual_estimates(h.as_ref().submatrix(mcols, nlock, b, mcols - nlock), rp.y.as_ref());
+            t_dense += td.elapsed().as_secs_f64();
+            let need = nev.saturating_sub(nlock);
+            let nconv = (0..rp.theta.len()).take_while(|&j| est[j] <= tol_int * rp.theta[j].abs()).count();
+            if nconv >= need || mcols - nlock == n - ndefl.min(n) {
+                // candidates: purified Ritz vectors, accepted on their true residuals
+                let tr = Instant::now();
+                let take = need.min(rp.theta.len());
+                let x = purified(&v, &h, nlock, mcols, b, &rp.y, &rp.theta, take)?;
+                let (_, res) = true_residuals(comm, k, m, k_norm1, &x)?;
+                t_res += tr.elapsed().as_secs_f64();
+                let worst = res.iter().cloned().fold(0.0, f64::max);
+                if worst <= opts.tol || mcols - nlock >= n - ndefl.min(n) {
+                    let next = rp.theta.get(take).map(|&t| op.back_transform(t));
+                    finished = Some((x, rp.theta[..take].to_vec(), next));
+                    break;
+                }
+                // the estimates were optimistic: ask them for more
+                tol_int *= (opts.tol / worst).max(1e-3);
+            }
+        }
+        if let Some((x, theta, next)) = finished {
+            out_x.append(&x)?;
+            out_theta.extend(theta);
+            stats.time_dense_s = t_dense;
+            stats.time_residual_s = t_res;
+            return finish(comm, k, m, k_norm1, out_x, next, &orth, op, stats, t_total);
+        }
+        // restart: keep the wanted half, lock the converged
+        if stats.n_restarts >= opts.max_restarts {
+            return Err(EigenError::NoConvergence {
+                converged: nlock,
+                wanted: nev,
+                restarts: stats.n_restarts,
+                solves: op.stats().n_solves,
+            });
+        }
+        stats.n_restarts += 1;
+        let td = Instant::now();
+        let active = mcols - nlock;
+        let rp = ritz_pairs(h.as_ref().submatrix(nlock, nlock, active, active))?;
+        let hres = h.as_ref().submatrix(mcols, nlock, b, active).to_owned();
+        let est = residual_estimates(hres.as_ref(), rp.y.as_ref());
+        t_dense += td.elapsed().as_secs_f64();
+        let need = nev - nlock;
+        let max_keep = nk - b - nlock;
+        let keep = need.max(active / 2).min(max_keep).max(need.min(max_keep));
+        let nnew = (0..keep.min(need)).take_while(|&j| est[j] <= tol_int * rp.theta[j].abs()).count();
+        if nnew > 0 {
+            let x = purified(&v, &h, nlock, mcols, b, &rp.y, &rp.theta, nnew)?;
+            out_x.append(&x)?;
+            out_theta.extend_from_slice(&rp.theta[..nnew]);
+        }
+        let y_keep = rp.y.as_ref().subcols(0, keep).to_owned();
+        let kept = v.columns(nlock, mcols).mul_small(y_keep.as_ref())?;
+        let resblock = v.columns(mcols, mcols + b);
+        let mut nv = v.columns(0, nlock);
+        nv.append(&kept)?;
+        nv.append(&resblock)?;
+        v = nv;
+        let spike = &hres * &y_keep;
+        h.fill(0.0);
+        for j in 0..keep {
+            h[(nlock + j, nlock + j)] = rp.theta[j];
+            if j >= nnew {
+                for i in 0..b {
+                    h[(nlock + keep + i, nlock + j)] = spike[(i, j)];
+                }
+            }
+        }
+        mcols = nlock + keep;
+        nlock += nnew;
+        if nlock >= nev {
+            stats.time_dense_s = t_dense;
+            stats.time_residual_s = t_res;
+            let next = rp.theta.get(nnew).map(|&t| op.back_transform(t));
+            return finish(comm, k, m, k_norm1, out_x, next, &orth, op, stats, t_total);
+        }
+    }
+}
+
+/// Orthogonalizes S·Q against V and inside itself; deflated columns are replaced by
+/// random vectors (orthogonalized, with zero coupling) so that the block keeps b columns.
+/// Returns the new block, its coefficients against V and R (b × b).
+#[allow(clippy::too_many_arguments)]
+fn new_block(
+    comm: &Comm,
+    op: &mut ShiftInvert<'_>,
+    orth: &mut Orthogonalizer<'_>,
+    v: &DistMultiVec,
+    mut w: DistMultiVec,
+    b: usize,
+    seed: &mut u64,
+    stats: &mut EigenStats,
+) -> Result<(DistMultiVec, Mat<f64>, Mat<f64>), EigenError> {
+    let (coeff, before) = orth.project_out(comm, v, &mut w)?;
+    let o = orth.orthonormalize(comm, &w, Some(&before))?;
+    let mut q = o.q;
+    let mut r = Mat::<f64>::zeros(b, b);
+    for i in 0..o.r.nrows() {
+        for j in 0..b {
+            r[(i, j)] = o.r[(i, j)];
+        }
+    }
+    let mut tries = 0;
+    while q.ncols() < b {
+        tries += 1;
+        if tries > 10 {
+            return Err(EigenError::Invalid("could not extend the basis: the problem is smaller than the basis".into()));
+        }
+        *seed = seed.wrapping_add(0x9E37_79B9);
+        let missing = b - q.ncols();
+        let z = random_block(comm, v.map(), missing, *seed);
+        let mut z = op.apply(comm, &z)?;
+        stats.deflated_columns += missing;
+        orth.project_out(comm, v, &mut z)?;
+        orth.project_out(comm, &q, &mut z)?;
+        let oz = orth.orthonormalize(comm, &z, None)?;
+        let mut z = oz.q;
+        // one more pass against everything keeps the refill orthogonal to working accuracy
+        orth.project_out(comm, v, &mut z)?;
+        orth.project_out(comm, &q, &mut z)?;
+        let oz = orth.orthonormalize(comm, &z, None)?;
+        q.append(&oz.q)?;
+    }
+    Ok((q, coeff, r))
+}
+
+/// x_j = V_act y_j + θ_j⁻¹ V₊ (H₊ y_j) for the first `take` Ritz pairs.
+#[allow(clippy::too_many_arguments)]
+fn purified(
+    v: &DistMultiVec,
+    h: &Mat<f64>,
+    nlock: usize,
+    mcols: usize,
+    b: usize,
+    y: &Mat<f64>,
+    theta: &[f64],
+    take: usize,
+) -> Result<DistMultiVec, EigenError> {
+    let active = mcols - nlock;
+    let yk = y.as_ref().subcols(0, take);
+    let mut x = v.columns(nlock, mcols).mul_small(yk)?;
+    let hres = h.as_ref().submatrix(mcols, nlock, b, active);
+    let mut corr = hres * yk;
+    for j in 0..take {
+        for i in 0..b {
+            corr[(i, j)] /= theta[j];
+        }
+    }
+    x.add_mul_small(1.0, &v.columns(mcols, mcols + b), corr.as_ref())?;
+    Ok(x)
+}
+
+/// M-normalizes, computes Rayleigh quotients and true residuals, sorts by eigenvalue.
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    k_norm1: f64,
+    x: DistMultiVec,
+    next: Option<f64>,
+    orth: &Orthogonalizer<'_>,
+    op: &ShiftInvert<'_>,
+    mut stats: EigenStats,
+    t_total: Instant,
+) -> Result<EigenSolution, EigenError> {
+    let tr = Instant::now();
+    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+    m.spmm(comm, &x, &mut mx)?;
+    let nrm: Vec<f64> = DistMultiVec::column_dots(comm, &x, &mx)?.into_iter().map(|d| 1.0 / d.max(1e-300).sqrt()).collect();
+    let mut x = x;
+    x.scale_columns(&nrm);
+    let (lambda, res) = true_residuals(comm, k, m, k_norm1, &x)?;
+    let mut order: Vec<usize> = (0..lambda.len()).collect();
+    order.sort_by(|&a, &b| lambda[a].total_cmp(&lambda[b]));
+    let perm = Mat::<f64>::from_fn(order.len(), order.len(), |i, j| if i == order[j] { 1.0 } else { 0.0 });
+    let vectors = x.mul_small(perm.as_ref())?;
+    stats.time_residual_s += tr.elapsed().as_secs_f64();
+    stats.n_solves = op.stats().n_solves;
+    stats.time_solve_s = op.stats().time_solve_s;
+    stats.time_orthogonalization_s = orth.time_s;
+    stats.time_total_s = t_total.elapsed().as_secs_f64();
+    Ok(EigenSolution {
+        eigenvalues: order.iter().map(|&i| lambda[i]).collect(),
+        residuals: order.iter().map(|&i| res[i]).collect(),
+        vectors,
+        next_estimate: next,
+        stats,
+    })
+}

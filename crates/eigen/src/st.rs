@@ -1,0 +1,116 @@
+//! The spectral transformation: shift-invert S = (K − σM)⁻¹M with A = K − σM factored once.
+//!
+//! Eigenpairs K φ = λ M φ become S φ = θ φ with θ = 1/(λ − σ): the eigenvalues nearest σ
+//! are the largest |θ|, well separated, which is what a Krylov method finds first. S is
+//! self-adjoint in the M-inner product, so the projected problem is symmetric.
+
+use std::time::Instant;
+
+use femor_distmat::{CombinationPlan, Comm, DistCsr, DistMultiVec, SpmmWorkspace};
+use femor_multifrontal::{Analysis, Factor, FactorOptions};
+
+use crate::EigenError;
+
+/// Where an operator application spends its time, and how often it ran.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct OperatorStats {
+    /// columns solved with the factorization
+    pub n_solves: usize,
+    /// seconds in triangular solves
+    pub time_solve_s: f64,
+    /// seconds in products with M
+    pub time_spmm_s: f64,
+}
+
+/// Something that maps a block of vectors to a block of vectors (a linear operator).
+pub trait Operator {
+    /// Y = op(X). Collective.
+    fn apply(&mut self, comm: &Comm, x: &DistMultiVec) -> Result<DistMultiVec, EigenError>;
+    fn stats(&self) -> &OperatorStats;
+}
+
+/// The shifted matrix A = K − σM, formed once on the union pattern and refilled per σ.
+pub struct ShiftedMatrix {
+    pub a: DistCsr,
+    plan: CombinationPlan,
+    pub sigma: f64,
+}
+
+impl ShiftedMatrix {
+    /// A = K − σM. Collective.
+    pub fn new(comm: &Comm, k: &DistCsr, m: &DistCsr, sigma: f64) -> Result<ShiftedMatrix, EigenError> {
+        let (a, plan) = DistCsr::linear_combination(comm, 1.0, k, -sigma, m)?;
+        Ok(ShiftedMatrix { a, plan, sigma })
+    }
+
+    /// Refills A = αK + βM in place (the pattern and every index map stay).
+    pub fn refill(&mut self, k: &DistCsr, m: &DistCsr, alpha: f64, beta: f64) -> Result<(), EigenError> {
+        self.plan.refill(alpha, k, beta, m, &mut self.a)?;
+        if alpha == 1.0 {
+            self.sigma = -beta;
+        }
+        Ok(())
+    }
+
+    /// Refills A = K − σM.
+    pub fn set_shift(&mut self, k: &DistCsr, m: &DistCsr, sigma: f64) -> Result<(), EigenError> {
+        self.refill(k, m, 1.0, -sigma)
+    }
+
+    /// Factors the current values with the given analysis of this pattern. Collective.
+    pub fn factor(&self, comm: &Comm, analysis: &Analysis, opts: &FactorOptions) -> Result<Factor, EigenError> {
+        Factor::new(comm, analysis, &self.a, opts).map_err(|e| EigenError::factor(self.sigma, e))
+    }
+}
+
+/// S = (K − σM)⁻¹ M through a multifrontal factor of K − σM.
+pub struct ShiftInvert<'a> {
+    m: &'a DistCsr,
+    factor: &'a Factor,
+    sigma: f64,
+    ws: SpmmWorkspace,
+    stats: OperatorStats,
+}
+
+impl<'a> ShiftInvert<'a> {
+    /// `factor` must be the factorization of K − σM.
+    pub fn new(m: &'a DistCsr, factor: &'a Factor, sigma: f64) -> ShiftInvert<'a> {
+        ShiftInvert { m, factor, sigma, ws: SpmmWorkspace::default(), stats: OperatorStats::default() }
+    }
+
+    pub fn sigma(&self) -> f64 {
+        self.sigma
+    }
+
+    pub fn factor(&self) -> &Factor {
+        self.factor
+    }
+
+    /// λ = σ + 1/θ: the eigenvalue of (K, M) of an eigenvalue θ of S.
+    pub fn back_transform(&self, theta: f64) -> f64 {
+        self.sigma + 1.0 / theta
+    }
+
+    /// X = (K − σM)⁻¹ B without the product with M (for moment matching's first block).
+    pub fn solve(&mut self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, EigenError> {
+        let t = Instant::now();
+        let x = self.factor.solve(comm, b).map_err(|e| EigenError::factor(self.sigma, e))?;
+        self.stats.time_solve_s += t.elapsed().as_secs_f64();
+        self.stats.n_solves += b.ncols();
+        Ok(x)
+    }
+}
+
+impl Operator for ShiftInvert<'_> {
+    fn apply(&mut self, comm: &Comm, x: &DistMultiVec) -> Result<DistMultiVec, EigenError> {
+        let t = Instant::now();
+        let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+        self.m.spmm_with(comm, x, &mut mx, &mut self.ws)?;
+        self.stats.time_spmm_s += t.elapsed().as_secs_f64();
+        self.solve(comm, &mx)
+    }
+
+    fn stats(&self) -> &OperatorStats {
+        &self.stats
+    }
+}
