@@ -67,3 +67,19 @@ pub fn fmt_bytes(b: u64) -> String {
         format!("{:.0} KiB", b / 1024.0)
     }
 }
+
+/// Sets the size of the global rayon pool (`None`: all cores).
+pub fn set_threads(threads: Option<usize>) -> anyhow::Result<()> {
+    if let Some(t) = threads {
+        if t == 0 {
+            anyhow::bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().ok();
+    }
+    Ok(())
+}
+
+/// f = √λ / 2π (0 for the negative noise of rigid-body modes).
+pub fn hz(lambda: f64) -> f64 {
+    lambda.max(0.0).sqrt() / (2.0 * std::f64::consts::PI)
+}

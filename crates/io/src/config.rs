@@ -118,11 +118,15 @@ pub struct TfcConfig {
     /// upper end of the band; `None`: 1.2 × the highest retained frequency
     pub f_max_hz: Option<f64>,
     pub points: usize,
+    /// the DOF set of inputs and (collocated) outputs
+    pub interface: String,
+    /// eigenfrequencies of the full model computed to compare with (0: none)
+    pub reference_modes: usize,
 }
 
 impl Default for TfcConfig {
     fn default() -> Self {
-        TfcConfig { enabled: true, f_max_hz: None, points: 200 }
+        TfcConfig { enabled: true, f_max_hz: None, points: 200, interface: "interface".into(), reference_modes: 20 }
     }
 }
 
@@ -211,8 +215,12 @@ impl RunConfig {
                     if m.n.is_none() == m.f_max_hz.is_none() {
                         return bad(key("give exactly one of `n` and `f_max_hz`"));
                     }
-                    if m.interface.is_some() || !m.frequencies_hz.is_empty() || !m.moments.is_empty() || m.orthonormalize {
-                        return bad(key("`interface`, `frequencies_hz`, `moments`, `orthonormalize` do not apply"));
+                    if (m.interface.is_some() && !m.static_correction)
+                        || !m.frequencies_hz.is_empty()
+                        || !m.moments.is_empty()
+                        || m.orthonormalize
+                    {
+                        return bad(key("`frequencies_hz`, `moments`, `orthonormalize` do not apply (`interface` only with `static_correction`)"));
                     }
                 }
                 MethodKind::CraigBampton => {

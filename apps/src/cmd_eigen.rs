@@ -1,0 +1,156 @@
+//! `femor eigen`: the lowest (or nearest-σ) eigenpairs of K φ = λ M φ with true residuals
+//! and the inertia proof that none was missed.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use femor_distmat::Comm;
+use femor_eigen::{mass_check, nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
+use femor_multifrontal::{Analysis, AnalysisOptions, FactorOptions};
+use serde_json::json;
+
+use crate::util;
+
+#[derive(clap::Args)]
+#[command(after_help = "Examples:\n  femor eigen crank.h5 --nev 40 --json\n  femor eigen crank.h5 --nev 40 --fix clamped --block-size 4\n\n\
+The default shift is σ = −1e-6·‖K‖₁/‖M‖₁ (below the spectrum, so K − σM is positive definite\n\
+also for a free-free body). The completeness check factors K − bM at a bound b above the last\n\
+eigenvalue and compares the inertia count with the number found.")]
+pub struct Args {
+    /// Model file
+    model: PathBuf,
+    /// Number of eigenpairs n_EV
+    #[arg(long, default_value_t = 20)]
+    nev: usize,
+    /// Shift σ in rad²/s² (eigenvalues above and nearest σ; default: below the spectrum)
+    #[arg(long, allow_hyphen_values = true)]
+    shift: Option<f64>,
+    /// Block size n_BS
+    #[arg(long, default_value_t = 1)]
+    block_size: usize,
+    /// Number of blocks n_B (basis size n_K = n_BS·n_B; default 3·n_EV)
+    #[arg(long)]
+    num_blocks: Option<usize>,
+    /// Tolerance τ on the true relative residual
+    #[arg(long, default_value_t = 1e-8)]
+    tol: f64,
+    #[arg(long, default_value_t = 100)]
+    max_restarts: usize,
+    /// Clamp the DOF of this named set (the clamped variant of the model)
+    #[arg(long)]
+    fix: Option<String>,
+    /// Replace the rigid-body modes by exact ones from the node coordinates (free bodies)
+    #[arg(long)]
+    rigid_exact: bool,
+    /// Skip the inertia completeness check (saves one factorization)
+    #[arg(long)]
+    no_check: bool,
+    /// Skip the check for a singular mass matrix (saves one factorization)
+    #[arg(long)]
+    no_mass_check: bool,
+    /// Threads (default: all cores)
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print one JSON object on stdout
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    util::set_threads(a.threads)?;
+    let t_total = Instant::now();
+    let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    let problem = femor_mor::Problem::new(comm, &model, a.fix.as_deref())?;
+    if a.rigid_exact && a.fix.is_some() {
+        bail!("--rigid-exact is for free bodies; the model is clamped with --fix");
+    }
+    let (k, m) = (&problem.k, &problem.m);
+    let sigma = a.shift.unwrap_or_else(|| femor_eigen::default_shift(comm, k, m));
+    let pb = util::spinner(comm, "analysis");
+    let t = Instant::now();
+    let mut shifted = ShiftedMatrix::new(comm, k, m, sigma)?;
+    let analysis = Analysis::new(comm, &shifted.a, &AnalysisOptions::default())?;
+    let t_an = util::secs(t);
+    let fopts = FactorOptions::default();
+    let mass = if a.no_mass_check {
+        None
+    } else {
+        pb.set_message("mass check");
+        Some(mass_check(comm, &mut shifted, k, m, &analysis, &fopts)?)
+    };
+    pb.set_message("factorization");
+    let t = Instant::now();
+    let factor = shifted.factor(comm, &analysis, &fopts)?;
+    let t_fac = util::secs(t);
+    let deflate = if a.rigid_exact {
+        let rb = problem.rigid_body_modes(comm, &model)?;
+        let n = rb.ncols();
+        Some((rb, vec![0.0; n]))
+    } else {
+        None
+    };
+    pb.set_message("Krylov–Schur");
+    let ks = KrylovSchurOptions {
+        nev: a.nev,
+        block_size: a.block_size,
+        basis_size: a.num_blocks.map(|nb| nb * a.block_size),
+        tol: a.tol,
+        max_restarts: a.max_restarts,
+        seed: 1,
+    };
+    let dopts = DriverOptions { ks, check: !a.no_check, factor: fopts.clone(), ..Default::default() };
+    let r = nearest_eigenpairs(
+        comm,
+        k,
+        m,
+        &analysis,
+        &mut shifted,
+        &factor,
+        sigma,
+        deflate.as_ref().map(|(v, l)| (v, l.as_slice())),
+        &dopts,
+    )?;
+    pb.finish_and_clear();
+    let sol = &r.solution;
+    let st = &sol.stats;
+    let freqs: Vec<f64> = sol.eigenvalues.iter().map(|&l| util::hz(l)).collect();
+    let v = json!({
+        "model": a.model.display().to_string(), "n": k.nrows(), "fixed_set": a.fix, "shift": sigma,
+        "nev": a.nev, "block_size": st.block_size, "basis_size": st.basis_size, "num_blocks": st.num_blocks, "tol": a.tol,
+        "eigenvalues": sol.eigenvalues, "frequencies_hz": freqs, "residuals": sol.residuals,
+        "n_solves": st.n_solves, "n_restarts": st.n_restarts, "rounds": r.rounds,
+        "complete": r.completeness.as_ref().map(|c| c.complete), "completeness": r.completeness,
+        "mass_null_dimension": mass.as_ref().map(|c| c.null_dimension), "mass_check": mass,
+        "times_s": {"analysis": t_an, "factor": t_fac, "solve": st.time_solve_s, "orthogonalization": st.time_orthogonalization_s,
+                    "dense": st.time_dense_s, "residuals": st.time_residual_s, "check": r.time_check_s,
+                    "total": util::secs(t_total)},
+        "peak_rss_bytes": util::peak_rss_per_rank(comm),
+    });
+    if a.json {
+        util::print_json(comm, &v);
+    } else if comm.is_root() {
+        println!("{} eigenpairs of {} (n = {}{}), σ = {sigma:.4e}", sol.eigenvalues.len(), a.model.display(), k.nrows(),
+            a.fix.as_ref().map(|s| format!(", set {s:?} clamped")).unwrap_or_default());
+        println!("{:>5} {:>16} {:>14} {:>10}", "mode", "λ [rad²/s²]", "f [Hz]", "residual");
+        for (j, (&l, &res)) in sol.eigenvalues.iter().zip(&sol.residuals).enumerate() {
+            println!("{:>5} {:>16.8e} {:>14.6} {:>10.2e}", j + 1, l, freqs[j], res);
+        }
+        println!(
+            "n_sol = {}, restarts = {}, n_K = {} (n_BS = {}), time: factor {t_fac:.2} s, solves {:.2} s, orthogonalization {:.2} s, total {:.2} s",
+            st.n_solves, st.n_restarts, st.basis_size, st.block_size, st.time_solve_s, st.time_orthogonalization_s, util::secs(t_total)
+        );
+        if let Some(c) = &r.completeness {
+            println!("completeness: {}", c.message);
+        }
+        if let Some(mc) = &mass {
+            if mc.null_dimension > 0 {
+                println!("note: M is singular (null space of dimension {}): (K, M) has as many infinite eigenvalues; the vectors are purified", mc.null_dimension);
+            }
+            if mc.negative_eigenvalues > 0 {
+                println!("warning: M has {} negative eigenvalue(s): not a mass matrix", mc.negative_eigenvalues);
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,46 @@
+//! Dense work on reduced models: eigenfrequencies and transfer functions.
+
+use faer::linalg::solvers::Solve;
+use faer::{Mat, MatRef, Side};
+
+use crate::MorError;
+
+/// Eigenvalues of (Kr, Mr), ascending (Mr symmetric positive definite).
+pub fn reduced_eigenvalues(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<Vec<f64>, MorError> {
+    let n = kr.nrows();
+    if n == 0 {
+        return Ok(vec![]);
+    }
+    let l = mr.llt(Side::Lower).map_err(|_| MorError::Invalid("the reduced mass matrix is not positive definite".into()))?;
+    let lf = l.L();
+    let mut x = kr.to_owned();
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, x.as_mut(), faer::Par::Seq);
+    let mut xt = x.transpose().to_owned();
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, xt.as_mut(), faer::Par::Seq);
+    let c = Mat::from_fn(n, n, |i, j| 0.5 * (xt[(i, j)] + xt[(j, i)]));
+    c.self_adjoint_eigenvalues(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))
+}
+
+/// G̃(s) = Brᵀ (Kr − s Mr)⁻¹ Br.
+pub fn reduced_transfer(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>, br: MatRef<'_, f64>, s: f64) -> Mat<f64> {
+    let n = kr.nrows();
+    let a = Mat::from_fn(n, n, |i, j| kr[(i, j)] - s * mr[(i, j)]);
+    let x = a.partial_piv_lu().solve(br);
+    br.transpose() * &x
+}
+
+/// ‖A − B‖_F / ‖A‖_F.
+pub fn relative_error(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
+    let d = a - b;
+    let na = a.norm_l2();
+    if na > 0.0 {
+        d.as_ref().norm_l2() / na
+    } else {
+        d.as_ref().norm_l2()
+    }
+}
+
+/// f = √λ / 2π (0 for negative round-off).
+pub fn hz(lambda: f64) -> f64 {
+    lambda.max(0.0).sqrt() / (2.0 * std::f64::consts::PI)
+}

@@ -1,0 +1,266 @@
+//! One run of several reductions and their transfer-function errors, sharing one
+//! analysis, the base factorization and the computed modes, and skipping every step whose
+//! output nobody asked for.
+
+use std::time::Instant;
+
+use faer::Mat;
+use femor_distmat::{Comm, DistMultiVec};
+use femor_io::config::{MethodConfig, MethodKind, OrderingChoice, RunConfig};
+use femor_io::model::FeModel;
+use femor_multifrontal::{AnalysisOptions, FactorOptions, Ordering};
+
+use crate::cms::{craig_bampton_basis, CraigBamptonOptions};
+use crate::dense::{hz, reduced_eigenvalues};
+use crate::krylov::{moment_matching_basis, MomentMatchingOptions};
+use crate::modal::{modal_basis, ModalOptions, RIGID_FRACTION};
+use crate::problem::{named_set, Problem};
+use crate::project::{project, Projected};
+use crate::session::{Session, Timings};
+use crate::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function, ErrorCurve, TransferFunction};
+use crate::MorError;
+
+/// The outcome of one method.
+pub struct MethodReport {
+    /// e.g. "modal-20", "craig-bampton-24+10"
+    pub label: String,
+    pub kind: MethodKind,
+    pub parameters: serde_json::Value,
+    pub reduced: Projected,
+    /// eigenfrequencies of the reduced model (Hz), ascending
+    pub frequencies_hz: Vec<f64>,
+    /// relative errors of the flexible eigenfrequencies vs the full model's reference modes
+    pub frequency_errors: Vec<f64>,
+    /// the highest frequency the method retains (for the default band)
+    pub retained_hz: f64,
+    /// seconds: building the basis (including shared work it triggered), projecting
+    pub time_basis_s: f64,
+    pub time_project_s: f64,
+    pub curve: Option<ErrorCurve>,
+    pub reduced_tf: Option<TransferFunction>,
+    pub v: Option<DistMultiVec>,
+}
+
+/// Everything a run produced.
+pub struct RunReport {
+    pub methods: Vec<MethodReport>,
+    /// eigenfrequencies (Hz) of the full model (the reference modes)
+    pub reference_hz: Vec<f64>,
+    /// whether the inertia count proved the reference modes complete
+    pub reference_complete: Option<bool>,
+    pub full_tf: Option<TransferFunction>,
+    pub timings: Timings,
+    pub time_total_s: f64,
+}
+
+fn label(m: &MethodConfig) -> String {
+    match m.kind {
+        MethodKind::Modal => {
+            let base = match (m.n, m.f_max_hz) {
+                (Some(n), _) => format!("modal-{n}"),
+                (None, Some(f)) => format!("modal-{f}Hz"),
+                _ => "modal".into(),
+            };
+            if m.static_correction {
+                format!("{base}+static")
+            } else {
+                base
+            }
+        }
+        MethodKind::CraigBampton => format!("craig-bampton-{}", m.n.unwrap_or(0)),
+        MethodKind::MomentMatching => format!(
+            "moment-matching-{}x{}",
+            m.frequencies_hz.len(),
+            m.moments.iter().map(|q| q.to_string()).collect::<Vec<_>>().join("-")
+        ),
+    }
+}
+
+/// Solver settings from the configuration.
+pub fn configure(session: &mut Session<'_>, config: &RunConfig) {
+    session.analysis_opts = AnalysisOptions {
+        ordering: match config.solver.ordering {
+            OrderingChoice::Metis => Ordering::Metis,
+            OrderingChoice::Amd => Ordering::Amd,
+        },
+        ..Default::default()
+    };
+    session.factor_opts = FactorOptions {
+        threshold: config.solver.threshold,
+        static_pivoting: config.solver.static_pivoting,
+        null_pivot_tol: config.solver.null_pivot_tol,
+        ..Default::default()
+    };
+    session.ks.block_size = config.eigen.block_size.max(1);
+    session.ks.basis_size = (config.eigen.num_blocks > 0).then(|| config.eigen.num_blocks * config.eigen.block_size.max(1));
+    session.ks.tol = config.eigen.tol;
+    session.ks.max_restarts = config.eigen.max_restarts;
+}
+
+/// Validates what needs no computation (names, counts), so a bad configuration fails
+/// before any factorization.
+fn validate(model: &FeModel, config: &RunConfig) -> Result<(), MorError> {
+    if config.methods.is_empty() {
+        return Err(MorError::Invalid("the configuration lists no methods".into()));
+    }
+    for (i, m) in config.methods.iter().enumerate() {
+        if let Some(n) = m.n.filter(|_| m.kind == MethodKind::Modal) {
+            if n >= model.n() {
+                return Err(MorError::Invalid(format!(
+                    "methods[{i}] (modal): n = {n} is not smaller than the number of DOF ({})",
+                    model.n()
+                )));
+            }
+        }
+        if let Some(name) = &m.interface {
+            let set = named_set(model, name)?;
+            if set.is_empty() {
+                return Err(MorError::EmptySet { name: name.clone() });
+            }
+            if set.len() >= model.n() {
+                return Err(MorError::SetCoversAll { name: name.clone(), n: model.n() });
+            }
+        }
+    }
+    if config.tfc.enabled {
+        named_set(model, &config.tfc.interface)?;
+    }
+    Ok(())
+}
+
+/// Runs every method of `config` on `model`. Collective.
+pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl FnMut(&str)) -> Result<RunReport, MorError> {
+    let t_total = Instant::now();
+    validate(model, config)?;
+    let problem = Problem::new(comm, model, None)?;
+    let mut session = Session::new(comm, &problem);
+    configure(&mut session, config);
+    let inputs = |name: &str| -> Result<DistMultiVec, MorError> {
+        let rows = problem.rows_of(named_set(model, name)?, name)?;
+        Ok(problem.unit_loads(comm, &rows))
+    };
+    // the modes are computed once, for the largest count anyone needs
+    let n_modal = config.methods.iter().filter(|m| m.kind == MethodKind::Modal).filter_map(|m| m.n).max().unwrap_or(0);
+    let n_ref = config.tfc.reference_modes;
+    let n_modes = n_modal.max(n_ref);
+    let mut reference_hz = vec![];
+    let mut reference_complete = None;
+    if n_modes > 0 {
+        progress("eigenmodes of the full model");
+        let r = session.lowest_modes(n_modes.min(problem.n() - 1))?;
+        reference_hz = r.solution.eigenvalues.iter().take(n_ref).map(|&l| hz(l)).collect();
+        reference_complete = r.completeness.as_ref().map(|c| c.complete);
+    }
+    let scale = problem.k.norm_one(comm) / problem.m.norm_one(comm).max(f64::MIN_POSITIVE);
+    let rigid_hz = hz(RIGID_FRACTION * scale);
+    let mut methods = Vec::new();
+    for m in &config.methods {
+        let lab = label(m);
+        progress(&format!("basis: {lab}"));
+        let t = Instant::now();
+        let iface_name = m.interface.clone().unwrap_or_else(|| config.tfc.interface.clone());
+        let (v, retained_hz, params) = match m.kind {
+            MethodKind::Modal => {
+                let b = if m.static_correction { Some(inputs(&iface_name)?) } else { None };
+                let o = ModalOptions { n: m.n, f_max_hz: m.f_max_hz, static_correction: m.static_correction };
+                let mb = modal_basis(&mut session, Some(model), &o, b.as_ref())?;
+                let last = hz(*mb.eigenvalues.last().unwrap());
+                let p = serde_json::json!({"n_modes": mb.eigenvalues.len(), "rigid_body_modes": mb.rigid, "exact_rigid_body_modes": mb.exact_rigid,
+                    "static_correction_columns": mb.static_columns, "interface": m.static_correction.then_some(&iface_name)});
+                (mb.v, last, p)
+            }
+            MethodKind::CraigBampton => {
+                let rows = problem.rows_of(named_set(model, &iface_name)?, &iface_name)?;
+                let o = CraigBamptonOptions {
+                    interface: iface_name.clone(),
+                    n_modes: m.n.unwrap_or(0),
+                    orthonormalize: m.orthonormalize,
+                };
+                let cb = craig_bampton_basis(&mut session, &rows, &o)?;
+                let last = cb.fixed_interface_eigenvalues.last().map(|&l| hz(l)).unwrap_or(0.0);
+                let p = serde_json::json!({"interface": iface_name, "n_boundary": cb.n_boundary, "n_modes": o.n_modes,
+                    "fixed_interface_hz": cb.fixed_interface_eigenvalues.iter().map(|&l| hz(l)).collect::<Vec<_>>(),
+                    "orthonormalized": m.orthonormalize,
+                    "times_s": {"factor": cb.time_factor_s, "constraint_modes": cb.time_constraint_modes_s, "eigen": cb.time_eigen_s},
+                    "transformation": cb.transformation.as_ref().map(|t| (0..t.nrows()).map(|i| (0..t.ncols()).map(|j| t[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>())});
+                (cb.v, last, p)
+            }
+            MethodKind::MomentMatching => {
+                let b = inputs(&iface_name)?;
+                let o = MomentMatchingOptions { frequencies_hz: m.frequencies_hz.clone(), moments: m.moments.clone() };
+                let kb = moment_matching_basis(&mut session, &b, &o)?;
+                let last = m.frequencies_hz.iter().cloned().fold(0.0, f64::max);
+                let p = serde_json::json!({"interface": iface_name, "frequencies_hz": m.frequencies_hz, "moments": m.moments,
+                    "columns_per_point": kb.stats.columns, "deflated_per_point": kb.stats.deflated, "n_solves": kb.stats.n_solves});
+                (kb.v, last, p)
+            }
+        };
+        let time_basis_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let b = inputs(&config.tfc.interface)?;
+        let reduced = project(comm, &problem.k, &problem.m, &b, &v)?;
+        let time_project_s = t.elapsed().as_secs_f64();
+        let freqs: Vec<f64> = reduced_eigenvalues(reduced.kr.as_ref(), reduced.mr.as_ref())?.into_iter().map(hz).collect();
+        let frequency_errors =
+            reference_hz.iter().zip(&freqs).filter(|(&f, _)| f > rigid_hz).map(|(&f, &fr)| (fr - f).abs() / f).collect();
+        methods.push(MethodReport {
+            label: lab,
+            kind: m.kind,
+            parameters: params,
+            reduced,
+            frequencies_hz: freqs,
+            frequency_errors,
+            retained_hz,
+            time_basis_s,
+            time_project_s,
+            curve: None,
+            reduced_tf: None,
+            v: config.output.write_v.then_some(v),
+        });
+    }
+    let mut full_tf = None;
+    if config.tfc.enabled {
+        let f_max = config.tfc.f_max_hz.unwrap_or_else(|| 1.2 * methods.iter().map(|m| m.retained_hz).fold(0.0, f64::max));
+        if !(f_max > 0.0) {
+            return Err(MorError::Invalid("the transfer-function band is empty: set tfc.f_max_hz".into()));
+        }
+        if config.tfc.points == 0 {
+            return Err(MorError::Invalid("tfc.points must be at least 1".into()));
+        }
+        let grid = frequency_grid(f_max, config.tfc.points);
+        progress(&format!("transfer function of the full model at {} frequencies", grid.len()));
+        let b = inputs(&config.tfc.interface)?;
+        let full = full_transfer(&mut session, &b, &grid)?;
+        for mr in methods.iter_mut() {
+            let red = reduced_transfer_function(&mr.reduced.kr, &mr.reduced.mr, &mr.reduced.br, &full.frequencies_hz);
+            mr.curve = Some(error_curve(&full, &red, &reference_hz));
+            mr.reduced_tf = Some(red);
+        }
+        full_tf = Some(full);
+    }
+    Ok(RunReport {
+        methods,
+        reference_hz,
+        reference_complete,
+        full_tf,
+        timings: session.timings.clone(),
+        time_total_s: t_total.elapsed().as_secs_f64(),
+    })
+}
+
+/// Rows of a method's error table: f, ‖G‖_F, ‖G̃‖_F, relative error.
+pub fn error_table(full: &TransferFunction, m: &MethodReport) -> (Vec<String>, Mat<f64>) {
+    let cols = vec!["frequency_hz".into(), "full_norm".into(), "reduced_norm".into(), "relative_error".into()];
+    let (Some(red), Some(c)) = (&m.reduced_tf, &m.curve) else {
+        return (cols, Mat::zeros(0, 4));
+    };
+    let gn = full.norms();
+    let rn = red.norms();
+    let t = Mat::from_fn(full.frequencies_hz.len(), 4, |i, j| match j {
+        0 => full.frequencies_hz[i],
+        1 => gn[i],
+        2 => rn[i],
+        _ => c.relative_error[i],
+    });
+    (cols, t)
+}

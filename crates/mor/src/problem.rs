@@ -1,0 +1,130 @@
+//! The problem a reduction works on: K and M of the model, or of its clamped variant
+//! (a named DOF set removed), with the maps between model DOF and problem rows.
+
+use femor_distmat::{Comm, DistCsr, DistMultiVec, IndexSet};
+use femor_io::model::FeModel;
+
+use crate::MorError;
+
+/// K, M (possibly with a set clamped) and where their rows come from.
+pub struct Problem {
+    pub k: DistCsr,
+    pub m: DistCsr,
+    /// model DOF of this rank's rows (global model numbering)
+    pub model_dofs: Vec<usize>,
+    /// the clamped set, if any
+    pub fixed: Option<String>,
+    /// problem row of every model DOF (None: clamped), replicated
+    to_row: Option<Vec<Option<usize>>>,
+    /// node and direction (0-based) of this rank's rows
+    pub node: Vec<u64>,
+    pub dir: Vec<u8>,
+}
+
+/// Looks a DOF set up by name, with the known names in the error.
+pub fn named_set<'a>(model: &'a FeModel, name: &str) -> Result<&'a [usize], MorError> {
+    model.sets.get(name).map(|v| v.as_slice()).ok_or_else(|| MorError::UnknownSet {
+        name: name.to_string(),
+        known: if model.sets.is_empty() { "no sets".into() } else { model.sets.keys().cloned().collect::<Vec<_>>().join(", ") },
+    })
+}
+
+impl Problem {
+    /// The model as it is (`fix = None`) or with the named set clamped. Collective.
+    pub fn new(comm: &Comm, model: &FeModel, fix: Option<&str>) -> Result<Problem, MorError> {
+        let start = model.k.row_map().start(comm.rank());
+        let nloc = model.k.local_nrows();
+        let Some(name) = fix else {
+            return Ok(Problem {
+                k: model.k.clone(),
+                m: model.m.clone(),
+                model_dofs: (start..start + nloc).collect(),
+                fixed: None,
+                to_row: None,
+                node: model.dofs.node.clone(),
+                dir: model.dofs.dir.iter().map(|d| d.saturating_sub(1)).collect(),
+            });
+        };
+        let set = named_set(model, name)?;
+        if set.is_empty() {
+            return Err(MorError::EmptySet { name: name.into() });
+        }
+        if set.len() >= model.n() {
+            return Err(MorError::SetCoversAll { name: name.into(), n: model.n() });
+        }
+        let fixed = IndexSet::from_global_list(comm, model.k.row_map().clone(), set)?;
+        let free = fixed.complement(comm);
+        let k = model.k.extract(comm, &free, &free, None)?.with_symmetric(true);
+        let m = model.m.extract(comm, &free, &free, None)?.with_symmetric(true);
+        let mut to_row = vec![None; model.n()];
+        let mut is_fixed = vec![false; model.n()];
+        for &g in set {
+            is_fixed[g] = true;
+        }
+        let mut r = 0;
+        for (g, slot) in to_row.iter_mut().enumerate() {
+            if !is_fixed[g] {
+                *slot = Some(r);
+                r += 1;
+            }
+        }
+        let local: Vec<usize> = free.local().to_vec();
+        let node = local.iter().map(|&g| model.dofs.node[g - start]).collect();
+        let dir = local.iter().map(|&g| model.dofs.dir[g - start].saturating_sub(1)).collect();
+        Ok(Problem { k, m, model_dofs: local, fixed: Some(name.into()), to_row: Some(to_row), node, dir })
+    }
+
+    pub fn n(&self) -> usize {
+        self.k.nrows()
+    }
+
+    /// Problem rows of model DOF (a clamped DOF is an error naming it).
+    pub fn rows_of(&self, dofs: &[usize], what: &str) -> Result<Vec<usize>, MorError> {
+        let Some(map) = &self.to_row else {
+            if let Some(&d) = dofs.iter().find(|&&d| d >= self.n()) {
+                return Err(MorError::Invalid(format!("{what}: DOF {d} is out of range (the model has {} DOF)", self.n())));
+            }
+            return Ok(dofs.to_vec());
+        };
+        dofs.iter()
+            .map(|&d| match map.get(d) {
+                Some(Some(r)) => Ok(*r),
+                Some(None) => Err(MorError::Invalid(format!(
+                    "{what}: DOF {d} belongs to the clamped set {:?}",
+                    self.fixed.as_deref().unwrap_or("")
+                ))),
+                None => Err(MorError::Invalid(format!("{what}: DOF {d} is out of range"))),
+            })
+            .collect()
+    }
+
+    /// Unit loads at the given problem rows: B (n × p), column c = e_{rows[c]}.
+    pub fn unit_loads(&self, comm: &Comm, rows: &[usize]) -> DistMultiVec {
+        let map = self.k.row_map().clone();
+        let start = map.start(comm.rank());
+        let nloc = map.local_len(comm.rank());
+        let mut b = DistMultiVec::zeros(comm, map, rows.len());
+        for (c, &r) in rows.iter().enumerate() {
+            if r >= start && r < start + nloc {
+                b.col_mut(c)[r - start] = 1.0;
+            }
+        }
+        b
+    }
+
+    /// Exact rigid-body modes from the node coordinates (M-orthonormal). Collective.
+    pub fn rigid_body_modes(&self, comm: &Comm, model: &FeModel) -> Result<DistMultiVec, MorError> {
+        let nodes = model
+            .nodes
+            .as_ref()
+            .ok_or_else(|| MorError::Invalid("exact rigid-body modes need node coordinates; the model has none".into()))?;
+        let coords: Vec<[f64; 3]> = self
+            .node
+            .iter()
+            .map(|&id| nodes.coord(id).ok_or_else(|| MorError::Invalid(format!("node {id} has no coordinates"))))
+            .collect::<Result<_, _>>()?;
+        let (lo, hi) = model.bounding_box(comm).expect("nodes present");
+        let center = std::array::from_fn(|d| 0.5 * (lo[d] + hi[d]));
+        Ok(femor_eigen::rigid::rigid_body_modes(comm, self.k.row_map(), &coords, &self.dir, center, &self.m)?)
+    }
+}
