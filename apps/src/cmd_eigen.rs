@@ -13,10 +13,12 @@ use serde_json::json;
 use crate::util;
 
 #[derive(clap::Args)]
-#[command(after_help = "Examples:\n  femor eigen crank.h5 --nev 40 --json\n  femor eigen crank.h5 --nev 40 --fix clamped --block-size 4\n\n\
+#[command(
+    after_help = "Examples:\n  femor eigen crank.h5 --nev 40 --json\n  femor eigen crank.h5 --nev 40 --fix clamped --block-size 4\n\n\
 The default shift is σ = −1e-6·‖K‖₁/‖M‖₁ (below the spectrum, so K − σM is positive definite\n\
 also for a free-free body). The completeness check factors K − bM at a bound b above the last\n\
-eigenvalue and compares the inertia count with the number found.")]
+eigenvalue and compares the inertia count with the number found."
+)]
 pub struct Args {
     /// Model file
     model: PathBuf,
@@ -130,8 +132,13 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     if a.json {
         util::print_json(comm, &v);
     } else if comm.is_root() {
-        println!("{} eigenpairs of {} (n = {}{}), σ = {sigma:.4e}", sol.eigenvalues.len(), a.model.display(), k.nrows(),
-            a.fix.as_ref().map(|s| format!(", set {s:?} clamped")).unwrap_or_default());
+        println!(
+            "{} eigenpairs of {} (n = {}{}), σ = {sigma:.4e}",
+            sol.eigenvalues.len(),
+            a.model.display(),
+            k.nrows(),
+            a.fix.as_ref().map(|s| format!(", set {s:?} clamped")).unwrap_or_default()
+        );
         println!("{:>5} {:>16} {:>14} {:>10}", "mode", "λ [rad²/s²]", "f [Hz]", "residual");
         for (j, (&l, &res)) in sol.eigenvalues.iter().zip(&sol.residuals).enumerate() {
             println!("{:>5} {:>16.8e} {:>14.6} {:>10.2e}", j + 1, l, freqs[j], res);

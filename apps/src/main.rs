@@ -5,10 +5,14 @@
 
 mod bench;
 mod cmd_demo;
+mod cmd_eigen;
 mod cmd_factor;
 mod cmd_generate;
 mod cmd_import;
 mod cmd_info;
+mod cmd_reduce;
+mod cmd_tfc;
+mod reduce_out;
 mod util;
 
 use anyhow::Result;
@@ -33,6 +37,12 @@ enum Command {
     Import(cmd_import::Args),
     /// Factor A = K − λM, solve random right-hand sides, refine, report the figures.
     Factor(cmd_factor::Args),
+    /// Lowest (or nearest-σ) eigenpairs with true residuals and the inertia completeness check.
+    Eigen(cmd_eigen::Args),
+    /// Reduce a model as configured (modal, Craig–Bampton, moment matching) with transfer-function errors.
+    Reduce(cmd_reduce::Args),
+    /// Transfer-function error of a stored reduced model against the full model.
+    Tfc(cmd_tfc::Args),
     /// Sizes, nonzeros, symmetry error, sets, mass and bounding box of a model file.
     Info(cmd_info::Args),
     /// The main job on a built-in model (what `make demo` runs).
@@ -61,6 +71,9 @@ fn main() {
         Command::Generate(a) => cmd_generate::run(&comm, a),
         Command::Import(a) => cmd_import::run(&comm, a),
         Command::Factor(a) => cmd_factor::run(&comm, a),
+        Command::Eigen(a) => cmd_eigen::run(&comm, a),
+        Command::Reduce(a) => cmd_reduce::run(&comm, a),
+        Command::Tfc(a) => cmd_tfc::run(&comm, a),
         Command::Info(a) => cmd_info::run(&comm, a),
         Command::Demo(a) => cmd_demo::run(&comm, &rt, a),
         Command::Bench(a) => bench::run(&comm, a),

@@ -119,3 +119,93 @@ fn shared_model_factors_to_backward_error_1e14() {
         assert!(rep.backward_error.iter().all(|&e| e <= 1e-14), "backward errors {:?}", rep.backward_error);
     }
 }
+
+fn reference(file: &str) -> Vec<f64> {
+    std::fs::read_to_string(model_dir().join(file))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| l.split_whitespace().nth(1).unwrap().parse().unwrap())
+        .collect()
+}
+
+fn shared_model(comm: &Comm) -> femor_io::model::FeModel {
+    let d = model_dir();
+    import_mtx(
+        comm,
+        &MtxImport {
+            k: d.join("K.mtx.gz"),
+            m: d.join("M.mtx.gz"),
+            nodes: Some(d.join("nodes.csv")),
+            dofs: Some(d.join("dofs.csv")),
+            sets: vec![("clamped".into(), d.join("clamped.txt")), ("interface".into(), d.join("interface.txt"))],
+        },
+        &ImportOptions::default(),
+    )
+    .unwrap()
+    .0
+}
+
+/// The first 40 modes, free-free and clamped, within 1e-6 of CalculiX's (which prints 7
+/// digits), proven complete by the inertia count, with n_sol ≤ 80 for n_BS = 1 (free); the
+/// singular M is reported; every block size gives the same eigenvalues.
+#[test]
+fn shared_model_eigenfrequencies_match_calculix() {
+    use femor_eigen::{mass_check, nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
+    use femor_multifrontal::{Analysis, AnalysisOptions, FactorOptions};
+    let comm = Comm::single();
+    let model = shared_model(&comm);
+    for (fix, file) in [(None, "reference_freqs_free.txt"), (Some("clamped"), "reference_freqs_clamped.txt")] {
+        let refs = reference(file);
+        let p = femor_mor::Problem::new(&comm, &model, fix).unwrap();
+        let sigma = femor_eigen::default_shift(&comm, &p.k, &p.m);
+        let mut a = ShiftedMatrix::new(&comm, &p.k, &p.m, sigma).unwrap();
+        let analysis = Analysis::new(&comm, &a.a, &AnalysisOptions::default()).unwrap();
+        let fo = FactorOptions::default();
+        if fix.is_none() {
+            let mc = mass_check(&comm, &mut a, &p.k, &p.m, &analysis, &fo).unwrap();
+            assert_eq!(mc.null_dimension, 3, "the shared M has a 3-dimensional null space");
+        }
+        let f = a.factor(&comm, &analysis, &fo).unwrap();
+        let blocks: &[usize] = if fix.is_none() { &[1, 2, 4, 8] } else { &[1] };
+        let mut first: Option<Vec<f64>> = None;
+        for &b in blocks {
+            let ks = KrylovSchurOptions { nev: 40, block_size: b, ..Default::default() };
+            let r = nearest_eigenpairs(
+                &comm,
+                &p.k,
+                &p.m,
+                &analysis,
+                &mut a,
+                &f,
+                sigma,
+                None,
+                &DriverOptions { ks, ..Default::default() },
+            )
+            .unwrap();
+            let c = r.completeness.as_ref().unwrap();
+            assert!(c.complete, "{fix:?}, n_BS = {b}: {}", c.message);
+            let ev = &r.solution.eigenvalues;
+            assert!(r.solution.residuals.iter().all(|&x| x <= 1e-8), "{fix:?} b = {b}: {:?}", r.solution.residuals);
+            let flex0 = if fix.is_none() { 6 } else { 0 };
+            for j in 0..flex0 {
+                assert!(ev[j].abs() < 1e-9 * refs[6], "rigid-body mode {j}: λ = {}", ev[j]);
+            }
+            for j in flex0..40 {
+                let e = (ev[j] - refs[j]).abs() / refs[j];
+                assert!(e < 1e-6, "{fix:?} b = {b}: mode {}: {} vs CalculiX {} ({e:.1e})", j + 1, ev[j], refs[j]);
+            }
+            if b == 1 && fix.is_none() {
+                assert!(r.solution.stats.n_solves <= 80, "n_sol = {}", r.solution.stats.n_solves);
+            }
+            match &first {
+                None => first = Some(ev.clone()),
+                Some(f0) => {
+                    for j in flex0..40 {
+                        assert!((ev[j] - f0[j]).abs() <= 1e-8 * f0[j], "n_BS = {b}: mode {} differs from n_BS = 1", j + 1);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,67 @@
+//! `femor reduce CONFIG`: the configured reductions, their transfer-function errors,
+//! result files, tables and plots.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use femor_distmat::Comm;
+use femor_io::config::RunConfig;
+
+use crate::{reduce_out, util};
+
+#[derive(clap::Args)]
+#[command(after_help = "Example (run.toml):\n\
+  model = \"crank.h5\"\n\
+  [[methods]]\n  kind = \"modal\"\n  n = 20\n  static_correction = true\n\
+  [[methods]]\n  kind = \"craig-bampton\"\n  interface = \"interface\"\n  n = 10\n\
+  [[methods]]\n  kind = \"moment-matching\"\n  interface = \"interface\"\n  frequencies_hz = [100.0, 2000.0]\n  moments = [2]\n\
+  [tfc]\n  points = 200\n\
+  [output]\n  file = \"crank-reduced.h5\"\n  plots_dir = \"plots\"\n\n\
+  femor reduce run.toml            (or: mpiexec -n 4 femor reduce run.toml --json)\n\n\
+Every key is documented in docs/config.md. One analysis serves every shift, the modes are\n\
+computed once for all methods, and steps nobody asked for (e.g. the transfer function with\n\
+tfc.enabled = false) do not run.")]
+pub struct Args {
+    /// Configuration file (TOML, or XML with the same structure)
+    config: PathBuf,
+    /// Print one JSON object on stdout
+    #[arg(long)]
+    json: bool,
+    /// Threads per rank (default: solver.threads, 0 = all cores)
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    let config = RunConfig::from_path(&a.config)?;
+    let threads = a.threads.or((config.solver.threads > 0).then_some(config.solver.threads));
+    util::set_threads(threads)?;
+    // the model path is relative to the configuration file
+    let base = a.config.parent().unwrap_or(Path::new("."));
+    let model_path = base.join(&config.model);
+    let model = femor_io::h5store::read_model(comm, &model_path).with_context(|| format!("reading {}", model_path.display()))?;
+    let pb = util::spinner(comm, "reduce");
+    let report = femor_mor::pipeline::run(comm, &model, &config, |s| pb.set_message(s.to_string()))
+        .with_context(|| format!("reducing {} as configured in {}", model_path.display(), a.config.display()))?;
+    pb.finish_and_clear();
+    let file = base.join(&config.output.file);
+    let plots = (!config.output.plots_dir.is_empty()).then(|| base.join(&config.output.plots_dir));
+    let written =
+        reduce_out::write_outputs(comm, &report, &model_path.display().to_string(), model.n(), &file, plots.as_deref())?;
+    let mut v = reduce_out::summary_json(&report);
+    v["model"] = serde_json::json!(model_path.display().to_string());
+    v["n"] = serde_json::json!(model.n());
+    v["ranks"] = serde_json::json!(comm.size());
+    v["written"] = serde_json::json!(written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
+    v["peak_rss_bytes"] = serde_json::json!(util::peak_rss_per_rank(comm));
+    if a.json {
+        util::print_json(comm, &v);
+    } else if comm.is_root() {
+        println!("{}: {} DOF, {} method(s), {} rank(s)", model_path.display(), model.n(), report.methods.len(), comm.size());
+        reduce_out::print_table(&report);
+        for p in &written {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}

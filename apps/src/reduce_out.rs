@@ -1,0 +1,225 @@
+//! What `femor reduce` and `femor demo` write and print: result files per method, CSV
+//! tables, SVG plots and the summary table.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use femor_distmat::Comm;
+use femor_io::result::{write_result, ReducedModel};
+use femor_mor::pipeline::{error_table, RunReport};
+use femor_mor::plot::{Chart, Series};
+use serde_json::json;
+
+/// Result file of method k: the configured file itself when there is one method.
+pub fn result_path(file: &Path, k: usize, label: &str, count: usize) -> PathBuf {
+    if count == 1 {
+        return file.to_path_buf();
+    }
+    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "reduced".into());
+    let ext = file.extension().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "h5".into());
+    file.with_file_name(format!("{stem}-{k}-{label}.{ext}"))
+}
+
+/// Writes a file atomically (temp file, then rename).
+pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// Writes the result files, CSV and plots; returns the written paths. Collective.
+pub fn write_outputs(
+    comm: &Comm,
+    report: &RunReport,
+    model_path: &str,
+    n_full: usize,
+    file: &Path,
+    plots_dir: Option<&Path>,
+) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    let count = report.methods.len();
+    for (k, m) in report.methods.iter().enumerate() {
+        let (cols, table) = match &report.full_tf {
+            Some(full) => error_table(full, m),
+            None => (vec![], faer::Mat::zeros(0, 0)),
+        };
+        let r = ReducedModel {
+            method: format!("{:?}", m.kind).to_lowercase(),
+            parameters: m.parameters.clone(),
+            timings: json!({"basis": m.time_basis_s, "projection": m.time_project_s}),
+            provenance: json!({"model": model_path, "femor": env!("CARGO_PKG_VERSION"), "created": femor_io::utc_now(), "ranks": comm.size()}),
+            n_full: n_full as u64,
+            mr: m.reduced.mr.clone(),
+            kr: m.reduced.kr.clone(),
+            br: m.reduced.br.clone(),
+            frequencies_hz: m.frequencies_hz.clone(),
+            error_columns: cols,
+            error_table: table,
+        };
+        let path = result_path(file, k, &m.label, count);
+        write_result(comm, &r, m.v.as_ref(), &path).with_context(|| format!("writing {}", path.display()))?;
+        written.push(path);
+    }
+    let (Some(dir), true) = (plots_dir, comm.is_root()) else {
+        return Ok(written);
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    if let Some(full) = &report.full_tf {
+        // tf.csv: f, ‖G‖ full, then ‖G̃‖ and the error per method
+        let mut csv = String::from("frequency_hz,full_norm");
+        for m in &report.methods {
+            csv.push_str(&format!(",{0}_norm,{0}_relative_error", m.label));
+        }
+        csv.push('\n');
+        let gn = full.norms();
+        let rn: Vec<Vec<f64>> =
+            report.methods.iter().map(|m| m.reduced_tf.as_ref().map(|t| t.norms()).unwrap_or_default()).collect();
+        for (i, f) in full.frequencies_hz.iter().enumerate() {
+            csv.push_str(&format!("{f:.9e},{:.9e}", gn[i]));
+            for (j, m) in report.methods.iter().enumerate() {
+                let e = m.curve.as_ref().map(|c| c.relative_error[i]).unwrap_or(f64::NAN);
+                csv.push_str(&format!(",{:.9e},{e:.9e}", rn[j].get(i).copied().unwrap_or(f64::NAN)));
+            }
+            csv.push('\n');
+        }
+        let p = dir.join("tf.csv");
+        write_atomic(&p, &csv)?;
+        written.push(p);
+        let mut series = vec![Series {
+            name: "full".into(),
+            points: full.frequencies_hz.iter().copied().zip(gn.iter().copied()).collect(),
+            markers: false,
+        }];
+        for (j, m) in report.methods.iter().enumerate() {
+            series.push(Series {
+                name: m.label.clone(),
+                points: full.frequencies_hz.iter().copied().zip(rn[j].iter().copied()).collect(),
+                markers: false,
+            });
+        }
+        let chart = Chart {
+            title: "transfer function at the interface".into(),
+            x_label: "f [Hz]".into(),
+            y_label: "‖G(f)‖_F [m/N]".into(),
+            log_x: false,
+            log_y: true,
+            series,
+        };
+        let p = dir.join("tf.svg");
+        write_atomic(&p, &chart.to_svg())?;
+        written.push(p);
+        let series = report
+            .methods
+            .iter()
+            .filter_map(|m| {
+                m.curve.as_ref().map(|c| Series {
+                    name: m.label.clone(),
+                    points: full.frequencies_hz.iter().copied().zip(c.relative_error.iter().map(|&e| e.max(1e-17))).collect(),
+                    markers: false,
+                })
+            })
+            .collect();
+        let chart = Chart {
+            title: "relative transfer-function error ‖G − G̃‖_F / ‖G‖_F".into(),
+            x_label: "f [Hz]".into(),
+            y_label: "relative error".into(),
+            log_x: false,
+            log_y: true,
+            series,
+        };
+        let p = dir.join("tf-error.svg");
+        write_atomic(&p, &chart.to_svg())?;
+        written.push(p);
+    }
+    // eigenfrequencies: full vs each method
+    let mut csv = String::from("mode,full_hz");
+    for m in &report.methods {
+        csv.push_str(&format!(",{}_hz", m.label));
+    }
+    csv.push('\n');
+    for (j, f) in report.reference_hz.iter().enumerate() {
+        csv.push_str(&format!("{},{f:.9e}", j + 1));
+        for m in &report.methods {
+            csv.push_str(&format!(",{}", m.frequencies_hz.get(j).map(|x| format!("{x:.9e}")).unwrap_or_default()));
+        }
+        csv.push('\n');
+    }
+    let p = dir.join("frequencies.csv");
+    write_atomic(&p, &csv)?;
+    written.push(p);
+    Ok(written)
+}
+
+/// The summary as JSON (one entry per method).
+pub fn summary_json(report: &RunReport) -> serde_json::Value {
+    let methods: Vec<serde_json::Value> = report
+        .methods
+        .iter()
+        .map(|m| {
+            json!({
+                "label": m.label, "kind": format!("{:?}", m.kind).to_lowercase(), "n": m.reduced.kr.nrows(),
+                "parameters": m.parameters,
+                "times_s": {"basis": m.time_basis_s, "projection": m.time_project_s, "reduced_tf": m.reduced_tf.as_ref().map(|t| t.time_s)},
+                "tf_error": m.curve.as_ref().map(|c| json!({"median": c.median, "max_off_resonance": c.max_off_resonance, "max": c.max,
+                    "near_resonance_points": c.near_resonance_points})),
+                "frequency_errors": m.frequency_errors,
+                "max_frequency_error": m.frequency_errors.iter().cloned().fold(0.0, f64::max),
+                "frequencies_hz": m.frequencies_hz.iter().take(40).collect::<Vec<_>>(),
+                "asymmetry": {"mr": m.reduced.asymmetry_m, "kr": m.reduced.asymmetry_k},
+            })
+        })
+        .collect();
+    json!({
+        "methods": methods,
+        "reference_hz": report.reference_hz, "reference_complete": report.reference_complete,
+        "tf_points": report.full_tf.as_ref().map(|t| t.frequencies_hz.len()),
+        "tf_band_hz": report.full_tf.as_ref().and_then(|t| t.frequencies_hz.last().copied()),
+        "times_s": {"analysis": report.timings.analysis_s, "factorizations": report.timings.factor_s, "eigen": report.timings.eigen_s,
+                    "full_tf": report.full_tf.as_ref().map(|t| t.time_s), "total": report.time_total_s},
+        "factorizations": report.timings.factorizations,
+    })
+}
+
+/// The summary table (markdown).
+pub fn print_table(report: &RunReport) {
+    println!("\n| method | n | basis (s) | projection (s) | median TF error | max TF error (off resonance) | max error f₁…f₂₀ (flexible) |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
+    for m in &report.methods {
+        let (med, max) = m
+            .curve
+            .as_ref()
+            .map(|c| (format!("{:.2e}", c.median), format!("{:.2e}", c.max_off_resonance)))
+            .unwrap_or(("–".into(), "–".into()));
+        let fe = m.frequency_errors.iter().cloned().fold(0.0, f64::max);
+        println!(
+            "| {} | {} | {:.3} | {:.3} | {med} | {max} | {} |",
+            m.label,
+            m.reduced.kr.nrows(),
+            m.time_basis_s,
+            m.time_project_s,
+            if m.frequency_errors.is_empty() { "–".into() } else { format!("{fe:.2e}") }
+        );
+    }
+    let t = &report.timings;
+    println!(
+        "\nshared work: analysis {:.3} s, {} factorizations {:.3} s, eigensolver {:.3} s{}; total {:.2} s",
+        t.analysis_s,
+        t.factorizations,
+        t.factor_s,
+        t.eigen_s,
+        report
+            .full_tf
+            .as_ref()
+            .map(|f| format!(", full transfer function ({} points) {:.2} s", f.frequencies_hz.len(), f.time_s))
+            .unwrap_or_default(),
+        report.time_total_s
+    );
+    if let Some(c) = report.reference_complete {
+        println!(
+            "reference modes of the full model: {} ({})",
+            report.reference_hz.len(),
+            if c { "no eigenvalue missed, by the inertia count" } else { "INCOMPLETE by the inertia count" }
+        );
+    }
+}
