@@ -209,3 +209,31 @@ fn shared_model_eigenfrequencies_match_calculix() {
         }
     }
 }
+
+/// 80 fixed-interface modes of the shared model (the Craig–Bampton inner part, σ = 0):
+/// the far end of the range stalls at σ = 0 (residual floor of the solves' accuracy) and is
+/// finished by spectrum slicing; all 80 pass τ on their true residuals and the inertia
+/// count proves the set complete.
+#[test]
+fn far_modes_are_finished_by_slicing() {
+    use femor_distmat::IndexSet;
+    use femor_eigen::{nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
+    use femor_multifrontal::{Analysis, AnalysisOptions, FactorOptions};
+    let comm = Comm::single();
+    let model = shared_model(&comm);
+    let b = IndexSet::from_global_list(&comm, model.k.row_map().clone(), &model.sets["interface"]).unwrap();
+    let i = b.complement(&comm);
+    let k = model.k.extract(&comm, &i, &i, None).unwrap();
+    let m = model.m.extract(&comm, &i, &i, None).unwrap();
+    let mut a = ShiftedMatrix::new(&comm, &k, &m, 0.0).unwrap();
+    let an = Analysis::new(&comm, &a.a, &AnalysisOptions::default()).unwrap();
+    let f = a.factor(&comm, &an, &FactorOptions::default()).unwrap();
+    let opts = DriverOptions { ks: KrylovSchurOptions { nev: 80, ..Default::default() }, ..Default::default() };
+    let r = nearest_eigenpairs(&comm, &k, &m, &an, &mut a, &f, 0.0, None, &opts).unwrap();
+    let c = r.completeness.unwrap();
+    assert!(c.complete, "{}", c.message);
+    assert!(r.solution.eigenvalues.len() >= 80);
+    assert!(r.solution.residuals.iter().all(|&x| x <= 1e-8), "{:?}", r.solution.residuals);
+    assert!(r.solution.eigenvalues.windows(2).all(|w| w[0] <= w[1]));
+    eprintln!("slices {}, rounds {}, n_sol {}", r.slices, r.rounds, r.solution.stats.n_solves);
+}

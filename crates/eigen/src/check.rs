@@ -28,19 +28,33 @@ pub fn true_residuals(
     let xkx = DistMultiVec::column_dots(comm, x, &kx)?;
     let xmx = DistMultiVec::column_dots(comm, x, &mx)?;
     let lambda: Vec<f64> = (0..c).map(|j| if xmx[j] != 0.0 { xkx[j] / xmx[j] } else { f64::INFINITY }).collect();
+    let res = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
+    Ok((lambda, res))
+}
+
+/// The relative residuals of [`true_residuals`] from the products KX, MX and eigenvalues.
+pub fn residuals_from_products(
+    comm: &Comm,
+    k_norm1: f64,
+    x: &DistMultiVec,
+    kx: &DistMultiVec,
+    mx: &DistMultiVec,
+    lambda: &[f64],
+) -> Result<Vec<f64>, EigenError> {
+    let c = x.ncols();
     let kn = kx.column_norms(comm);
     let mn = mx.column_norms(comm);
     let xn = x.column_norms(comm);
-    let mut r = kx;
+    let mut r = kx.clone();
     for j in 0..c {
         let l = lambda[j];
-        let mc = mx.col(j).to_vec();
+        let mc = mx.col(j);
         for (a, b) in r.col_mut(j).iter_mut().zip(mc) {
             *a -= l * b;
         }
     }
     let rn = r.column_norms(comm);
-    let res = (0..c)
+    Ok((0..c)
         .map(|j| {
             let rigid = kn[j] < 1e-6 * k_norm1 * xn[j];
             let den = if rigid { k_norm1 * xn[j] } else { lambda[j].abs() * mn[j] + kn[j] };
@@ -50,8 +64,7 @@ pub fn true_residuals(
                 0.0
             }
         })
-        .collect();
-    Ok((lambda, res))
+        .collect())
 }
 
 /// The number of eigenvalues of (K, M) below σ: the negative inertia of K − σM

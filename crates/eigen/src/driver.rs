@@ -4,6 +4,7 @@
 
 use std::time::Instant;
 
+use faer::Mat;
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use femor_multifrontal::{Analysis, Factor, FactorOptions};
 
@@ -35,6 +36,8 @@ pub struct DriverResult {
     pub completeness: Option<Completeness>,
     /// Krylov–Schur runs (more than 1: eigenvalues were found missing and then found)
     pub rounds: usize,
+    /// extra shifts used where the solver stalled far from σ (spectrum slicing)
+    pub slices: usize,
     /// seconds in the completeness factorizations
     pub time_check_s: f64,
 }
@@ -60,6 +63,8 @@ pub fn nearest_eigenpairs(
     let nu_sigma = factor.inertia().negative;
     let mut op = ShiftInvert::new(m, factor, sigma);
     let mut sol = krylov_schur(comm, &mut op, k, m, &opts.ks, deflate)?;
+    let mut slices = 0;
+    sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, nev, opts, &mut slices)?;
     let mut rounds = 1;
     let mut time_check = 0.0;
     let mut completeness = None;
@@ -97,6 +102,7 @@ pub fn nearest_eigenpairs(
             let stats_before = sol.stats.clone();
             let mut op = ShiftInvert::new(m, factor, sigma);
             sol = krylov_schur(comm, &mut op, k, m, &ks, Some((&known, &known_l)))?;
+            sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, ks.nev, opts, &mut slices)?;
             sol.stats.n_solves += stats_before.n_solves;
             sol.stats.n_restarts += stats_before.n_restarts;
             sol.stats.time_solve_s += stats_before.time_solve_s;
@@ -115,7 +121,106 @@ pub fn nearest_eigenpairs(
     } else {
         truncate(&mut sol, nev)?;
     }
-    Ok(DriverResult { solution: sol, completeness, rounds, time_check_s: time_check })
+    Ok(DriverResult { solution: sol, completeness, rounds, slices, time_check_s: time_check })
+}
+
+/// Where Krylov–Schur stalled on eigenvalues far from σ (their residual floor is set by
+/// the solves' accuracy, ε·κ(K − σM) relative to the largest θ), factors K − σ₂M inside
+/// the unconverged range and solves there afresh (spectrum slicing, no deflation, so no
+/// ghost copies of imperfect vectors): the pairs verified below the range are kept, the
+/// slice supplies the rest. Repeats at most four times. Collective.
+#[allow(clippy::too_many_arguments)]
+fn complete_by_slicing(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    shifted: &mut ShiftedMatrix,
+    mut sol: EigenSolution,
+    nev: usize,
+    opts: &DriverOptions,
+    slices: &mut usize,
+) -> Result<EigenSolution, EigenError> {
+    while !sol.unconverged.is_empty() && sol.eigenvalues.len() < nev {
+        if *slices >= 4 {
+            return Err(EigenError::NoConvergence {
+                converged: sol.eigenvalues.len(),
+                wanted: nev,
+                restarts: sol.stats.n_restarts,
+                solves: sol.stats.n_solves,
+            });
+        }
+        *slices += 1;
+        let lo = sol.unconverged.iter().cloned().fold(f64::INFINITY, f64::min);
+        let hi = sol.unconverged.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        // keep the verified pairs below the unconverged range
+        let split = lo - 1e-6 * lo.abs();
+        let keep: Vec<usize> = (0..sol.eigenvalues.len()).filter(|&j| sol.eigenvalues[j] < split).collect();
+        let missing = nev - keep.len();
+        let width = (hi - split).max(1e-3 * hi.abs());
+        let mut sigma2 = split + 0.5 * width;
+        if sol.unconverged.iter().any(|&u| (u - sigma2).abs() < 0.02 * width) {
+            sigma2 -= 0.05 * width;
+        }
+        tracing::info!(
+            "Krylov–Schur stalled on {} eigenvalue(s) in [{lo:.4e}, {hi:.4e}] far from the shift: slicing at σ = {sigma2:.4e}",
+            sol.unconverged.len()
+        );
+        let f2 = loop {
+            shifted.set_shift(k, m, sigma2)?;
+            match shifted.factor(comm, analysis, &opts.factor) {
+                Ok(f) => break f,
+                Err(EigenError::Factor { source: femor_multifrontal::FactorError::Singular { .. }, .. }) => sigma2 *= 1.0 + 1e-6,
+                Err(e) => return Err(e),
+            }
+        };
+        // the window around σ₂ must reach down to the split: ask for twice the missing
+        // count (nearest σ₂ on both sides), more if it did not
+        let mut want = 2 * missing + 2;
+        let s2 = loop {
+            let ks = KrylovSchurOptions {
+                nev: want,
+                seed: opts.ks.seed.wrapping_add(*slices as u64 * 104_729),
+                basis_size: None,
+                ..opts.ks.clone()
+            };
+            let mut op2 = ShiftInvert::new(m, &f2, sigma2);
+            let s2 = krylov_schur(comm, &mut op2, k, m, &ks, None)?;
+            let reaches = s2.eigenvalues.first().map(|&l| l < split).unwrap_or(false);
+            let above = s2.eigenvalues.iter().filter(|&&l| l >= split).count();
+            if (reaches && above >= missing) || want >= 4 * missing + 8 || !s2.unconverged.is_empty() {
+                break s2;
+            }
+            want = want * 3 / 2 + 1;
+        };
+        // merge: verified below the split from before, the slice at and above it
+        let from2: Vec<usize> = (0..s2.eigenvalues.len()).filter(|&j| s2.eigenvalues[j] >= split).collect();
+        let pick = |n: usize, idx: &[usize]| Mat::<f64>::from_fn(n, idx.len(), |i, j| if i == idx[j] { 1.0 } else { 0.0 });
+        let mut vectors = sol.vectors.mul_small(pick(sol.vectors.ncols(), &keep).as_ref())?;
+        vectors.append(&s2.vectors.mul_small(pick(s2.vectors.ncols(), &from2).as_ref())?)?;
+        let mut eigenvalues: Vec<f64> = keep.iter().map(|&j| sol.eigenvalues[j]).collect();
+        eigenvalues.extend(from2.iter().map(|&j| s2.eigenvalues[j]));
+        let mut residuals: Vec<f64> = keep.iter().map(|&j| sol.residuals[j]).collect();
+        residuals.extend(from2.iter().map(|&j| s2.residuals[j]));
+        let mut stats = s2.stats.clone();
+        stats.n_solves += sol.stats.n_solves;
+        stats.n_restarts += sol.stats.n_restarts;
+        stats.time_solve_s += sol.stats.time_solve_s;
+        stats.time_orthogonalization_s += sol.stats.time_orthogonalization_s;
+        stats.time_dense_s += sol.stats.time_dense_s;
+        stats.time_residual_s += sol.stats.time_residual_s;
+        stats.time_total_s += sol.stats.time_total_s;
+        sol = EigenSolution {
+            eigenvalues,
+            vectors,
+            residuals,
+            next_estimate: s2.next_estimate,
+            unconverged: s2.unconverged.iter().copied().filter(|&u| u >= split).collect(),
+            stats,
+        };
+    }
+    sol.unconverged.clear();
+    Ok(sol)
 }
 
 fn truncate(sol: &mut EigenSolution, keep: usize) -> Result<(), EigenError> {

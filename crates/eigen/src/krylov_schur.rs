@@ -83,6 +83,10 @@ pub struct EigenSolution {
     pub residuals: Vec<f64>,
     /// the nearest Ritz value not returned (an estimate of the next eigenvalue)
     pub next_estimate: Option<f64>,
+    /// estimates of wanted eigenvalues that did not reach τ (the solver stalled on them:
+    /// far from σ the solves' accuracy bounds the attainable residual); empty when all
+    /// n_EV pairs were found
+    pub unconverged: Vec<f64>,
     pub stats: EigenStats,
 }
 
@@ -143,13 +147,14 @@ pub fn krylov_schur(
     v.append(&q)?;
     let mut mcols = nlock; // columns of V in the Krylov relation (the residual block follows)
     let mut h = Mat::<f64>::zeros(nk + 2 * b, nk + b);
-    let mut tol_int = opts.tol;
     let mut t_dense = 0.0;
     let mut t_res = 0.0;
+    // blocks to wait before the next candidate check after one failed
+    let mut recheck_in = 0usize;
+    let mut stalled_restarts = 0usize;
 
     loop {
         // expansion, with a convergence test after every block
-        let mut finished = None;
         while mcols + b <= nk {
             let qb = v.columns(mcols, mcols + b);
             let w = op.apply(comm, &qb)?;
@@ -171,41 +176,29 @@ pub fn krylov_schur(
             let est = residual_estimates(h.as_ref().submatrix(mcols, nlock, b, mcols - nlock), rp.y.as_ref());
             t_dense += td.elapsed().as_secs_f64();
             let need = nev.saturating_sub(nlock);
-            let nconv = (0..rp.theta.len()).take_while(|&j| est[j] <= tol_int * rp.theta[j].abs()).count();
-            if nconv >= need || mcols - nlock == n - ndefl.min(n) {
+            let nconv = (0..rp.theta.len()).take_while(|&j| est[j] <= opts.tol * rp.theta[j].abs()).count();
+            let exhausted = mcols + b >= n;
+            recheck_in = recheck_in.saturating_sub(1);
+            if (nconv >= need && recheck_in == 0) || exhausted {
                 // candidates: purified Ritz vectors, accepted on their true residuals
                 let tr = Instant::now();
                 let take = need.min(rp.theta.len());
                 let x = purified(&v, &h, nlock, mcols, b, &rp.y, &rp.theta, take)?;
                 let (_, res) = true_residuals(comm, k, m, k_norm1, &x)?;
                 t_res += tr.elapsed().as_secs_f64();
-                let worst = res.iter().cloned().fold(0.0, f64::max);
-                if worst <= opts.tol || mcols - nlock >= n - ndefl.min(n) {
+                if res.iter().all(|&r| r <= opts.tol) || exhausted {
+                    out_x.append(&x)?;
+                    out_theta.extend_from_slice(&rp.theta[..take]);
+                    stats.time_dense_s = t_dense;
+                    stats.time_residual_s = t_res;
                     let next = rp.theta.get(take).map(|&t| op.back_transform(t));
-                    finished = Some((x, rp.theta[..take].to_vec(), next));
-                    break;
+                    return finish(comm, k, m, k_norm1, out_x, next, vec![], &orth, op, stats, t_total);
                 }
-                // the estimates were optimistic: ask them for more
-                tol_int *= (opts.tol / worst).max(1e-3);
+                // the estimates lie for some pairs: expand a few more blocks before asking again
+                recheck_in = 4;
             }
         }
-        if let Some((x, theta, next)) = finished {
-            out_x.append(&x)?;
-            out_theta.extend(theta);
-            stats.time_dense_s = t_dense;
-            stats.time_residual_s = t_res;
-            return finish(comm, k, m, k_norm1, out_x, next, &orth, op, stats, t_total);
-        }
-        // restart: keep the wanted half, lock the converged
-        if stats.n_restarts >= opts.max_restarts {
-            return Err(EigenError::NoConvergence {
-                converged: nlock,
-                wanted: nev,
-                restarts: stats.n_restarts,
-                solves: op.stats().n_solves,
-            });
-        }
-        stats.n_restarts += 1;
+        // restart: keep the wanted half, lock the pairs whose true residual passes
         let td = Instant::now();
         let active = mcols - nlock;
         let rp = ritz_pairs(h.as_ref().submatrix(nlock, nlock, active, active))?;
@@ -214,14 +207,60 @@ pub fn krylov_schur(
         t_dense += td.elapsed().as_secs_f64();
         let need = nev - nlock;
         let max_keep = nk - b - nlock;
-        let keep = need.max(active / 2).min(max_keep).max(need.min(max_keep));
-        let nnew = (0..keep.min(need)).take_while(|&j| est[j] <= tol_int * rp.theta[j].abs()).count();
-        if nnew > 0 {
-            let x = purified(&v, &h, nlock, mcols, b, &rp.y, &rp.theta, nnew)?;
-            out_x.append(&x)?;
-            out_theta.extend_from_slice(&rp.theta[..nnew]);
+        let keep = need.max(active / 2).min(max_keep).max(need.min(max_keep)).min(active);
+        let cand: Vec<usize> = (0..keep.min(need)).filter(|&j| est[j] <= opts.tol * rp.theta[j].abs()).collect();
+        let mut passing = vec![false; keep];
+        let mut locked_x = DistMultiVec::zeros(comm, map.clone(), 0);
+        if !cand.is_empty() {
+            let tr = Instant::now();
+            let ysel = Mat::<f64>::from_fn(active, cand.len(), |i, j| rp.y[(i, cand[j])]);
+            let tsel: Vec<f64> = cand.iter().map(|&j| rp.theta[j]).collect();
+            let x = purified(&v, &h, nlock, mcols, b, &ysel, &tsel, cand.len())?;
+            let (_, res) = true_residuals(comm, k, m, k_norm1, &x)?;
+            t_res += tr.elapsed().as_secs_f64();
+            let ok: Vec<usize> = (0..cand.len()).filter(|&c| res[c] <= opts.tol).collect();
+            for &c in &ok {
+                passing[cand[c]] = true;
+            }
+            if !ok.is_empty() {
+                let pick = Mat::<f64>::from_fn(cand.len(), ok.len(), |i, j| if i == ok[j] { 1.0 } else { 0.0 });
+                locked_x = x.mul_small(pick.as_ref())?;
+            }
         }
-        let y_keep = rp.y.as_ref().subcols(0, keep).to_owned();
+        let nnew = locked_x.ncols();
+        // the converged-by-estimate pairs that fail the true residual: the estimates have
+        // reached the floor set by the solves' accuracy far from σ
+        let stalled = nnew == 0 && cand.len() == need.min(keep);
+        stalled_restarts = if stalled { stalled_restarts + 1 } else { 0 };
+        tracing::debug!(
+            "Krylov–Schur restart {}: {nlock} locked, {nnew} new, keep {keep}, stalled {stalled}",
+            stats.n_restarts + 1
+        );
+        if stalled_restarts >= 2 || stats.n_restarts >= opts.max_restarts {
+            if nlock + nnew == 0 {
+                return Err(EigenError::NoConvergence {
+                    converged: 0,
+                    wanted: nev,
+                    restarts: stats.n_restarts,
+                    solves: op.stats().n_solves,
+                });
+            }
+            // return what is verified; the rest is reported as estimates (the driver
+            // moves the shift towards them)
+            out_x.append(&locked_x)?;
+            out_theta.extend((0..keep).filter(|&j| passing[j]).map(|j| rp.theta[j]));
+            let rest: Vec<f64> = (0..need.min(active)).filter(|&j| !passing[j]).map(|j| op.back_transform(rp.theta[j])).collect();
+            stats.time_dense_s = t_dense;
+            stats.time_residual_s = t_res;
+            let next = None;
+            return finish(comm, k, m, k_norm1, out_x, next, rest, &orth, op, stats, t_total);
+        }
+        stats.n_restarts += 1;
+        // order the kept columns: newly locked first
+        let order: Vec<usize> = (0..keep).filter(|&j| passing[j]).chain((0..keep).filter(|&j| !passing[j])).collect();
+        let y_keep = Mat::<f64>::from_fn(active, keep, |i, j| rp.y[(i, order[j])]);
+        out_x.append(&locked_x)?;
+        out_theta.extend(order[..nnew].iter().map(|&j| rp.theta[j]));
         let kept = v.columns(nlock, mcols).mul_small(y_keep.as_ref())?;
         let resblock = v.columns(mcols, mcols + b);
         let mut nv = v.columns(0, nlock);
@@ -231,7 +270,7 @@ pub fn krylov_schur(
         let spike = &hres * &y_keep;
         h.fill(0.0);
         for j in 0..keep {
-            h[(nlock + j, nlock + j)] = rp.theta[j];
+            h[(nlock + j, nlock + j)] = rp.theta[order[j]];
             if j >= nnew {
                 for i in 0..b {
                     h[(nlock + keep + i, nlock + j)] = spike[(i, j)];
@@ -243,8 +282,8 @@ pub fn krylov_schur(
         if nlock >= nev {
             stats.time_dense_s = t_dense;
             stats.time_residual_s = t_res;
-            let next = rp.theta.get(nnew).map(|&t| op.back_transform(t));
-            return finish(comm, k, m, k_norm1, out_x, next, &orth, op, stats, t_total);
+            let next = (0..keep).find(|&j| !passing[j]).map(|j| op.back_transform(rp.theta[j]));
+            return finish(comm, k, m, k_norm1, out_x, next, vec![], &orth, op, stats, t_total);
         }
     }
 }
@@ -331,6 +370,7 @@ fn finish(
     k_norm1: f64,
     x: DistMultiVec,
     next: Option<f64>,
+    unconverged: Vec<f64>,
     orth: &Orthogonalizer<'_>,
     op: &ShiftInvert<'_>,
     mut stats: EigenStats,
@@ -357,6 +397,7 @@ fn finish(
         residuals: order.iter().map(|&i| res[i]).collect(),
         vectors,
         next_estimate: next,
+        unconverged,
         stats,
     })
 }
