@@ -1,9 +1,10 @@
 //! `femor demo`: the main job on a built-in model, no input needed.
 //!
-//! Generates a crankshaft-like model, stores it in HDF5, reads it back in parallel and
-//! runs every stage femor has on it — checks, SpMM, the multifrontal analysis, an
-//! indefinite factorization with its inertia, refined solves — printing a table of what
-//! each took. (Reduction methods join the table as they land.)
+//! Generates a crankshaft-like model, stores it in HDF5, reads it back in parallel, runs
+//! the solver stages (an indefinite factorization with its inertia, refined solves) and
+//! then the real job: modal (with static correction), Craig–Bampton and moment-matching
+//! reductions with the transfer-function error of each, a summary table, result files and
+//! plots in `--out` (default `femor-demo/`).
 
 use std::time::Instant;
 
@@ -17,8 +18,14 @@ use crate::util;
 #[derive(clap::Args)]
 pub struct Args {
     /// Size of the built-in model in DOF
-    #[arg(long, default_value_t = 30_000)]
+    #[arg(long, default_value_t = 20_000)]
     dofs: usize,
+    /// Directory for the reduced models, tables and plots
+    #[arg(long, default_value = "femor-demo")]
+    out: std::path::PathBuf,
+    /// Frequency points of the transfer-function error
+    #[arg(long, default_value_t = 150)]
+    points: usize,
 }
 
 pub fn run(comm: &Comm, rt: &Runtime, a: Args) -> Result<()> {
@@ -105,11 +112,64 @@ pub fn run(comm: &Comm, rt: &Runtime, a: Args) -> Result<()> {
         util::secs(t),
         format!("backward error {:.1e}", rep.backward_error.iter().copied().fold(0.0, f64::max)),
     ));
+    // the real job: three reductions and their transfer-function errors
+    let config = femor_io::config::RunConfig::from_toml_str(
+        &format!(
+            r#"
+model = "crankshaft.h5"
+[[methods]]
+kind = "modal"
+n = 20
+static_correction = true
+[[methods]]
+kind = "craig-bampton"
+interface = "interface"
+n = 20
+[[methods]]
+kind = "moment-matching"
+interface = "interface"
+frequencies_hz = [500.0, 4000.0]
+moments = [2]
+[tfc]
+points = {}
+reference_modes = 20
+"#,
+            a.points
+        ),
+        "demo configuration",
+    )?;
+    let t = Instant::now();
+    let pb = util::spinner(comm, "reduce");
+    let report = femor_mor::pipeline::run(comm, &back, &config, |s| pb.set_message(s.to_string()))?;
+    pb.finish_and_clear();
+    rows.push((
+        "reduce: modal+static, Craig–Bampton, moment matching; TF error".into(),
+        util::secs(t),
+        format!("{} factorizations with one analysis, {} TF points", report.timings.factorizations, a.points),
+    ));
+    if root {
+        std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    }
+    comm.barrier();
+    let written = crate::reduce_out::write_outputs(
+        comm,
+        &report,
+        &path.display().to_string(),
+        back.n(),
+        &a.out.join("crankshaft-reduced.h5"),
+        Some(&a.out),
+    )?;
     if root {
         println!("\n| step | time (s) | result |\n|---|---:|---|");
         for (s, t, r) in &rows {
             println!("| {s} | {t:.3} | {r} |");
         }
+        crate::reduce_out::print_table(&report);
+        println!(
+            "\nwrote {} files to {} (tf.svg, tf-error.svg, tf.csv, frequencies.csv, one result file per method)",
+            written.len(),
+            a.out.display()
+        );
         println!(
             "\npeak RSS per rank: {}",
             util::peak_rss_per_rank(comm).iter().map(|&b| util::fmt_bytes(b)).collect::<Vec<_>>().join(", ")

@@ -15,3 +15,8 @@ fn factor_and_solve_on_several_ranks() {
 fn matrix_market_and_hdf5_in_parallel() {
     check("io");
 }
+
+#[test]
+fn eigen_and_every_reduction_equal_one_rank() {
+    check("reduce");
+}

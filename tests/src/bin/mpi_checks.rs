@@ -72,6 +72,7 @@ fn run(case: &str, comm: &Comm) -> Check {
         "bad-input" => check_bad_input(comm),
         "factor" => check_factor(comm),
         "io" => check_io(comm),
+        "reduce" => check_reduce(comm),
         other => Err(format!("unknown check {other:?}")),
     }
 }
@@ -504,6 +505,65 @@ fn check_io(comm: &Comm) -> Check {
     comm.barrier();
     if comm.is_root() {
         let _ = std::fs::remove_dir_all(&dir);
+    }
+    Ok(())
+}
+
+/// Eigen solve and every reduction on a distributed generated model equal the one-rank
+/// run (computed on each rank with the one-process communicator) to 1e-10.
+fn check_reduce(comm: &Comm) -> Check {
+    use femor_io::config::RunConfig;
+    use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+    let spec = GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 900);
+    let cfg = RunConfig::from_toml_str(
+        r#"
+model = "bar.h5"
+[[methods]]
+kind = "modal"
+n = 14
+static_correction = true
+[[methods]]
+kind = "craig-bampton"
+interface = "interface"
+n = 8
+[[methods]]
+kind = "moment-matching"
+interface = "interface"
+frequencies_hz = [200.0, 2000.0]
+moments = [2, 1]
+[tfc]
+points = 25
+reference_modes = 14
+"#,
+        "run.toml",
+    )
+    .map_err(|e| e.to_string())?;
+    let single = Comm::single();
+    let m1 = generate(&single, &spec).map_err(|e| e.to_string())?;
+    let r1 = femor_mor::pipeline::run(&single, &m1, &cfg, |_| {}).map_err(|e| e.to_string())?;
+    let mp = generate(comm, &spec).map_err(|e| e.to_string())?;
+    let rp = femor_mor::pipeline::run(comm, &mp, &cfg, |_| {}).map_err(|e| e.to_string())?;
+    ensure!(rp.reference_complete == Some(true), "reference modes not proven complete");
+    let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-10 * scale.max(a.abs());
+    // rigid-body modes: their λ ≈ 0 is round-off; compare λ = (2πf)² against λ₇
+    let close_f = |j: usize, a: f64, b: f64, f7: f64| if j < 6 { close(a * a, b * b, f7 * f7) } else { close(a, b, 0.0) };
+    let f7 = r1.reference_hz[6];
+    for (j, (a, b)) in rp.reference_hz.iter().zip(&r1.reference_hz).enumerate() {
+        ensure!(close_f(j, *a, *b, f7), "reference frequency {j}: {a} vs {b} on one rank");
+    }
+    for (mp_, m1_) in rp.methods.iter().zip(&r1.methods) {
+        ensure!(mp_.frequencies_hz.len() == m1_.frequencies_hz.len(), "{}: reduced sizes differ", mp_.label);
+        for (j, (a, b)) in mp_.frequencies_hz.iter().zip(&m1_.frequencies_hz).enumerate().take(20) {
+            ensure!(close_f(j, *a, *b, f7), "{}: reduced frequency {j}: {a} vs {b}", mp_.label);
+        }
+        let (tp, t1) = (mp_.reduced_tf.as_ref().unwrap().norms(), m1_.reduced_tf.as_ref().unwrap().norms());
+        for (a, b) in tp.iter().zip(&t1) {
+            ensure!(close(*a, *b, 0.0), "{}: ‖G̃‖ {a} vs {b}", mp_.label);
+        }
+    }
+    let (gp, g1) = (rp.full_tf.as_ref().unwrap().norms(), r1.full_tf.as_ref().unwrap().norms());
+    for (a, b) in gp.iter().zip(&g1) {
+        ensure!(close(*a, *b, 0.0), "full ‖G‖ {a} vs {b}");
     }
     Ok(())
 }
