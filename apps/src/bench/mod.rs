@@ -5,6 +5,7 @@
 //! rank with all threads and under `mpiexec -n 2` with one thread per rank, so that MPI
 //! initialization stays one per process and layouts are compared in the same run.
 
+mod eigen;
 mod factor;
 mod import;
 mod spmm;
@@ -16,11 +17,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor", "import"];
+pub const SUITES: &[&str] = &["spmm", "factor", "import", "eigen"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, import
+    /// Suites to run (default: all): spmm, factor, import, eigen
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -163,6 +164,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             "spmm" => spmm::drive(a.quick, reps)?,
             "factor" => factor::drive(a.quick, reps)?,
             "import" => import::drive(a.quick, reps)?,
+            "eigen" => eigen::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         let result = json!({

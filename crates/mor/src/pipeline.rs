@@ -221,7 +221,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
     let mut full_tf = None;
     if config.tfc.enabled {
         let f_max = config.tfc.f_max_hz.unwrap_or_else(|| 1.2 * methods.iter().map(|m| m.retained_hz).fold(0.0, f64::max));
-        if !(f_max > 0.0) {
+        if f_max.is_nan() || f_max <= 0.0 {
             return Err(MorError::Invalid("the transfer-function band is empty: set tfc.f_max_hz".into()));
         }
         if config.tfc.points == 0 {
