@@ -8,6 +8,7 @@
 mod eigen;
 mod factor;
 mod import;
+mod reduce;
 mod spmm;
 
 use std::path::{Path, PathBuf};
@@ -17,11 +18,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor", "import", "eigen"];
+pub const SUITES: &[&str] = &["spmm", "factor", "import", "eigen", "reduce"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, import, eigen
+    /// Suites to run (default: all): spmm, factor, import, eigen, reduce
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -165,8 +166,13 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             "factor" => factor::drive(a.quick, reps)?,
             "import" => import::drive(a.quick, reps)?,
             "eigen" => eigen::drive(a.quick, reps)?,
+            "reduce" => reduce::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
+        if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {
+            std::fs::create_dir_all(&a.out)?;
+            write_atomic(&a.out.join("reduce-pareto.svg"), svg.as_bytes())?;
+        }
         let result = json!({
             "suite": suite, "mode": mode, "machine": machine(), "commit": commit(),
             "date": femor_io::utc_now(), "figures": figures, "markdown": markdown,

@@ -126,9 +126,10 @@ pub fn nearest_eigenpairs(
 
 /// Where Krylov–Schur stalled on eigenvalues far from σ (their residual floor is set by
 /// the solves' accuracy, ε·κ(K − σM) relative to the largest θ), factors K − σ₂M inside
-/// the unconverged range and solves there afresh (spectrum slicing, no deflation, so no
-/// ghost copies of imperfect vectors): the pairs verified below the range are kept, the
-/// slice supplies the rest. Repeats at most four times. Collective.
+/// the lowest part of the unconverged range (at most [`SLICE_WIDTH`] estimates per slice)
+/// and solves there afresh (no deflation, so no ghost copies of imperfect vectors); the
+/// slice's pairs replace whatever lay in its window, and the next slice takes the rest.
+/// Collective.
 #[allow(clippy::too_many_arguments)]
 fn complete_by_slicing(
     comm: &Comm,
@@ -141,8 +142,17 @@ fn complete_by_slicing(
     opts: &DriverOptions,
     slices: &mut usize,
 ) -> Result<EigenSolution, EigenError> {
-    while !sol.unconverged.is_empty() && sol.eigenvalues.len() < nev {
-        if *slices >= 4 {
+    loop {
+        // only estimates among the n_EV lowest of everything known are wanted
+        let mut all: Vec<f64> = sol.eigenvalues.iter().chain(&sol.unconverged).copied().collect();
+        all.sort_by(f64::total_cmp);
+        if let Some(&cut) = all.get(nev.saturating_sub(1)) {
+            sol.unconverged.retain(|&u| u <= cut + 1e-9 * cut.abs());
+        }
+        if sol.unconverged.is_empty() {
+            break;
+        }
+        if *slices >= MAX_SLICES {
             return Err(EigenError::NoConvergence {
                 converged: sol.eigenvalues.len(),
                 wanted: nev,
@@ -151,20 +161,23 @@ fn complete_by_slicing(
             });
         }
         *slices += 1;
-        let lo = sol.unconverged.iter().cloned().fold(f64::INFINITY, f64::min);
-        let hi = sol.unconverged.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        // keep the verified pairs below the unconverged range
+        let mut unconv = sol.unconverged.clone();
+        unconv.sort_by(f64::total_cmp);
+        let c = unconv.len().min(SLICE_WIDTH);
+        let lo = unconv[0];
+        let top = unconv[c - 1];
         let split = lo - 1e-6 * lo.abs();
-        let keep: Vec<usize> = (0..sol.eigenvalues.len()).filter(|&j| sol.eigenvalues[j] < split).collect();
-        let missing = nev - keep.len();
-        let width = (hi - split).max(1e-3 * hi.abs());
+        // the window [split, upper) this slice owns
+        let upper = unconv.get(c).map(|&nx| 0.5 * (top + nx)).unwrap_or(f64::INFINITY);
+        let width = (top - split).max(1e-3 * top.abs());
         let mut sigma2 = split + 0.5 * width;
-        if sol.unconverged.iter().any(|&u| (u - sigma2).abs() < 0.02 * width) {
+        if unconv.iter().any(|&u| (u - sigma2).abs() < 0.02 * width) {
             sigma2 -= 0.05 * width;
         }
         tracing::info!(
-            "Krylov–Schur stalled on {} eigenvalue(s) in [{lo:.4e}, {hi:.4e}] far from the shift: slicing at σ = {sigma2:.4e}",
-            sol.unconverged.len()
+            "Krylov–Schur stalled on {} eigenvalue(s) in [{lo:.4e}, {:.4e}] far from the shift: slicing at σ = {sigma2:.4e} for the lowest {c}",
+            unconv.len(),
+            unconv[unconv.len() - 1]
         );
         let f2 = loop {
             shifted.set_shift(k, m, sigma2)?;
@@ -174,9 +187,9 @@ fn complete_by_slicing(
                 Err(e) => return Err(e),
             }
         };
-        // the window around σ₂ must reach down to the split: ask for twice the missing
-        // count (nearest σ₂ on both sides), more if it did not
-        let mut want = 2 * missing + 2;
+        // the window around σ₂ must reach down to the split: ask for twice the count
+        // (nearest σ₂ on both sides), more if it did not
+        let mut want = 2 * c + 2;
         let s2 = loop {
             let ks = KrylovSchurOptions {
                 nev: want,
@@ -187,21 +200,28 @@ fn complete_by_slicing(
             let mut op2 = ShiftInvert::new(m, &f2, sigma2);
             let s2 = krylov_schur(comm, &mut op2, k, m, &ks, None)?;
             let reaches = s2.eigenvalues.first().map(|&l| l < split).unwrap_or(false);
-            let above = s2.eigenvalues.iter().filter(|&&l| l >= split).count();
-            if (reaches && above >= missing) || want >= 4 * missing + 8 || !s2.unconverged.is_empty() {
+            let inside = s2.eigenvalues.iter().filter(|&&l| l >= split && l < upper).count();
+            if (reaches && inside >= c) || want >= 4 * c + 8 || !s2.unconverged.is_empty() {
                 break s2;
             }
             want = want * 3 / 2 + 1;
         };
-        // merge: verified below the split from before, the slice at and above it
-        let from2: Vec<usize> = (0..s2.eigenvalues.len()).filter(|&j| s2.eigenvalues[j] >= split).collect();
+        // merge: what was verified outside the window, the slice inside it
+        let keep: Vec<usize> =
+            (0..sol.eigenvalues.len()).filter(|&j| sol.eigenvalues[j] < split || sol.eigenvalues[j] >= upper).collect();
+        let from2: Vec<usize> =
+            (0..s2.eigenvalues.len()).filter(|&j| s2.eigenvalues[j] >= split && s2.eigenvalues[j] < upper).collect();
         let pick = |n: usize, idx: &[usize]| Mat::<f64>::from_fn(n, idx.len(), |i, j| if i == idx[j] { 1.0 } else { 0.0 });
         let mut vectors = sol.vectors.mul_small(pick(sol.vectors.ncols(), &keep).as_ref())?;
         vectors.append(&s2.vectors.mul_small(pick(s2.vectors.ncols(), &from2).as_ref())?)?;
-        let mut eigenvalues: Vec<f64> = keep.iter().map(|&j| sol.eigenvalues[j]).collect();
-        eigenvalues.extend(from2.iter().map(|&j| s2.eigenvalues[j]));
-        let mut residuals: Vec<f64> = keep.iter().map(|&j| sol.residuals[j]).collect();
-        residuals.extend(from2.iter().map(|&j| s2.residuals[j]));
+        let mut pairs: Vec<(f64, f64, usize)> = keep.iter().map(|&j| (sol.eigenvalues[j], sol.residuals[j], 0)).collect();
+        pairs.extend(from2.iter().map(|&j| (s2.eigenvalues[j], s2.residuals[j], 0)));
+        for (i, p) in pairs.iter_mut().enumerate() {
+            p.2 = i;
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let order: Vec<usize> = pairs.iter().map(|p| p.2).collect();
+        let vectors = vectors.mul_small(pick(order.len(), &order).as_ref())?;
         let mut stats = s2.stats.clone();
         stats.n_solves += sol.stats.n_solves;
         stats.n_restarts += sol.stats.n_restarts;
@@ -210,18 +230,25 @@ fn complete_by_slicing(
         stats.time_dense_s += sol.stats.time_dense_s;
         stats.time_residual_s += sol.stats.time_residual_s;
         stats.time_total_s += sol.stats.time_total_s;
+        let mut unconverged: Vec<f64> = sol.unconverged.iter().copied().filter(|&u| u >= upper).collect();
+        unconverged.extend(s2.unconverged.iter().copied().filter(|&u| u >= split && u < upper));
+        let next = if upper.is_finite() { sol.next_estimate } else { s2.next_estimate };
         sol = EigenSolution {
-            eigenvalues,
+            eigenvalues: pairs.iter().map(|p| p.0).collect(),
+            residuals: pairs.iter().map(|p| p.1).collect(),
             vectors,
-            residuals,
-            next_estimate: s2.next_estimate,
-            unconverged: s2.unconverged.iter().copied().filter(|&u| u >= split).collect(),
+            next_estimate: next,
+            unconverged,
             stats,
         };
     }
-    sol.unconverged.clear();
     Ok(sol)
 }
+
+/// Estimates a single slice takes on.
+pub const SLICE_WIDTH: usize = 24;
+/// Slices at most.
+pub const MAX_SLICES: usize = 16;
 
 fn truncate(sol: &mut EigenSolution, keep: usize) -> Result<(), EigenError> {
     if keep < sol.eigenvalues.len() {
