@@ -10,6 +10,15 @@ use femor_mor::pipeline::{error_table, RunReport};
 use femor_mor::plot::{Chart, Series};
 use serde_json::json;
 
+/// The configuration's name of a method kind (`modal`, `craig-bampton`, `moment-matching`).
+pub fn kind_name(k: femor_io::config::MethodKind) -> &'static str {
+    match k {
+        femor_io::config::MethodKind::Modal => "modal",
+        femor_io::config::MethodKind::CraigBampton => "craig-bampton",
+        femor_io::config::MethodKind::MomentMatching => "moment-matching",
+    }
+}
+
 /// Result file of method k: the configured file itself when there is one method.
 pub fn result_path(file: &Path, k: usize, label: &str, count: usize) -> PathBuf {
     if count == 1 {
@@ -45,7 +54,7 @@ pub fn write_outputs(
             None => (vec![], faer::Mat::zeros(0, 0)),
         };
         let r = ReducedModel {
-            method: format!("{:?}", m.kind).to_lowercase(),
+            method: kind_name(m.kind).into(),
             parameters: m.parameters.clone(),
             timings: json!({"basis": m.time_basis_s, "projection": m.time_project_s}),
             provenance: json!({"model": model_path, "femor": env!("CARGO_PKG_VERSION"), "created": femor_io::utc_now(), "ranks": comm.size()}),
@@ -158,7 +167,7 @@ pub fn summary_json(report: &RunReport) -> serde_json::Value {
         .iter()
         .map(|m| {
             json!({
-                "label": m.label, "kind": format!("{:?}", m.kind).to_lowercase(), "n": m.reduced.kr.nrows(),
+                "label": m.label, "kind": kind_name(m.kind), "n": m.reduced.kr.nrows(),
                 "parameters": m.parameters,
                 "times_s": {"basis": m.time_basis_s, "projection": m.time_project_s, "reduced_tf": m.reduced_tf.as_ref().map(|t| t.time_s)},
                 "tf_error": m.curve.as_ref().map(|c| json!({"median": c.median, "max_off_resonance": c.max_off_resonance, "max": c.max,
