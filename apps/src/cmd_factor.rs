@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, Ordering, RefineOptions};
 use serde_json::json;
@@ -55,12 +55,7 @@ pub fn shifted(comm: &Comm, k: &DistCsr, m: &DistCsr, lambda: f64) -> Result<Dis
 }
 
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
-    if let Some(t) = a.threads {
-        if t == 0 {
-            bail!("--threads must be at least 1");
-        }
-        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().ok();
-    }
+    util::set_threads(a.threads)?;
     let lambda = match (a.shift, a.shift_hz) {
         (Some(l), None) => l,
         (None, Some(f)) => (2.0 * std::f64::consts::PI * f).powi(2),

@@ -29,12 +29,9 @@ pub fn result_path(file: &Path, k: usize, label: &str, count: usize) -> PathBuf 
     file.with_file_name(format!("{stem}-{k}-{label}.{ext}"))
 }
 
-/// Writes a file atomically (temp file, then rename).
+/// Writes a text file atomically.
 pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    Ok(())
+    crate::util::write_atomic(path, text.as_bytes())
 }
 
 /// Writes the result files, CSV and plots; returns the written paths. Collective.

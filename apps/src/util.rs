@@ -79,7 +79,11 @@ pub fn set_threads(threads: Option<usize>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// f = √λ / 2π (0 for the negative noise of rigid-body modes).
-pub fn hz(lambda: f64) -> f64 {
-    lambda.max(0.0).sqrt() / (2.0 * std::f64::consts::PI)
+/// Writes a file atomically (temp file beside it, then rename): never a half-written output.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
 }

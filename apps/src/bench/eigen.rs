@@ -16,11 +16,9 @@ use serde_json::{json, Value};
 use crate::util;
 
 fn shared_model(comm: &Comm) -> Result<Option<femor_io::FeModel>> {
-    let shared = Path::new("../shared/models/crankshaft-s");
-    if !shared.is_dir() {
+    let Some(spec) = super::shared_model_spec(false) else {
         return Ok(None);
-    }
-    let spec = femor_io::import::MtxImport { k: shared.join("K.mtx.gz"), m: shared.join("M.mtx.gz"), ..Default::default() };
+    };
     Ok(Some(femor_io::import::import_mtx(comm, &spec, &Default::default())?.0))
 }
 
@@ -143,8 +141,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         if !dir.join("bench/K.csc").is_file() {
             std::fs::create_dir_all(&dir)?;
             for f in ["K.mtx.gz", "M.mtx.gz", "reference_freqs_free.txt"] {
-                std::fs::copy(Path::new("../shared/models/crankshaft-s").join(f), dir.join(f))
-                    .with_context(|| format!("copying {f}"))?;
+                std::fs::copy(Path::new(super::SHARED_MODEL).join(f), dir.join(f)).with_context(|| format!("copying {f}"))?;
             }
             let st = Command::new("python3").arg("../shared/peers/prep.py").arg(&dir).status()?;
             anyhow::ensure!(st.success(), "prep.py failed");

@@ -146,9 +146,8 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
 pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
     // the largest shared model when present, plus a generated 3D elasticity model
     let mut models: Vec<(String, femor_io::FeModel, f64)> = Vec::new();
-    let shared = std::path::Path::new("../shared/models/crankshaft-s");
-    if shared.is_dir() {
-        let spec = femor_io::import::MtxImport { k: shared.join("K.mtx.gz"), m: shared.join("M.mtx.gz"), ..Default::default() };
+    if let Some(spec) = super::shared_model_spec(false) {
+        let shared = std::path::Path::new(super::SHARED_MODEL);
         let (m, _) = femor_io::import::import_mtx(comm, &spec, &Default::default())?;
         // halfway between the 10th and 11th elastic frequencies of CalculiX (modes 16, 17)
         let text = std::fs::read_to_string(shared.join("reference_freqs_free.txt"))?;

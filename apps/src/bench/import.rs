@@ -21,15 +21,7 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
     }
     comm.barrier();
     let mut out = json!({"ranks": comm.size(), "threads": rayon::current_num_threads()});
-    let shared = std::path::Path::new("../shared/models/crankshaft-s");
-    if shared.is_dir() {
-        let spec = femor_io::import::MtxImport {
-            k: shared.join("K.mtx.gz"),
-            m: shared.join("M.mtx.gz"),
-            nodes: Some(shared.join("nodes.csv")),
-            dofs: Some(shared.join("dofs.csv")),
-            sets: vec![("interface".into(), shared.join("interface.txt"))],
-        };
+    if let Some(spec) = super::shared_model_spec(true) {
         let mut t_imp = Vec::new();
         let mut model = None;
         for _ in 0..reps {

@@ -50,6 +50,25 @@ pub struct WorkerArgs {
     pub reps: usize,
 }
 
+/// The largest shared model's directory (beside the clone, as CI provides it).
+pub const SHARED_MODEL: &str = "../shared/models/crankshaft-s";
+
+/// The import of the shared model when it is present: K and M, and with `full` also the
+/// node coordinates, the DOF table and the interface set.
+pub fn shared_model_spec(full: bool) -> Option<femor_io::import::MtxImport> {
+    let d = Path::new(SHARED_MODEL);
+    if !d.is_dir() {
+        return None;
+    }
+    let mut spec = femor_io::import::MtxImport { k: d.join("K.mtx.gz"), m: d.join("M.mtx.gz"), ..Default::default() };
+    if full {
+        spec.nodes = Some(d.join("nodes.csv"));
+        spec.dofs = Some(d.join("dofs.csv"));
+        spec.sets = vec![("interface".into(), d.join("interface.txt"))];
+    }
+    Some(spec)
+}
+
 /// One layout of ranks × threads for a worker run.
 #[derive(Clone, Copy, Debug)]
 pub struct Layout {
@@ -194,12 +213,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     Ok(())
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming onto {}", path.display()))?;
-    Ok(())
-}
+use crate::util::write_atomic;
 
 /// Regenerates `RESULTS.md` from every full-suite result file.
 fn render_report(out: &Path) -> Result<()> {

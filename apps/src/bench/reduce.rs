@@ -2,7 +2,6 @@
 //! each method in a fresh session (its time includes the analysis, factorizations and
 //! eigensolves it needs), the full transfer function once, and a Pareto chart.
 
-use std::path::Path;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -19,15 +18,7 @@ use serde_json::{json, Value};
 use crate::util;
 
 fn model(comm: &Comm, quick: bool) -> Result<(String, femor_io::FeModel)> {
-    let shared = Path::new("../shared/models/crankshaft-s");
-    if !quick && shared.is_dir() {
-        let spec = femor_io::import::MtxImport {
-            k: shared.join("K.mtx.gz"),
-            m: shared.join("M.mtx.gz"),
-            nodes: Some(shared.join("nodes.csv")),
-            dofs: Some(shared.join("dofs.csv")),
-            sets: vec![("interface".into(), shared.join("interface.txt"))],
-        };
+    if let Some(spec) = super::shared_model_spec(true).filter(|_| !quick) {
         return Ok((
             "crankshaft-s (shared, 32 817 DOF, 24 interface DOF)".into(),
             femor_io::import::import_mtx(comm, &spec, &Default::default())?.0,

@@ -129,6 +129,16 @@ impl DistMultiVec {
         DistMultiVec { map: self.map.clone(), rank: self.rank, ncols: c1 - c0, data: self.data[c0 * n..c1 * n].to_vec() }
     }
 
+    /// The columns `idx` in that order as a new block (copy; indices may repeat).
+    pub fn select_columns(&self, idx: &[usize]) -> DistMultiVec {
+        let n = self.local_len();
+        let mut data = Vec::with_capacity(n * idx.len());
+        for &c in idx {
+            data.extend_from_slice(&self.data[c * n..(c + 1) * n]);
+        }
+        DistMultiVec { map: self.map.clone(), rank: self.rank, ncols: idx.len(), data }
+    }
+
     /// Appends the columns of `other` (same map).
     pub fn append(&mut self, other: &DistMultiVec) -> Result<(), DistError> {
         self.same_shape_rows(other)?;

@@ -144,8 +144,7 @@ pub fn check_completeness(
     Ok(Completeness { lo, hi, expected, found, complete, message })
 }
 
-/// The dimension of M's null space (and whether M is indefinite): M is factored on the
-/// pattern of `shifted` with null pivots allowed. Collective.
+/// What the factorization of M says about it.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct MassCheck {
     pub null_dimension: usize,
@@ -154,6 +153,8 @@ pub struct MassCheck {
     pub null_pivot_dofs: Vec<usize>,
 }
 
+/// The dimension of M's null space (and whether M is indefinite): M is factored on the
+/// pattern of `shifted` with null pivots allowed; `shifted` is left at its shift. Collective.
 pub fn mass_check(
     comm: &Comm,
     shifted: &mut ShiftedMatrix,

@@ -4,7 +4,6 @@
 
 use std::time::Instant;
 
-use faer::Mat;
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use femor_multifrontal::{Analysis, Factor, FactorOptions};
 
@@ -103,13 +102,7 @@ pub fn nearest_eigenpairs(
             let mut op = ShiftInvert::new(m, factor, sigma);
             sol = krylov_schur(comm, &mut op, k, m, &ks, Some((&known, &known_l)))?;
             sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, ks.nev, opts, &mut slices)?;
-            sol.stats.n_solves += stats_before.n_solves;
-            sol.stats.n_restarts += stats_before.n_restarts;
-            sol.stats.time_solve_s += stats_before.time_solve_s;
-            sol.stats.time_orthogonalization_s += stats_before.time_orthogonalization_s;
-            sol.stats.time_dense_s += stats_before.time_dense_s;
-            sol.stats.time_residual_s += stats_before.time_residual_s;
-            sol.stats.time_total_s += stats_before.time_total_s;
+            sol.stats.absorb(&stats_before);
         }
         // keep what lies in the proven window (at least n_EV when complete)
         if let Some(c) = &completeness {
@@ -211,9 +204,8 @@ fn complete_by_slicing(
             (0..sol.eigenvalues.len()).filter(|&j| sol.eigenvalues[j] < split || sol.eigenvalues[j] >= upper).collect();
         let from2: Vec<usize> =
             (0..s2.eigenvalues.len()).filter(|&j| s2.eigenvalues[j] >= split && s2.eigenvalues[j] < upper).collect();
-        let pick = |n: usize, idx: &[usize]| Mat::<f64>::from_fn(n, idx.len(), |i, j| if i == idx[j] { 1.0 } else { 0.0 });
-        let mut vectors = sol.vectors.mul_small(pick(sol.vectors.ncols(), &keep).as_ref())?;
-        vectors.append(&s2.vectors.mul_small(pick(s2.vectors.ncols(), &from2).as_ref())?)?;
+        let mut vectors = sol.vectors.select_columns(&keep);
+        vectors.append(&s2.vectors.select_columns(&from2))?;
         let mut pairs: Vec<(f64, f64, usize)> = keep.iter().map(|&j| (sol.eigenvalues[j], sol.residuals[j], 0)).collect();
         pairs.extend(from2.iter().map(|&j| (s2.eigenvalues[j], s2.residuals[j], 0)));
         for (i, p) in pairs.iter_mut().enumerate() {
@@ -221,15 +213,9 @@ fn complete_by_slicing(
         }
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
         let order: Vec<usize> = pairs.iter().map(|p| p.2).collect();
-        let vectors = vectors.mul_small(pick(order.len(), &order).as_ref())?;
+        let vectors = vectors.select_columns(&order);
         let mut stats = s2.stats.clone();
-        stats.n_solves += sol.stats.n_solves;
-        stats.n_restarts += sol.stats.n_restarts;
-        stats.time_solve_s += sol.stats.time_solve_s;
-        stats.time_orthogonalization_s += sol.stats.time_orthogonalization_s;
-        stats.time_dense_s += sol.stats.time_dense_s;
-        stats.time_residual_s += sol.stats.time_residual_s;
-        stats.time_total_s += sol.stats.time_total_s;
+        stats.absorb(&sol.stats);
         let mut unconverged: Vec<f64> = sol.unconverged.iter().copied().filter(|&u| u >= upper).collect();
         unconverged.extend(s2.unconverged.iter().copied().filter(|&u| u >= split && u < upper));
         let next = if upper.is_finite() { sol.next_estimate } else { s2.next_estimate };

@@ -73,6 +73,20 @@ pub struct EigenStats {
     pub time_total_s: f64,
 }
 
+impl EigenStats {
+    /// Adds the work of an earlier run (solves, restarts, times) to this one's figures.
+    pub fn absorb(&mut self, earlier: &EigenStats) {
+        self.n_solves += earlier.n_solves;
+        self.n_restarts += earlier.n_restarts;
+        self.deflated_columns += earlier.deflated_columns;
+        self.time_solve_s += earlier.time_solve_s;
+        self.time_orthogonalization_s += earlier.time_orthogonalization_s;
+        self.time_dense_s += earlier.time_dense_s;
+        self.time_residual_s += earlier.time_residual_s;
+        self.time_total_s += earlier.time_total_s;
+    }
+}
+
 /// The computed eigenpairs, by increasing eigenvalue.
 pub struct EigenSolution {
     /// λ (rad²/s² for FE models), Rayleigh quotients of the purified vectors
@@ -222,10 +236,7 @@ pub fn krylov_schur(
             for &c in &ok {
                 passing[cand[c]] = true;
             }
-            if !ok.is_empty() {
-                let pick = Mat::<f64>::from_fn(cand.len(), ok.len(), |i, j| if i == ok[j] { 1.0 } else { 0.0 });
-                locked_x = x.mul_small(pick.as_ref())?;
-            }
+            locked_x = x.select_columns(&ok);
         }
         let nnew = locked_x.ncols();
         // the converged-by-estimate pairs that fail the true residual: the estimates have
@@ -385,8 +396,7 @@ fn finish(
     let (lambda, res) = true_residuals(comm, k, m, k_norm1, &x)?;
     let mut order: Vec<usize> = (0..lambda.len()).collect();
     order.sort_by(|&a, &b| lambda[a].total_cmp(&lambda[b]));
-    let perm = Mat::<f64>::from_fn(order.len(), order.len(), |i, j| if i == order[j] { 1.0 } else { 0.0 });
-    let vectors = x.mul_small(perm.as_ref())?;
+    let vectors = x.select_columns(&order);
     stats.time_residual_s += tr.elapsed().as_secs_f64();
     stats.n_solves = op.stats().n_solves;
     stats.time_solve_s = op.stats().time_solve_s;

@@ -66,8 +66,6 @@ impl ShiftedMatrix {
 /// S = (K − σM)⁻¹ M through a multifrontal factor of K − σM.
 pub struct ShiftInvert<'a> {
     m: &'a DistCsr,
-    /// A = K − σM for iterative refinement of every solve (None: plain solves)
-    refine: Option<&'a DistCsr>,
     factor: &'a Factor,
     sigma: f64,
     ws: SpmmWorkspace,
@@ -77,13 +75,7 @@ pub struct ShiftInvert<'a> {
 impl<'a> ShiftInvert<'a> {
     /// `factor` must be the factorization of K − σM.
     pub fn new(m: &'a DistCsr, factor: &'a Factor, sigma: f64) -> ShiftInvert<'a> {
-        ShiftInvert { m, refine: None, factor, sigma, ws: SpmmWorkspace::default(), stats: OperatorStats::default() }
-    }
-
-    /// Refines every solve against `a` = K − σM (one SpMV and solve per step).
-    pub fn with_refinement(mut self, a: &'a DistCsr) -> ShiftInvert<'a> {
-        self.refine = Some(a);
-        self
+        ShiftInvert { m, factor, sigma, ws: SpmmWorkspace::default(), stats: OperatorStats::default() }
     }
 
     pub fn sigma(&self) -> f64 {
@@ -102,14 +94,7 @@ impl<'a> ShiftInvert<'a> {
     /// X = (K − σM)⁻¹ B without the product with M (for moment matching's first block).
     pub fn solve(&mut self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, EigenError> {
         let t = Instant::now();
-        let x = match self.refine {
-            None => self.factor.solve(comm, b),
-            Some(a) => self
-                .factor
-                .solve_refined(comm, a, b, &femor_multifrontal::RefineOptions { max_steps: 2, ..Default::default() })
-                .map(|r| r.0),
-        }
-        .map_err(|e| EigenError::factor(self.sigma, e))?;
+        let x = self.factor.solve(comm, b).map_err(|e| EigenError::factor(self.sigma, e))?;
         self.stats.time_solve_s += t.elapsed().as_secs_f64();
         self.stats.n_solves += b.ncols();
         Ok(x)

@@ -83,9 +83,7 @@ pub fn craig_bampton_basis(
     // Ψ_i = −K_ii⁻¹ K_ib
     let t = Instant::now();
     let bmap = bset.natural_map(comm);
-    let bstart = bmap.start(comm.rank());
     let ident = DistMultiVec::from_fn(comm, bmap.clone(), nb, |i, c| if i == c { 1.0 } else { 0.0 });
-    let _ = bstart;
     let mut kib_cols = DistMultiVec::zeros(comm, kii.row_map().clone(), nb);
     kib.spmm(comm, &ident, &mut kib_cols)?;
     let mut psi = factor.solve(comm, &kib_cols)?;
