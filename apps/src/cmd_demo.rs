@@ -166,7 +166,7 @@ reference_modes = 20
         }
         crate::reduce_out::print_table(&report);
         println!(
-            "\nwrote {} files to {} (tf.svg, tf-error.svg, tf.csv, frequencies.csv, one result file per method)",
+            "\nwrote {} files to {} (tf.svg/.png, tf-error.svg/.png, tf.csv, frequencies.csv, one result file per method)",
             written.len(),
             a.out.display()
         );

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use femor_mor::dense::hz;
 use femor_mor::session::Session;
-use femor_mor::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function};
+use femor_mor::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function, RanksPerPoint};
 use femor_mor::Problem;
 use serde_json::json;
 
@@ -15,7 +15,8 @@ use crate::{reduce_out, util};
 #[derive(clap::Args)]
 #[command(after_help = "Example:\n  femor tfc crank.h5 crank-reduced.h5 --f-max 3000 --points 300 --csv tf.csv\n\n\
 G(f) = Bᵀ(K − (2πf)²M)⁻¹B with B the unit loads at the interface set, one factorization per\n\
-frequency (the analysis reused), against G̃(f) = Brᵀ(Kr − (2πf)²Mr)⁻¹Br of the result file.")]
+frequency (the analysis reused; under mpirun the points are spread over groups of ranks,\n\
+see --ranks-per-frequency), against G̃(f) = Brᵀ(Kr − (2πf)²Mr)⁻¹Br of the result file.")]
 pub struct Args {
     /// Model file
     model: PathBuf,
@@ -35,6 +36,10 @@ pub struct Args {
     /// Write f, ‖G‖, ‖G̃‖, error as CSV here
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Ranks per full-model factorization; the frequency points are spread over the groups
+    /// this makes (0: automatic, the fewest ranks whose factorizations fit in memory)
+    #[arg(long, default_value_t = 0)]
+    ranks_per_frequency: usize,
     #[arg(long)]
     json: bool,
     #[arg(long)]
@@ -76,7 +81,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         vec![]
     };
     let pb = util::spinner(comm, "full transfer function");
-    let full = full_transfer(&mut session, &b, &frequency_grid(f_max, a.points))?;
+    let full =
+        full_transfer(&mut session, &b, &frequency_grid(f_max, a.points), RanksPerPoint::from_config(a.ranks_per_frequency))?;
     pb.finish_and_clear();
     let redtf = reduced_transfer_function(&red.kr, &red.mr, &red.br, &full.frequencies_hz);
     let c = error_curve(&full, &redtf, &reference);
@@ -91,7 +97,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let v = json!({"model": a.model.display().to_string(), "result": a.result.display().to_string(), "method": red.method,
         "n": red.kr.nrows(), "points": full.frequencies_hz.len(), "f_max_hz": f_max,
         "median": c.median, "max": c.max, "max_off_resonance": c.max_off_resonance, "near_resonance_points": c.near_resonance_points,
-        "times_s": {"full": full.time_s, "reduced": redtf.time_s}, "peak_rss_bytes": util::peak_rss_per_rank(comm)});
+        "groups": full.groups, "factorizations": full.factorizations, "times_s": {"full": full.time_s, "reduced": redtf.time_s}, "peak_rss_bytes": util::peak_rss_per_rank(comm)});
     if a.json {
         util::print_json(comm, &v);
     } else if comm.is_root() {

@@ -34,6 +34,23 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
     crate::util::write_atomic(path, text.as_bytes())
 }
 
+/// Writes `chart` as `stem.svg` and `stem.png` in `dir`. A PNG that cannot be rendered
+/// (no system font) is a warning: the SVG, which needs none, is still written.
+pub fn write_chart(dir: &Path, stem: &str, chart: &femor_mor::plot::Chart, written: &mut Vec<PathBuf>) -> Result<()> {
+    let p = dir.join(format!("{stem}.svg"));
+    write_atomic(&p, &chart.to_svg())?;
+    written.push(p);
+    match chart.to_png() {
+        Ok(png) => {
+            let p = dir.join(format!("{stem}.png"));
+            crate::util::write_atomic(&p, &png)?;
+            written.push(p);
+        }
+        Err(e) => eprintln!("warning: {stem}.png not written: {e}"),
+    }
+    Ok(())
+}
+
 /// Writes the result files, CSV and plots; returns the written paths. Collective.
 pub fn write_outputs(
     comm: &Comm,
@@ -112,9 +129,7 @@ pub fn write_outputs(
             log_y: true,
             series,
         };
-        let p = dir.join("tf.svg");
-        write_atomic(&p, &chart.to_svg())?;
-        written.push(p);
+        write_chart(dir, "tf", &chart, &mut written)?;
         let series = report
             .methods
             .iter()
@@ -134,9 +149,7 @@ pub fn write_outputs(
             log_y: true,
             series,
         };
-        let p = dir.join("tf-error.svg");
-        write_atomic(&p, &chart.to_svg())?;
-        written.push(p);
+        write_chart(dir, "tf-error", &chart, &mut written)?;
     }
     // eigenfrequencies: full vs each method
     let mut csv = String::from("mode,full_hz");

@@ -191,6 +191,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {
             std::fs::create_dir_all(&a.out)?;
             write_atomic(&a.out.join("reduce-pareto.svg"), svg.as_bytes())?;
+            write_atomic(&a.out.join("reduce-pareto.png"), &femor_mor::plot::svg_to_png(svg, 2.0)?)?;
         }
         let result = json!({
             "suite": suite, "mode": mode, "machine": machine(), "commit": commit(),

@@ -11,7 +11,7 @@ use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
 use femor_mor::dense::hz;
 use femor_mor::plot::{Chart, Series};
 use femor_mor::session::Session;
-use femor_mor::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function};
+use femor_mor::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function, RanksPerPoint};
 use femor_mor::Problem;
 use serde_json::{json, Value};
 
@@ -65,7 +65,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
     let rows = problem.rows_of(&model.sets["interface"], "interface")?;
     let b = problem.unit_loads(&comm, &rows);
     let t = Instant::now();
-    let full = full_transfer(&mut session, &b, &frequency_grid(f_max, points))?;
+    let full = full_transfer(&mut session, &b, &frequency_grid(f_max, points), RanksPerPoint::Auto)?;
     let t_full = util::secs(t);
     let mut out = Vec::new();
     for (family, body) in &methods {
@@ -111,7 +111,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
     let v = json!({"model": name, "n": model.n(), "band_hz": f_max, "points": points, "full_tf_s": t_full,
         "reference_hz": reference, "methods": out, "pareto_svg": svg, "peak_rss_bytes": util::peak_rss_bytes()});
     let mut md = format!(
-        "Each method on {name} in a fresh session (its time includes the analysis, factorizations and eigensolves it needs, 1 rank × {} threads), against the full model's transfer function G(f) = Bᵀ(K − (2πf)²M)⁻¹B at the 24 interface DOF over 0 < f ≤ {f_max:.0} Hz (1.2 × f_{}), {points} points (full model: {t_full:.1} s). Median and maximum of ‖G − G̃‖_F/‖G‖_F, the maximum over the points farther than 0.5 % from every full-model eigenfrequency; eigenfrequency errors over the first 20 elastic modes. Pareto chart: `bench/reduce-pareto.svg`.\n\n",
+        "Each method on {name} in a fresh session (its time includes the analysis, factorizations and eigensolves it needs, 1 rank × {} threads), against the full model's transfer function G(f) = Bᵀ(K − (2πf)²M)⁻¹B at the 24 interface DOF over 0 < f ≤ {f_max:.0} Hz (1.2 × f_{}), {points} points (full model: {t_full:.1} s). Median and maximum of ‖G − G̃‖_F/‖G‖_F, the maximum over the points farther than 0.5 % from every full-model eigenfrequency; eigenfrequency errors over the first 20 elastic modes. Pareto chart: `bench/reduce-pareto.svg` (and `.png`).\n\n",
         rayon::current_num_threads(),
         if quick { 16 } else { 40 }
     );

@@ -19,6 +19,7 @@
 pub mod comm;
 pub mod csr;
 pub mod error;
+pub mod groups;
 pub mod halo;
 pub mod multivec;
 pub mod rowmap;
@@ -26,5 +27,6 @@ pub mod rowmap;
 pub use comm::{Comm, ReduceOp, Runtime};
 pub use csr::{CombinationPlan, DistCsr, IndexSet, SpmmWorkspace};
 pub use error::{CommError, DistError};
+pub use groups::RankGroups;
 pub use multivec::DistMultiVec;
 pub use rowmap::RowMap;

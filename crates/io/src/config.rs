@@ -122,11 +122,21 @@ pub struct TfcConfig {
     pub interface: String,
     /// eigenfrequencies of the full model computed to compare with (0: none)
     pub reference_modes: usize,
+    /// ranks per full-model factorization; the frequency points are spread over the
+    /// groups this makes (0: automatic, the fewest whose factorizations fit in memory)
+    pub ranks_per_frequency: usize,
 }
 
 impl Default for TfcConfig {
     fn default() -> Self {
-        TfcConfig { enabled: true, f_max_hz: None, points: 200, interface: "interface".into(), reference_modes: 20 }
+        TfcConfig {
+            enabled: true,
+            f_max_hz: None,
+            points: 200,
+            interface: "interface".into(),
+            reference_modes: 20,
+            ranks_per_frequency: 0,
+        }
     }
 }
 

@@ -17,7 +17,9 @@ use crate::modal::{modal_basis, ModalOptions, RIGID_FRACTION};
 use crate::problem::{named_set, Problem};
 use crate::project::{project, Projected};
 use crate::session::{Session, Timings};
-use crate::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function, ErrorCurve, TransferFunction};
+use crate::tfc::{
+    error_curve, frequency_grid, full_transfer, reduced_transfer_function, ErrorCurve, RanksPerPoint, TransferFunction,
+};
 use crate::MorError;
 
 /// The outcome of one method.
@@ -230,7 +232,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
         let grid = frequency_grid(f_max, config.tfc.points);
         progress(&format!("transfer function of the full model at {} frequencies", grid.len()));
         let b = inputs(&config.tfc.interface)?;
-        let full = full_transfer(&mut session, &b, &grid)?;
+        let full = full_transfer(&mut session, &b, &grid, RanksPerPoint::from_config(config.tfc.ranks_per_frequency))?;
         for mr in methods.iter_mut() {
             let red = reduced_transfer_function(&mr.reduced.kr, &mr.reduced.mr, &mr.reduced.br, &full.frequencies_hz);
             mr.curve = Some(error_curve(&full, &red, &reference_hz));

@@ -1,7 +1,20 @@
-//! Small self-contained SVG charts (line series on linear or logarithmic axes), enough
-//! for transfer-function and error plots without a plotting dependency.
+//! Small self-contained charts (line series on linear or logarithmic axes), enough for
+//! transfer-function and error plots: written as SVG, and rendered from that SVG to PNG
+//! with `resvg` (pure Rust) using the system's fonts.
+//!
+//! ```
+//! use femor_mor::plot::{Chart, Series};
+//! let chart = Chart {
+//!     title: "error".into(), x_label: "f [Hz]".into(), y_label: "e".into(),
+//!     log_x: false, log_y: true,
+//!     series: vec![Series { name: "modal".into(), points: vec![(1.0, 1e-3), (2.0, 1e-2)], markers: false }],
+//! };
+//! assert!(chart.to_svg().starts_with("<svg"));
+//! ```
 
 use std::fmt::Write;
+
+use crate::MorError;
 
 /// One line of a chart.
 pub struct Series {
@@ -126,6 +139,47 @@ impl Chart {
     }
 }
 
+/// Renders an SVG document (as written by [`Chart::to_svg`]) to PNG bytes at `scale` × its
+/// size. Text needs a system font: the generic `sans-serif` family is mapped to the first
+/// installed sans face (DejaVu Sans on Debian); with no font at all this is an error rather
+/// than a picture without labels.
+pub fn svg_to_png(svg: &str, scale: f32) -> Result<Vec<u8>, MorError> {
+    use resvg::{tiny_skia, usvg};
+    let mut opt = usvg::Options::default();
+    let db = opt.fontdb_mut();
+    db.load_system_fonts();
+    let family = {
+        let names: Vec<&str> = db.faces().flat_map(|f| f.families.iter().map(|(n, _)| n.as_str())).collect();
+        ["DejaVu Sans", "Liberation Sans", "Noto Sans", "FreeSans"]
+            .iter()
+            .find(|want| names.contains(want))
+            .map(|s| s.to_string())
+            .or_else(|| names.iter().find(|n| n.contains("Sans")).or(names.first()).map(|s| s.to_string()))
+    };
+    let Some(family) = family else {
+        return Err(MorError::Invalid(
+            "PNG plot: no system font found for the labels (install fonts-dejavu-core; the SVG plots need none)".into(),
+        ));
+    };
+    db.set_sans_serif_family(family);
+    let tree =
+        usvg::Tree::from_str(svg, &opt).map_err(|e| MorError::Invalid(format!("PNG plot: the SVG does not parse: {e}")))?;
+    let size = tree.size();
+    let (w, h) = ((size.width() * scale).ceil() as u32, (size.height() * scale).ceil() as u32);
+    let mut pixmap =
+        tiny_skia::Pixmap::new(w, h).ok_or_else(|| MorError::Invalid(format!("PNG plot: cannot allocate {w} × {h} pixels")))?;
+    pixmap.fill(tiny_skia::Color::WHITE);
+    resvg::render(&tree, tiny_skia::Transform::from_scale(scale, scale), &mut pixmap.as_mut());
+    pixmap.encode_png().map_err(|e| MorError::Invalid(format!("PNG plot: encoding failed: {e}")))
+}
+
+impl Chart {
+    /// The chart as PNG bytes (1600 × 1000 pixels: the SVG at twice its size).
+    pub fn to_png(&self) -> Result<Vec<u8>, MorError> {
+        svg_to_png(&self.to_svg(), 2.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,5 +199,30 @@ mod tests {
         };
         let s = c.to_svg();
         assert!(s.starts_with("<svg") && s.contains("a&lt;b") && s.contains("<polyline") && s.matches("<circle").count() == 1);
+    }
+
+    #[test]
+    fn png_has_the_svg_size_and_ink_for_lines_and_labels() {
+        let chart = Chart {
+            title: "transfer function".into(),
+            x_label: "frequency [Hz]".into(),
+            y_label: "|G|".into(),
+            log_x: false,
+            log_y: true,
+            series: vec![Series {
+                name: "full".into(),
+                points: (1..50).map(|i| (i as f64, 1.0 / i as f64)).collect(),
+                markers: false,
+            }],
+        };
+        let png = chart.to_png().unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        // IHDR: width and height, big-endian, at bytes 16..24
+        let w = u32::from_be_bytes(png[16..20].try_into().unwrap());
+        let h = u32::from_be_bytes(png[20..24].try_into().unwrap());
+        assert_eq!((w, h), (1600, 1000));
+        // the same picture without text must differ: the labels were rendered with a font
+        let bare = svg_to_png(&chart.to_svg().replace("<text", "<text visibility=\"hidden\""), 2.0).unwrap();
+        assert_ne!(png, bare, "labels left no pixels");
     }
 }

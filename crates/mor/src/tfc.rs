@@ -1,12 +1,14 @@
 //! The transfer-function calculator: G(f) = Bᵀ(K − (2πf)²M)⁻¹B of the full model (one
 //! numeric factorization per frequency, the analysis reused) and of a reduced model
-//! (dense), and the relative error ‖G − G̃‖_F / ‖G‖_F per frequency.
+//! (dense), and the relative error ‖G − G̃‖_F / ‖G‖_F per frequency. With more ranks than
+//! one factorization needs, the frequency points are spread over groups of ranks.
 
 use std::time::Instant;
 
 use faer::Mat;
-use femor_distmat::DistMultiVec;
-use femor_multifrontal::FactorError;
+use femor_distmat::{Comm, DistMultiVec, RankGroups, ReduceOp};
+use femor_eigen::ShiftedMatrix;
+use femor_multifrontal::{Analysis, Factor, FactorError};
 
 use crate::dense::{reduced_transfer, relative_error};
 use crate::session::Session;
@@ -18,6 +20,10 @@ pub struct TransferFunction {
     pub frequencies_hz: Vec<f64>,
     pub g: Vec<Mat<f64>>,
     pub time_s: f64,
+    /// rank groups that shared the frequency points (1: all ranks factor every point)
+    pub groups: usize,
+    /// numeric factorizations over all groups (a nudged point counts each try)
+    pub factorizations: usize,
 }
 
 impl TransferFunction {
@@ -32,41 +38,196 @@ pub fn frequency_grid(f_max_hz: f64, points: usize) -> Vec<f64> {
     (1..=points).map(|i| f_max_hz * i as f64 / points as f64).collect()
 }
 
+/// How many ranks each full-model factorization gets; the frequency points are spread
+/// over the resulting groups.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RanksPerPoint {
+    /// the fewest ranks for which the factorizations running at once on one node fit in
+    /// 70 % of its available memory (by the analysis' prediction)
+    Auto,
+    /// this many ranks (all ranks when it exceeds the communicator)
+    Fixed(usize),
+}
+
+impl RanksPerPoint {
+    /// From the configuration's number: 0 = automatic.
+    pub fn from_config(n: usize) -> RanksPerPoint {
+        if n == 0 {
+            RanksPerPoint::Auto
+        } else {
+            RanksPerPoint::Fixed(n)
+        }
+    }
+}
+
+/// (ranks of this node, bytes available on the node with the least) over `comm`: host
+/// names from the kernel, `MemAvailable` from `/proc/meminfo`. Collective.
+fn node_memory(comm: &Comm) -> (usize, u64) {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    let host = host.trim().as_bytes().to_vec();
+    let hosts = comm.allgatherv(&host);
+    let per_node = hosts.iter().filter(|h| **h == host).count();
+    let per_node = comm.allreduce(per_node as u64, ReduceOp::Max) as usize;
+    let avail = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("MemAvailable:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map(|kib| kib * 1024)
+        .unwrap_or(u64::MAX / 4);
+    (per_node, comm.allreduce(avail, ReduceOp::Min))
+}
+
+/// Ranks per factorization for [`RanksPerPoint::Auto`]: the smallest g with
+/// ⌈L/g⌉ · need ≤ 0.7 · available, where L ranks share a node and `need` is the predicted
+/// bytes of one factorization (factor, active fronts and the gathered matrix). Collective.
+pub fn auto_ranks_per_point(comm: &Comm, need_bytes: u64) -> usize {
+    let p = comm.size();
+    if p == 1 {
+        return 1;
+    }
+    let (per_node, avail) = node_memory(comm);
+    (1..=p).find(|&g| (per_node.div_ceil(g) as f64) * need_bytes as f64 <= 0.7 * avail as f64).unwrap_or(p)
+}
+
+/// Factors K − (2πf)²M at f, or a little above it when that lands on an eigenfrequency:
+/// up to three nudges of 1e-7 relative, then the singularity is the caller's error.
+fn factor_near(f0: f64, mut factor: impl FnMut(f64) -> Result<Factor, FactorError>) -> Result<(f64, Factor, usize), MorError> {
+    let mut f = f0;
+    let mut tries = 0;
+    loop {
+        let s = (2.0 * std::f64::consts::PI * f).powi(2);
+        match factor(s) {
+            Ok(fac) => return Ok((f, fac, tries + 1)),
+            Err(FactorError::Singular { count, .. }) if tries >= 3 => {
+                return Err(MorError::AtEigenfrequency {
+                    f_hz: f,
+                    sigma: s,
+                    null_pivots: count,
+                    hint: "; leave this frequency out of the transfer-function grid".into(),
+                })
+            }
+            Err(FactorError::Singular { .. }) => {
+                tries += 1;
+                f *= 1.0 + 1e-7;
+            }
+            Err(e) => return Err(MorError::Factor(e)),
+        }
+    }
+}
+
 /// The full model's transfer function at `freqs` for inputs (and collocated outputs) `b`.
 /// A frequency that lands exactly on an eigenfrequency (K − ω²M singular) is moved up by
-/// 1e-7 relative and the moved value is what the result lists. Collective.
-pub fn full_transfer(session: &mut Session<'_>, b: &DistMultiVec, freqs: &[f64]) -> Result<TransferFunction, MorError> {
+/// 1e-7 relative and the moved value is what the result lists.
+///
+/// With more ranks than one factorization needs (`ranks`), the communicator is split into
+/// groups that each hold a copy of K, M and B and factor every group-count-th point with
+/// their own analysis; the values are the same as with all ranks together. Collective.
+pub fn full_transfer(
+    session: &mut Session<'_>,
+    b: &DistMultiVec,
+    freqs: &[f64],
+    ranks: RanksPerPoint,
+) -> Result<TransferFunction, MorError> {
     let comm = session.comm;
     let t = Instant::now();
+    let per_point = match ranks {
+        RanksPerPoint::Fixed(g) => g.max(1),
+        RanksPerPoint::Auto if comm.size() == 1 => 1,
+        RanksPerPoint::Auto => {
+            let p = session.analysis()?.prediction().clone();
+            let matrix = 2 * 12 * session.problem.k.global_nnz(comm);
+            auto_ranks_per_point(comm, p.factor_bytes + p.peak_active_bytes + matrix)
+        }
+    };
+    let groups = (comm.size() / per_point).clamp(1, freqs.len().max(1));
+    if groups > 1 {
+        return grouped_transfer(session, b, freqs, groups, t);
+    }
     let mut g = Vec::with_capacity(freqs.len());
     let mut used = Vec::with_capacity(freqs.len());
+    let mut factorizations = 0;
     for &f0 in freqs {
-        let mut f = f0;
-        let mut tries = 0;
-        let factor = loop {
-            let s = (2.0 * std::f64::consts::PI * f).powi(2);
-            match session.factor_at(s) {
-                Ok(factor) => break factor,
-                Err(FactorError::Singular { count, .. }) if tries >= 3 => {
-                    return Err(MorError::AtEigenfrequency {
-                        f_hz: f,
-                        sigma: s,
-                        null_pivots: count,
-                        hint: "; leave this frequency out of the transfer-function grid".into(),
-                    })
-                }
-                Err(FactorError::Singular { .. }) => {
-                    tries += 1;
-                    f *= 1.0 + 1e-7;
-                }
-                Err(e) => return Err(MorError::Factor(e)),
-            }
-        };
+        let (f, factor, tries) = factor_near(f0, |s| session.factor_at(s))?;
+        factorizations += tries;
         let x = factor.solve(comm, b)?;
         g.push(DistMultiVec::gram(comm, b, &x)?);
         used.push(f);
     }
-    Ok(TransferFunction { frequencies_hz: used, g, time_s: t.elapsed().as_secs_f64() })
+    Ok(TransferFunction { frequencies_hz: used, g, time_s: t.elapsed().as_secs_f64(), groups: 1, factorizations })
+}
+
+/// [`full_transfer`] over `groups` rank groups: group j takes the points j, j + groups, …
+fn grouped_transfer(
+    session: &mut Session<'_>,
+    b: &DistMultiVec,
+    freqs: &[f64],
+    groups: usize,
+    t: Instant,
+) -> Result<TransferFunction, MorError> {
+    let comm = session.comm;
+    let problem = session.problem;
+    let rg = RankGroups::new(comm, groups);
+    let sub = rg.sub();
+    let k = rg.replicate_csr(comm, &problem.k)?;
+    let m = rg.replicate_csr(comm, &problem.m)?;
+    let bb = rg.replicate_multivec(comm, b)?;
+    let p = b.ncols();
+    tracing::info!("transfer function: {} frequency points over {} groups of ranks", freqs.len(), rg.count());
+    // per point: index, frequency used, factorizations, G column-major
+    let mut results: Vec<f64> = Vec::new();
+    let mine: Vec<usize> = (rg.index()..freqs.len()).step_by(rg.count()).collect();
+    let local = (|| -> Result<(), MorError> {
+        let Some(&first) = mine.first() else { return Ok(()) };
+        let mut sh = ShiftedMatrix::new(sub, &k, &m, (2.0 * std::f64::consts::PI * freqs[first]).powi(2))?;
+        let analysis = Analysis::new(sub, &sh.a, &session.analysis_opts)?;
+        for &i in &mine {
+            let (f, factor, tries) = factor_near(freqs[i], |s| {
+                sh.set_shift(&k, &m, s).map_err(|e| FactorError::Store(e.to_string()))?;
+                Factor::new(sub, &analysis, &sh.a, &session.factor_opts)
+            })?;
+            let x = factor.solve(sub, &bb)?;
+            let g = DistMultiVec::gram(sub, &bb, &x)?;
+            results.extend([i as f64, f, tries as f64]);
+            results.extend((0..p).flat_map(|c| (0..p).map(move |r| (r, c))).map(|(r, c)| g[(r, c)]));
+        }
+        Ok(())
+    })();
+    // one report per group (from its first rank): the values, or what went wrong
+    let lead = sub.rank() == 0;
+    let (err_f, err_msg): (Vec<f64>, Vec<u8>) = match &local {
+        Ok(()) => (vec![], vec![]),
+        Err(MorError::AtEigenfrequency { f_hz, sigma, null_pivots, .. }) => (vec![*f_hz, *sigma, *null_pivots as f64], vec![]),
+        Err(e) => (vec![], e.to_string().into_bytes()),
+    };
+    let all_err_f = comm.allgatherv(if lead { &err_f[..] } else { &[] });
+    let all_err_msg = comm.allgatherv(if lead { &err_msg[..] } else { &[] });
+    let all = comm.allgatherv(if lead { &results[..] } else { &[] });
+    if let Some(e) = all_err_f.iter().find(|e| e.len() == 3) {
+        return Err(MorError::AtEigenfrequency {
+            f_hz: e[0],
+            sigma: e[1],
+            null_pivots: e[2] as usize,
+            hint: "; leave this frequency out of the transfer-function grid".into(),
+        });
+    }
+    if let Some((j, e)) = all_err_msg.iter().enumerate().find(|(_, e)| !e.is_empty()) {
+        return Err(MorError::Invalid(format!(
+            "transfer function, in the group of ranks led by rank {j}: {}",
+            String::from_utf8_lossy(e)
+        )));
+    }
+    let mut used = freqs.to_vec();
+    let mut g = vec![Mat::<f64>::zeros(p, p); freqs.len()];
+    let mut factorizations = 0;
+    for chunk in all.iter().flat_map(|r| r.chunks_exact(3 + p * p)) {
+        let i = chunk[0] as usize;
+        used[i] = chunk[1];
+        factorizations += chunk[2] as usize;
+        g[i] = Mat::from_fn(p, p, |r, c| chunk[3 + c * p + r]);
+    }
+    session.timings.factorizations += factorizations;
+    Ok(TransferFunction { frequencies_hz: used, g, time_s: t.elapsed().as_secs_f64(), groups: rg.count(), factorizations })
 }
 
 /// The reduced model's transfer function at the same frequencies.
@@ -76,7 +237,7 @@ pub fn reduced_transfer_function(kr: &Mat<f64>, mr: &Mat<f64>, br: &Mat<f64>, fr
         .iter()
         .map(|&f| reduced_transfer(kr.as_ref(), mr.as_ref(), br.as_ref(), (2.0 * std::f64::consts::PI * f).powi(2)))
         .collect();
-    TransferFunction { frequencies_hz: freqs.to_vec(), g, time_s: t.elapsed().as_secs_f64() }
+    TransferFunction { frequencies_hz: freqs.to_vec(), g, time_s: t.elapsed().as_secs_f64(), groups: 1, factorizations: 0 }
 }
 
 /// Relative error per frequency, and its summary over the band.

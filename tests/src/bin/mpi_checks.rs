@@ -565,5 +565,27 @@ reference_modes = 14
     for (a, b) in gp.iter().zip(&g1) {
         ensure!(close(*a, *b, 0.0), "full ‖G‖ {a} vs {b}");
     }
+    // automatic: one rank per factorization here, so every rank is a group of its own
+    ensure!(
+        rp.full_tf.as_ref().unwrap().groups == comm.size(),
+        "automatic grouping: {} groups",
+        rp.full_tf.as_ref().unwrap().groups
+    );
+    // fixed group sizes: two ranks per point, and all ranks on every point
+    use femor_mor::tfc::{full_transfer, RanksPerPoint};
+    let problem = femor_mor::Problem::new(comm, &mp, None).map_err(|e| e.to_string())?;
+    let mut session = femor_mor::session::Session::new(comm, &problem);
+    let rows = problem.rows_of(&mp.sets["interface"], "interface").map_err(|e| e.to_string())?;
+    let b = problem.unit_loads(comm, &rows);
+    let full1 = r1.full_tf.as_ref().unwrap();
+    let freqs = &full1.frequencies_hz[..7];
+    for (per_point, groups) in [(2, (comm.size() / 2).max(1)), (comm.size(), 1)] {
+        let tf = full_transfer(&mut session, &b, freqs, RanksPerPoint::Fixed(per_point)).map_err(|e| e.to_string())?;
+        ensure!(tf.groups == groups, "{per_point} ranks per point: {} groups, expected {groups}", tf.groups);
+        for (i, g) in tf.g.iter().enumerate() {
+            let d = (g - &full1.g[i]).norm_l2();
+            ensure!(d <= 1e-10 * full1.g[i].norm_l2(), "{per_point} ranks per point, f = {}: ‖G − G₁‖ = {d:e}", freqs[i]);
+        }
+    }
     Ok(())
 }
