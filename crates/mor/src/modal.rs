@@ -1,6 +1,11 @@
 //! Modal reduction: V = [φ₁ … φ_n] (M-normalized), optionally with static correction
-//! modes (K − σM)⁻¹B, σ the small negative base shift, orthogonalized against the modes
-//! (on a free body this removes their rigid-body part).
+//! modes K⁻¹B orthogonalized against the modes, solved with the base factorization of
+//! K − σM (σ < 0 small) and corrected until they satisfy K x = B to round-off (σ is not
+//! small next to the low eigenvalues: (K − σM)⁻¹B alone is not K⁻¹B). On a free body K is singular and the
+//! loads are first made self-equilibrated by inertia relief, B_e = (I − MΦ_rΦ_rᵀ)B with
+//! Φ_r the M-orthonormal rigid-body modes, so that (K − σM)⁻¹B_e has no rigid-body part
+//! at all (Φ_rᵀB_e = 0): the residual flexibility of the elastic modes, not a rigid motion
+//! of size 1/|σ| removed afterwards by cancellation.
 
 use femor_distmat::{Comm, DistMultiVec};
 use femor_eigen::{InnerProduct, Orthogonalizer};
@@ -30,6 +35,16 @@ pub struct ModalBasis {
     pub exact_rigid: bool,
     /// static correction columns kept (after deflation)
     pub static_columns: usize,
+    /// correction steps of the static solve K x = B_e after the first shifted solve
+    pub static_steps: usize,
+}
+
+/// Correction steps of the static solve at most, and the relative change that ends them.
+const MAX_STATIC_STEPS: usize = 60;
+const STATIC_TOL: f64 = 1e-13;
+
+fn fro(comm: &Comm, x: &DistMultiVec) -> f64 {
+    x.column_norms(comm).iter().map(|n| n * n).sum::<f64>().sqrt()
 }
 
 /// |λ| below this fraction of ‖K‖₁/‖M‖₁ is a rigid-body mode (round-off level).
@@ -83,15 +98,48 @@ pub fn modal_basis(
         }
     }
     let mut static_columns = 0;
+    let mut static_steps = 0;
     if opts.static_correction {
         let b = b.ok_or_else(|| MorError::Invalid("modal: static correction needs an input set (interface)".into()))?;
-        let (_, factor) = session.base_factor()?;
-        let mut x = factor.solve(comm, b)?;
+        let b_eq = if rigid > 0 && p.fixed.is_none() {
+            // inertia relief: B − MΦ_r(Φ_rᵀB), Φ_r the first `rigid` (M-orthonormal) columns
+            let phi_r = v.columns(0, rigid);
+            let mut m_phi = DistMultiVec::zeros(comm, phi_r.map().clone(), rigid);
+            p.m.spmm(comm, &phi_r, &mut m_phi)?;
+            let c = DistMultiVec::gram(comm, &phi_r, b)?;
+            let mut be = b.clone();
+            be.add_mul_small(-1.0, &m_phi, c.as_ref())?;
+            Some(be)
+        } else {
+            None
+        };
+        let rhs = b_eq.as_ref().unwrap_or(b);
+        let (sigma, factor) = session.base_factor()?;
         let mut orth = Orthogonalizer::new(InnerProduct::Matrix(&p.m));
-        let (_, before) = orth.project_out(comm, &v, &mut x)?;
+        // K x = B_e solved with the factor of K − σM: x ← (K − σM)⁻¹(B_e + σMx), the kept
+        // modes projected out each time (their part of x is not needed). Mode j's part
+        // contracts by |σ|/(λ_j − σ) per step, so the slowest is λ_{n+1}'s.
+        let mut x = factor.solve(comm, rhs)?;
+        let (_, mut before) = orth.project_out(comm, &v, &mut x)?;
+        let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+        for _ in 0..MAX_STATIC_STEPS {
+            p.m.spmm(comm, &x, &mut mx)?;
+            let mut r = rhs.clone();
+            r.axpy(-sigma, &mx)?;
+            let mut xn = factor.solve(comm, &r)?;
+            (_, before) = orth.project_out(comm, &v, &mut xn)?;
+            let mut d = xn.clone();
+            d.axpy(-1.0, &x)?;
+            let change = fro(comm, &d) / fro(comm, &xn).max(f64::MIN_POSITIVE);
+            x = xn;
+            static_steps += 1;
+            if change <= STATIC_TOL {
+                break;
+            }
+        }
         let o = orth.orthonormalize(comm, &x, Some(&before))?;
         static_columns = o.q.ncols();
         v.append(&o.q)?;
     }
-    Ok(ModalBasis { v, eigenvalues, rigid, exact_rigid, static_columns })
+    Ok(ModalBasis { v, eigenvalues, rigid, exact_rigid, static_columns, static_steps })
 }

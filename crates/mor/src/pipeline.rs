@@ -168,7 +168,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                 let mb = modal_basis(&mut session, Some(model), &o, b.as_ref())?;
                 let last = hz(*mb.eigenvalues.last().unwrap());
                 let p = serde_json::json!({"n_modes": mb.eigenvalues.len(), "rigid_body_modes": mb.rigid, "exact_rigid_body_modes": mb.exact_rigid,
-                    "static_correction_columns": mb.static_columns, "interface": m.static_correction.then_some(&iface_name)});
+                    "static_correction_columns": mb.static_columns, "static_correction_steps": mb.static_steps, "interface": m.static_correction.then_some(&iface_name)});
                 (mb.v, last, p)
             }
             MethodKind::CraigBampton => {

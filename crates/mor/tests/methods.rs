@@ -2,14 +2,15 @@
 //! matching of the transfer function and its derivatives, and bad input.
 
 use faer::linalg::solvers::Solve;
-use faer::Mat;
-use femor_distmat::{Comm, DistMultiVec};
+use faer::{Mat, Side};
+use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use femor_io::config::RunConfig;
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
 use femor_io::model::FeModel;
 use femor_mor::cms::{craig_bampton_basis, CraigBamptonOptions};
 use femor_mor::dense::reduced_eigenvalues;
 use femor_mor::krylov::{moment_matching_basis, MomentMatchingOptions};
+use femor_mor::modal::{modal_basis, ModalOptions};
 use femor_mor::project::project;
 use femor_mor::session::Session;
 use femor_mor::{MorError, Problem};
@@ -20,6 +21,53 @@ fn bar(target: usize) -> FeModel {
 
 fn iface(model: &FeModel) -> Vec<usize> {
     model.sets["interface"].clone()
+}
+
+fn dense(a: &DistCsr) -> Mat<f64> {
+    let mut d = Mat::zeros(a.nrows(), a.ncols());
+    for i in 0..a.local_nrows() {
+        for (j, v) in a.row(i) {
+            d[(i, j)] += v;
+        }
+    }
+    d
+}
+
+/// √trace(YᵀMY)
+fn m_norm(m: &Mat<f64>, y: &Mat<f64>) -> f64 {
+    let g = y.transpose() * (m * y);
+    (0..g.nrows()).map(|i| g[(i, i)]).sum::<f64>().sqrt()
+}
+
+#[test]
+fn static_correction_is_the_residual_flexibility_of_the_free_body() {
+    let comm = Comm::single();
+    let model = bar(900);
+    let p = Problem::new(&comm, &model, None).unwrap();
+    let mut s = Session::new(&comm, &p);
+    let b = p.unit_loads(&comm, &p.rows_of(&iface(&model), "interface").unwrap());
+    let o = ModalOptions { n: Some(12), f_max_hz: None, static_correction: true };
+    let mb = modal_basis(&mut s, Some(&model), &o, Some(&b)).unwrap();
+    assert!(mb.exact_rigid && mb.rigid == 6 && mb.static_columns > 0 && mb.static_steps >= 1);
+    // dense reference: inertia relief B_e = (I − MΦΦᵀ)B, then K x = B_e with x M-orthogonal
+    // to Φ, from the regular (K + αMΦΦᵀM) y = B_e (its solution is that x)
+    let (k, m) = (dense(&p.k), dense(&p.m));
+    let phi = p.rigid_body_modes(&comm, &model).unwrap().gather(&comm, 0).unwrap();
+    let bd = b.gather(&comm, 0).unwrap();
+    let mphi = &m * &phi;
+    let be = &bd - &mphi * (phi.transpose() * &bd);
+    // scaled like K so that the rigid directions are as well conditioned as the elastic ones
+    let alpha = k.norm_l2() / (mphi.norm_l2() * mphi.norm_l2());
+    let a = &k + faer::Scale(alpha) * (&mphi * mphi.transpose());
+    let x = a.llt(Side::Lower).unwrap().solve(&be);
+    let rigid_part = (phi.transpose() * (&m * &x)).norm_l2() / m_norm(&m, &x);
+    let null = (&k * &phi).norm_l2() / (k.norm_l2() * phi.norm_l2());
+    assert!(rigid_part < 1e-8, "dense reference: rigid part {rigid_part:e} (‖KΦ‖ relative {null:e})");
+    // x lies in span(V) (V is M-orthonormal): what V misses of it is round-off
+    let v = mb.v.gather(&comm, 0).unwrap();
+    let r = &x - &v * (v.transpose() * (&m * &x));
+    let rel = m_norm(&m, &r) / m_norm(&m, &x);
+    assert!(rel < 1e-9, "K⁺B_e is not in the modal + static basis: relative miss {rel:e} after {} steps", mb.static_steps);
 }
 
 #[test]
