@@ -28,6 +28,7 @@ pub mod dense;
 pub mod error;
 pub mod numeric;
 pub mod ordering;
+pub mod solve;
 pub mod store;
 pub mod symbolic;
 

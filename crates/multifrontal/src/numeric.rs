@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use faer::{MatMut, MatRef, Par};
+use faer::Par;
 use rayon::prelude::*;
 
 use crate::dense::{factor_front, Pivot, PivotParams};
@@ -490,101 +490,18 @@ impl NumericFactor {
         if x.len() != n * k {
             return Err(FactorError::DimMismatch(format!("{} values for {n} × {k} right-hand sides", x.len())));
         }
-        // permuted copy, row-major blocks per front gather (n × k column-major)
+        // permuted copy, row-major (a row's k values together)
         let mut xp = vec![0.0; n * k];
-        for c in 0..k {
-            for (new, &old) in sym.perm.iter().enumerate() {
-                xp[new + c * n] = x[old + c * n];
+        for (new, &old) in sym.perm.iter().enumerate() {
+            for c in 0..k {
+                xp[new * k + c] = x[old + c * n];
             }
         }
-        let nf = sym.fronts.len();
-        let mut buf: Vec<f64> = Vec::new();
-        // forward: L y = b, children first
-        for s in 0..nf {
-            let p = self.store.get(s)?;
-            let (m, ne) = (p.m(), p.ne);
-            if ne == 0 {
-                continue;
-            }
-            gather(&xp, n, k, &p.index, &mut buf);
-            {
-                let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
-                let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
-                let (mut y1, mut y2) = y.as_mut().split_at_row_mut(ne);
-                faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l.subrows(0, ne), y1.as_mut(), Par::Seq);
-                if m > ne {
-                    faer::linalg::matmul::matmul(
-                        y2.as_mut(),
-                        faer::Accum::Add,
-                        l.subrows(ne, m - ne),
-                        y1.as_ref(),
-                        -1.0,
-                        Par::Seq,
-                    );
-                }
-            }
-            scatter(&mut xp, n, k, &p.index, &buf);
-        }
-        // D
-        for s in 0..nf {
-            let p = self.store.get(s)?;
-            let mut q = 0;
-            for piv in &p.pivots {
-                match *piv {
-                    Pivot::One(d) => {
-                        let r = p.index[q];
-                        for c in 0..k {
-                            let v = &mut xp[r + c * n];
-                            *v = if d != 0.0 { *v / d } else { 0.0 };
-                        }
-                        q += 1;
-                    }
-                    Pivot::Two([a, b, d]) => {
-                        let (r1, r2) = (p.index[q], p.index[q + 1]);
-                        let det = a * d - b * b;
-                        for c in 0..k {
-                            let (u, v) = (xp[r1 + c * n], xp[r2 + c * n]);
-                            xp[r1 + c * n] = (d * u - b * v) / det;
-                            xp[r2 + c * n] = (a * v - b * u) / det;
-                        }
-                        q += 2;
-                    }
-                }
-            }
-        }
-        // backward: Lᵀ x = y, parents first
-        for s in (0..nf).rev() {
-            let p = self.store.get(s)?;
-            let (m, ne) = (p.m(), p.ne);
-            if ne == 0 {
-                continue;
-            }
-            gather(&xp, n, k, &p.index, &mut buf);
-            {
-                let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
-                let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
-                let (mut y1, y2) = y.as_mut().split_at_row_mut(ne);
-                if m > ne {
-                    faer::linalg::matmul::matmul(
-                        y1.as_mut(),
-                        faer::Accum::Add,
-                        l.subrows(ne, m - ne).transpose(),
-                        y2.as_ref(),
-                        -1.0,
-                        Par::Seq,
-                    );
-                }
-                faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(
-                    l.subrows(0, ne).transpose(),
-                    y1.as_mut(),
-                    Par::Seq,
-                );
-            }
-            scatter_rows(&mut xp, n, k, &p.index[..ne], &buf, m);
-        }
-        for c in 0..k {
-            for (new, &old) in sym.perm.iter().enumerate() {
-                x[old + c * n] = xp[new + c * n];
+        let split = crate::solve::split_tree(sym, rayon::current_num_threads());
+        crate::solve::solve_permuted(sym, self.store.as_ref(), split.as_ref(), &mut xp, k)?;
+        for (new, &old) in sym.perm.iter().enumerate() {
+            for c in 0..k {
+                x[old + c * n] = xp[new * k + c];
             }
         }
         Ok(())
@@ -593,32 +510,6 @@ impl NumericFactor {
     /// Inertia of the factored matrix.
     pub fn inertia(&self) -> Inertia {
         self.stats.inertia
-    }
-}
-
-fn gather(x: &[f64], n: usize, k: usize, index: &[usize], buf: &mut Vec<f64>) {
-    let m = index.len();
-    buf.clear();
-    buf.resize(m * k, 0.0);
-    for c in 0..k {
-        let col = &x[c * n..(c + 1) * n];
-        for (t, &r) in index.iter().enumerate() {
-            buf[t + c * m] = col[r];
-        }
-    }
-}
-
-fn scatter(x: &mut [f64], n: usize, k: usize, index: &[usize], buf: &[f64]) {
-    scatter_rows(x, n, k, index, buf, index.len());
-}
-
-/// Writes the first `rows.len()` rows of the m-row block `buf` to `x` at `rows`.
-fn scatter_rows(x: &mut [f64], n: usize, k: usize, rows: &[usize], buf: &[f64], m: usize) {
-    for c in 0..k {
-        let col = &mut x[c * n..(c + 1) * n];
-        for (t, &r) in rows.iter().enumerate() {
-            col[r] = buf[t + c * m];
-        }
     }
 }
 

@@ -245,3 +245,62 @@ fn empty_matrix() {
     let b = DistMultiVec::zeros(&comm, map, 2);
     assert_eq!(f.solve(&comm, &b).unwrap().nrows(), 0);
 }
+
+/// A 2D grid Laplacian (g × g, shifted to be indefinite) with `nc` Lagrange multipliers
+/// tying node pairs together: zero diagonal, so 2×2 pivots and delayed pivots occur.
+fn grid_kkt(g: usize, nc: usize, shift: f64) -> Mat<f64> {
+    let nn = g * g;
+    let n = nn + nc;
+    let mut a = Mat::<f64>::zeros(n, n);
+    for i in 0..g {
+        for j in 0..g {
+            let p = i * g + j;
+            a[(p, p)] = 4.0 - shift;
+            for (di, dj) in [(0usize, 1usize), (1, 0)] {
+                if i + di < g && j + dj < g {
+                    let q = (i + di) * g + j + dj;
+                    a[(p, q)] = -1.0;
+                    a[(q, p)] = -1.0;
+                }
+            }
+        }
+    }
+    let mut rng = Rng(7);
+    for c in 0..nc {
+        let (p, q) = ((rng.next() * nn as f64) as usize, (rng.next() * nn as f64) as usize);
+        a[(nn + c, p)] += 1.0;
+        a[(p, nn + c)] += 1.0;
+        if q != p {
+            a[(nn + c, q)] -= 1.0;
+            a[(q, nn + c)] -= 1.0;
+        }
+    }
+    a
+}
+
+#[test]
+fn subtree_parallel_solve_equals_the_sequential_one() {
+    let comm = Comm::single();
+    let a = grid_kkt(40, 30, 0.37);
+    let n = a.nrows();
+    let d = to_dist(&comm, &a);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    let f = Factor::new(&comm, &an, &d, &FactorOptions::default()).unwrap();
+    assert!(f.stats().two_by_two_pivots + f.stats().delayed_pivots > 0, "the case needs 2×2 or delayed pivots");
+    let sym = an.symbolic().unwrap();
+    let split = femor_multifrontal::solve::split_tree(sym, 4).expect("a 1 600-node grid splits into subtrees");
+    assert!(split.subtrees.len() >= 4 && !split.top.is_empty());
+    let b = DistMultiVec::from_fn(&comm, d.row_map().clone(), 5, |i, c| ((i * 7 + c * 3) % 11) as f64 - 5.0);
+    let pool = |t: usize| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
+    let x1 = pool(1).install(|| f.solve(&comm, &b)).unwrap();
+    let x4 = pool(4).install(|| f.solve(&comm, &b)).unwrap();
+    let bd = Mat::from_fn(n, 5, |i, c| ((i * 7 + c * 3) % 11) as f64 - 5.0);
+    let xd = a.full_piv_lu().solve(&bd);
+    for c in 0..5 {
+        for i in 0..n {
+            let scale = xd.norm_max();
+            assert!((x1.col(c)[i] - xd[(i, c)]).abs() <= 1e-10 * scale, "sequential solve at ({i},{c})");
+            assert!((x4.col(c)[i] - x1.col(c)[i]).abs() <= 1e-12 * scale, "parallel vs sequential at ({i},{c})");
+        }
+    }
+}

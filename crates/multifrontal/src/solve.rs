@@ -1,0 +1,309 @@
+//! The triangular solves L D Lᵀ x = b, front by front, with independent subtrees of the
+//! assembly tree on separate threads.
+//!
+//! A solve reads every panel of L twice (forward, backward) and does little arithmetic
+//! per entry, so it is bound by memory bandwidth; one thread does not reach the machine's
+//! bandwidth, several do. The tree is cut into [`SolveSplit`]: disjoint subtrees whose
+//! pivot rows form contiguous ranges of the permuted numbering (postorder), plus the
+//! "top" fronts above them. In the forward pass each subtree works on its own rows and
+//! sums what it sends to top rows in a private buffer (the buffers are added afterwards);
+//! the top fronts then run in order. The backward pass runs the top first, then every
+//! subtree again on its own rows, reading the (final) top rows from a shared copy. Each
+//! row is written by exactly one task, so the result does not depend on the thread count.
+//!
+//! The right-hand sides are held row-major (n × k, a row's k values together) so that a
+//! subtree's rows are one contiguous slice.
+
+use faer::{MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use crate::dense::Pivot;
+use crate::error::FactorError;
+use crate::store::{FactorStore, FrontFactor};
+use crate::symbolic::Symbolic;
+
+/// Subtrees solved in parallel and the fronts above them.
+#[derive(Clone, Debug, Default)]
+pub struct SolveSplit {
+    /// (first front, last front + 1, first row, last row + 1) of each subtree: its fronts
+    /// are a contiguous postorder range and its pivot rows a contiguous range
+    pub subtrees: Vec<(usize, usize, usize, usize)>,
+    /// fronts not in any subtree, in postorder
+    pub top: Vec<usize>,
+    /// rows eliminated by top fronts (ascending), and each row's slot among them
+    pub top_rows: Vec<usize>,
+    slot: Vec<u32>,
+}
+
+/// Cuts the tree into about `4 × threads` subtrees by repeatedly opening the heaviest one
+/// (by factor entries) into its children; `None` when one thread would do all the work
+/// anyway (a single subtree, or the top holding most of the factor).
+pub fn split_tree(sym: &Symbolic, threads: usize) -> Option<SolveSplit> {
+    let nf = sym.fronts.len();
+    if threads < 2 || nf < 2 {
+        return None;
+    }
+    // weight (entries of L) and first front of every subtree, children before parents
+    let mut weight = vec![0.0f64; nf];
+    let mut first = (0..nf).collect::<Vec<_>>();
+    for s in 0..nf {
+        let f = &sym.fronts[s];
+        let m = (f.ncols() + f.rows.len()) as f64;
+        weight[s] += m * f.ncols() as f64;
+        if let Some(p) = f.parent {
+            let w = weight[s];
+            weight[p] += w;
+            first[p] = first[p].min(first[s]);
+        }
+    }
+    let total: f64 = (0..nf).filter(|&s| sym.fronts[s].parent.is_none()).map(|s| weight[s]).sum();
+    let mut open: Vec<usize> = (0..nf).filter(|&s| sym.fronts[s].parent.is_none()).collect();
+    let mut top = Vec::new();
+    let target = 4 * threads;
+    while open.len() < target {
+        let (i, &heaviest) = open.iter().enumerate().max_by(|a, b| weight[*a.1].total_cmp(&weight[*b.1]))?;
+        if sym.fronts[heaviest].children.is_empty() {
+            break;
+        }
+        open.swap_remove(i);
+        top.push(heaviest);
+        open.extend(sym.fronts[heaviest].children.iter().copied());
+    }
+    let top_weight: f64 = top.iter().map(|&s| weight[s] - sym.fronts[s].children.iter().map(|&c| weight[c]).sum::<f64>()).sum();
+    if open.len() < 2 || top_weight > 0.5 * total {
+        return None;
+    }
+    let mut subtrees: Vec<(usize, usize, usize, usize)> = Vec::with_capacity(open.len());
+    for &r in &open {
+        let (f0, f1) = (first[r], r + 1);
+        let (lo, hi) = (sym.fronts[f0].col_start, sym.fronts[r].col_end);
+        // postorder numbering: the subtree's fronts and columns are contiguous ranges
+        let cols: usize = (f0..f1).map(|s| sym.fronts[s].ncols()).sum();
+        if cols != hi - lo || (f0..f1).any(|s| sym.fronts[s].col_start < lo || sym.fronts[s].col_end > hi) {
+            return None;
+        }
+        subtrees.push((f0, f1, lo, hi));
+    }
+    subtrees.sort_unstable();
+    top.sort_unstable();
+    let mut in_subtree = vec![false; sym.n];
+    for &(_, _, lo, hi) in &subtrees {
+        in_subtree[lo..hi].iter_mut().for_each(|b| *b = true);
+    }
+    let top_rows: Vec<usize> = (0..sym.n).filter(|&r| !in_subtree[r]).collect();
+    let mut slot = vec![u32::MAX; sym.n];
+    for (t, &r) in top_rows.iter().enumerate() {
+        slot[r] = t as u32;
+    }
+    Some(SolveSplit { subtrees, top, top_rows, slot })
+}
+
+/// Where a front finds the values of its rows: this task's own rows (a slice of the
+/// row-major n × k block starting at row `lo`) and, for the others, a side buffer indexed
+/// by top slot (forward: this task's accumulated updates; backward: the final values).
+struct Rows<'a> {
+    own: &'a mut [f64],
+    lo: usize,
+    hi: usize,
+    k: usize,
+    side: Side<'a>,
+    slot: &'a [u32],
+}
+
+enum Side<'a> {
+    /// nothing outside the own rows (the whole block is own)
+    None,
+    Acc(&'a mut [f64]),
+    Read(&'a [f64]),
+}
+
+impl Rows<'_> {
+    #[inline]
+    fn get(&self, r: usize, c: usize) -> f64 {
+        if r >= self.lo && r < self.hi {
+            self.own[(r - self.lo) * self.k + c]
+        } else {
+            let t = self.slot[r] as usize * self.k + c;
+            match &self.side {
+                Side::Acc(a) => a[t],
+                Side::Read(a) => a[t],
+                Side::None => unreachable!("row {r} outside a full block"),
+            }
+        }
+    }
+
+    #[inline]
+    fn set(&mut self, r: usize, c: usize, v: f64) {
+        if r >= self.lo && r < self.hi {
+            self.own[(r - self.lo) * self.k + c] = v;
+        } else if let Side::Acc(a) = &mut self.side {
+            a[self.slot[r] as usize * self.k + c] = v;
+        } else {
+            unreachable!("the backward pass writes only its own rows");
+        }
+    }
+
+    fn gather(&self, index: &[usize], buf: &mut Vec<f64>) {
+        let m = index.len();
+        buf.clear();
+        buf.resize(m * self.k, 0.0);
+        for (t, &r) in index.iter().enumerate() {
+            for c in 0..self.k {
+                buf[t + c * m] = self.get(r, c);
+            }
+        }
+    }
+
+    /// Writes the first `rows.len()` rows of the m-row block `buf` back.
+    fn scatter(&mut self, rows: &[usize], buf: &[f64], m: usize) {
+        for (t, &r) in rows.iter().enumerate() {
+            for c in 0..self.k {
+                self.set(r, c, buf[t + c * m]);
+            }
+        }
+    }
+}
+
+/// Forward step and D of one front: y₁ = L₁₁⁻¹ y₁, y₂ −= L₂₁ y₁, then y₁ = D⁻¹ y₁.
+fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
+    let (m, ne, k) = (p.m(), p.ne, x.k);
+    if ne == 0 {
+        return;
+    }
+    x.gather(&p.index, buf);
+    {
+        let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
+        let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
+        let (mut y1, mut y2) = y.as_mut().split_at_row_mut(ne);
+        faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l.subrows(0, ne), y1.as_mut(), Par::Seq);
+        if m > ne {
+            faer::linalg::matmul::matmul(y2.as_mut(), faer::Accum::Add, l.subrows(ne, m - ne), y1.as_ref(), -1.0, Par::Seq);
+        }
+        let mut q = 0;
+        for piv in &p.pivots {
+            match *piv {
+                Pivot::One(d) => {
+                    for c in 0..k {
+                        let v = &mut y1[(q, c)];
+                        *v = if d != 0.0 { *v / d } else { 0.0 };
+                    }
+                    q += 1;
+                }
+                Pivot::Two([a, b, d]) => {
+                    let det = a * d - b * b;
+                    for c in 0..k {
+                        let (u, v) = (y1[(q, c)], y1[(q + 1, c)]);
+                        y1[(q, c)] = (d * u - b * v) / det;
+                        y1[(q + 1, c)] = (a * v - b * u) / det;
+                    }
+                    q += 2;
+                }
+            }
+        }
+    }
+    x.scatter(&p.index, buf, m);
+}
+
+/// Backward step of one front: y₁ −= L₂₁ᵀ y₂, y₁ = L₁₁⁻ᵀ y₁ (writes its pivot rows only).
+fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
+    let (m, ne, k) = (p.m(), p.ne, x.k);
+    if ne == 0 {
+        return;
+    }
+    x.gather(&p.index, buf);
+    {
+        let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
+        let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
+        let (mut y1, y2) = y.as_mut().split_at_row_mut(ne);
+        if m > ne {
+            faer::linalg::matmul::matmul(
+                y1.as_mut(),
+                faer::Accum::Add,
+                l.subrows(ne, m - ne).transpose(),
+                y2.as_ref(),
+                -1.0,
+                Par::Seq,
+            );
+        }
+        faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(l.subrows(0, ne).transpose(), y1.as_mut(), Par::Seq);
+    }
+    x.scatter(&p.index[..ne], buf, m);
+}
+
+/// The subtrees' own row ranges of the row-major block as disjoint slices, in row order.
+fn own_slices<'a>(subtrees: &[(usize, usize, usize, usize)], xp: &'a mut [f64], k: usize) -> Vec<&'a mut [f64]> {
+    let mut out = Vec::with_capacity(subtrees.len());
+    let mut rest = xp;
+    let mut at = 0;
+    for &(_, _, lo, hi) in subtrees {
+        let (_, tail) = rest.split_at_mut((lo - at) * k);
+        let (mine, tail) = tail.split_at_mut((hi - lo) * k);
+        out.push(mine);
+        rest = tail;
+        at = hi;
+    }
+    out
+}
+
+/// Solves L D Lᵀ x = b in place on the permuted, row-major n × k block `xp`.
+pub fn solve_permuted(
+    sym: &Symbolic,
+    store: &dyn FactorStore,
+    split: Option<&SolveSplit>,
+    xp: &mut [f64],
+    k: usize,
+) -> Result<(), FactorError> {
+    let n = sym.n;
+    let nf = sym.fronts.len();
+    let mut buf = Vec::new();
+    let Some(sp) = split else {
+        let mut x = Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] };
+        for s in 0..nf {
+            forward_front(&*store.get(s)?, &mut x, &mut buf);
+        }
+        for s in (0..nf).rev() {
+            backward_front(&*store.get(s)?, &mut x, &mut buf);
+        }
+        return Ok(());
+    };
+    let nt = sp.top_rows.len();
+    // forward in the subtrees, each with its own buffer for the top rows
+    let accs: Vec<Vec<f64>> = own_slices(&sp.subtrees, xp, k)
+        .into_par_iter()
+        .zip(sp.subtrees.par_iter())
+        .map(|(own, &(f0, f1, lo, hi))| -> Result<Vec<f64>, FactorError> {
+            let mut acc = vec![0.0; nt * k];
+            let mut buf = Vec::new();
+            let mut x = Rows { own, lo, hi, k, side: Side::Acc(&mut acc), slot: &sp.slot };
+            for s in f0..f1 {
+                forward_front(&*store.get(s)?, &mut x, &mut buf);
+            }
+            Ok(acc)
+        })
+        .collect::<Result<_, _>>()?;
+    for acc in &accs {
+        for (t, &r) in sp.top_rows.iter().enumerate() {
+            for c in 0..k {
+                xp[r * k + c] += acc[t * k + c];
+            }
+        }
+    }
+    drop(accs);
+    let mut x = Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] };
+    for &s in &sp.top {
+        forward_front(&*store.get(s)?, &mut x, &mut buf);
+    }
+    for &s in sp.top.iter().rev() {
+        backward_front(&*store.get(s)?, &mut x, &mut buf);
+    }
+    // backward in the subtrees, reading the final top rows from a copy
+    let top_vals: Vec<f64> = sp.top_rows.iter().flat_map(|&r| xp[r * k..(r + 1) * k].iter().copied()).collect();
+    own_slices(&sp.subtrees, xp, k).into_par_iter().zip(sp.subtrees.par_iter()).try_for_each(|(own, &(f0, f1, lo, hi))| {
+        let mut buf = Vec::new();
+        let mut x = Rows { own, lo, hi, k, side: Side::Read(&top_vals), slot: &sp.slot };
+        for s in (f0..f1).rev() {
+            backward_front(&*store.get(s)?, &mut x, &mut buf);
+        }
+        Ok::<(), FactorError>(())
+    })
+}
