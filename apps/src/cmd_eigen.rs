@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
-use femor_eigen::{mass_check, nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
+use femor_eigen::{eigenpairs_in_window, mass_check, nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
 use femor_multifrontal::{Analysis, AnalysisOptions, FactorOptions};
 use serde_json::json;
 
@@ -14,7 +14,7 @@ use crate::util;
 
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  femor eigen crank.h5 --nev 40 --json\n  femor eigen crank.h5 --nev 40 --fix clamped --block-size 4\n\n\
+    after_help = "Examples:\n  femor eigen crank.h5 --nev 40 --json\n  femor eigen crank.h5 --nev 40 --fix clamped --block-size 4\n  femor eigen crank.h5 --window 5000,8000\n\n\
 The default shift is σ = −1e-6·‖K‖₁/‖M‖₁ (below the spectrum, so K − σM is positive definite\n\
 also for a free-free body). The completeness check factors K − bM at a bound b above the last\n\
 eigenvalue and compares the inertia count with the number found."
@@ -25,6 +25,10 @@ pub struct Args {
     /// Number of eigenpairs n_EV
     #[arg(long, default_value_t = 20)]
     nev: usize,
+    /// All eigenpairs with frequency in (LO, HI) Hz instead of the n_EV lowest, proven
+    /// complete by the inertia counts at both ends (shift-invert at the window's middle)
+    #[arg(long, value_delimiter = ',', value_name = "LO_HZ,HI_HZ", conflicts_with = "shift")]
+    window: Option<Vec<f64>>,
     /// Shift σ in rad²/s² (eigenvalues above and nearest σ; default: below the spectrum)
     #[arg(long, allow_hyphen_values = true)]
     shift: Option<f64>,
@@ -102,17 +106,31 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         seed: 1,
     };
     let dopts = DriverOptions { ks, check: !a.no_check, factor: fopts.clone(), ..Default::default() };
-    let r = nearest_eigenpairs(
-        comm,
-        k,
-        m,
-        &analysis,
-        &mut shifted,
-        &factor,
-        sigma,
-        deflate.as_ref().map(|(v, l)| (v, l.as_slice())),
-        &dopts,
-    )?;
+    let r = if let Some(w) = &a.window {
+        let &[lo, hi] = w.as_slice() else { bail!("--window takes two frequencies, LO_HZ,HI_HZ") };
+        if !(lo >= 0.0 && lo < hi) {
+            bail!("--window {lo},{hi}: give 0 ≤ LO_HZ < HI_HZ");
+        }
+        if a.rigid_exact {
+            bail!("--rigid-exact deflates the rigid-body modes at 0 Hz; a window does not need it");
+        }
+        let to_lambda = |f: f64| (2.0 * std::f64::consts::PI * f).powi(2);
+        // a window from 0 Hz starts just below the spectrum, so that rigid-body modes count
+        let lo_l = if lo == 0.0 { sigma } else { to_lambda(lo) };
+        eigenpairs_in_window(comm, k, m, &analysis, &mut shifted, lo_l, to_lambda(hi), &dopts)?
+    } else {
+        nearest_eigenpairs(
+            comm,
+            k,
+            m,
+            &analysis,
+            &mut shifted,
+            &factor,
+            sigma,
+            deflate.as_ref().map(|(v, l)| (v, l.as_slice())),
+            &dopts,
+        )?
+    };
     pb.finish_and_clear();
     let sol = &r.solution;
     let st = &sol.stats;

@@ -245,3 +245,96 @@ fn truncate(sol: &mut EigenSolution, keep: usize) -> Result<(), EigenError> {
     }
     Ok(())
 }
+
+/// Every eigenpair with λ in the window (lo, hi), proven complete by the inertia counts
+/// at both ends. Shift-invert at the midpoint σ: the pairs inside the window are exactly
+/// the nearest to σ (|λ − σ| < (hi − lo)/2 for them, more for all others), so n_EV is the
+/// count in the window; a copy of a multiple eigenvalue that a round missed is searched
+/// for with the found vectors deflated (at most `opts.max_rounds` rounds). The number of
+/// pairs (and of KS columns) is the count, so a window wide enough to hold thousands of
+/// modes costs accordingly. Collective.
+pub fn eigenpairs_in_window(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    shifted: &mut ShiftedMatrix,
+    lo: f64,
+    hi: f64,
+    opts: &DriverOptions,
+) -> Result<DriverResult, EigenError> {
+    if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
+        return Err(EigenError::Invalid(format!("the window ({lo:e}, {hi:e}) is empty: its lower end must be below the upper")));
+    }
+    let t = Instant::now();
+    let empty = check_completeness(comm, shifted, k, m, analysis, &opts.factor, &[], lo, None, hi)?;
+    let mut time_check = t.elapsed().as_secs_f64();
+    let expected = empty.expected;
+    let (lo, hi) = (empty.lo, empty.hi);
+    if expected == 0 {
+        let mut c = empty;
+        c.complete = true;
+        c.message = format!("no eigenvalue in ({lo:e}, {hi:e}), as the inertia counts say");
+        let map = k.row_map().clone();
+        let solution = EigenSolution {
+            eigenvalues: vec![],
+            vectors: DistMultiVec::zeros(comm, map, 0),
+            residuals: vec![],
+            next_estimate: None,
+            unconverged: vec![],
+            stats: Default::default(),
+        };
+        return Ok(DriverResult { solution, completeness: Some(c), rounds: 0, slices: 0, time_check_s: time_check });
+    }
+    let sigma = 0.5 * (lo + hi);
+    shifted.set_shift(k, m, sigma)?;
+    let factor = shifted.factor(comm, analysis, &opts.factor)?;
+    let inside = |sol: &EigenSolution| -> Vec<usize> {
+        (0..sol.eigenvalues.len()).filter(|&j| sol.eigenvalues[j] > lo && sol.eigenvalues[j] < hi).collect()
+    };
+    let mut op = ShiftInvert::new(m, &factor, sigma);
+    let ks = KrylovSchurOptions { nev: expected, ..opts.ks.clone() };
+    let mut sol = krylov_schur(comm, &mut op, k, m, &ks, None)?;
+    let mut rounds = 1;
+    loop {
+        let keep = inside(&sol);
+        let found = keep.len();
+        if found >= expected || rounds >= opts.max_rounds {
+            let vectors = sol.vectors.select_columns(&keep);
+            sol.eigenvalues = keep.iter().map(|&j| sol.eigenvalues[j]).collect();
+            sol.residuals = keep.iter().map(|&j| sol.residuals[j]).collect();
+            sol.vectors = vectors;
+            break;
+        }
+        tracing::info!(
+            "the inertia counts say {} eigenvalue(s) in the window were missed; searching with the found ones deflated",
+            expected - found
+        );
+        rounds += 1;
+        let known = sol.vectors.select_columns(&keep);
+        let known_l: Vec<f64> = keep.iter().map(|&j| sol.eigenvalues[j]).collect();
+        let missing = expected - found;
+        let ks = KrylovSchurOptions {
+            nev: found + missing,
+            seed: opts.ks.seed.wrapping_add(rounds as u64 * 7919),
+            basis_size: opts.ks.basis_size.map(|b| b.max(found + missing + 2 * opts.ks.block_size)),
+            ..opts.ks.clone()
+        };
+        let stats_before = sol.stats.clone();
+        let mut op = ShiftInvert::new(m, &factor, sigma);
+        sol = krylov_schur(comm, &mut op, k, m, &ks, Some((&known, &known_l)))?;
+        sol.stats.absorb(&stats_before);
+    }
+    let t = Instant::now();
+    // the counts at both ends are known; this only compares
+    let found = sol.eigenvalues.len();
+    let complete = found == expected;
+    let message = if complete {
+        format!("no eigenvalue missed: {found} eigenvalue(s) in ({lo:e}, {hi:e}), as the inertia counts say")
+    } else {
+        format!("the inertia counts say {expected} eigenvalue(s) in ({lo:e}, {hi:e}), {found} were found")
+    };
+    time_check += t.elapsed().as_secs_f64();
+    let completeness = Completeness { lo, hi, expected, found, complete, message };
+    Ok(DriverResult { solution: sol, completeness: Some(completeness), rounds, slices: 0, time_check_s: time_check })
+}

@@ -50,7 +50,7 @@ pub mod st;
 pub use arnoldi::{block_arnoldi, ArnoldiStats, ExpansionPoint};
 pub use basis::{InnerProduct, Orthogonalizer};
 pub use check::{check_completeness, mass_check, true_residuals, Completeness, MassCheck};
-pub use driver::{nearest_eigenpairs, DriverOptions, DriverResult};
+pub use driver::{eigenpairs_in_window, nearest_eigenpairs, DriverOptions, DriverResult};
 pub use error::EigenError;
 pub use krylov_schur::{krylov_schur, EigenSolution, EigenStats, KrylovSchurOptions};
 pub use st::{Operator, ShiftInvert, ShiftedMatrix};

@@ -312,3 +312,41 @@ fn block_arnoldi_spans_the_moments() {
     let rel: Vec<f64> = r.column_norms(&comm).iter().zip(x.column_norms(&comm)).map(|(a, b)| a / b).collect();
     assert!(rel.iter().all(|&e| e < 1e-9), "{rel:?}");
 }
+
+#[test]
+fn a_window_inside_the_spectrum_is_found_whole() {
+    let (_, p) = bar(1500, 1.0);
+    let reference = dense_gen_eigs(&dense(&p.k), &dense(&p.m));
+    let comm = Comm::single();
+    let sigma0 = femor_eigen::default_shift(&comm, &p.k, &p.m);
+    let mut a = ShiftedMatrix::new(&comm, &p.k, &p.m, sigma0).unwrap();
+    let analysis = Analysis::new(&comm, &a.a, &AnalysisOptions::default()).unwrap();
+    // bounds halfway between distinct eigenvalues around modes 9..=22 of the cube
+    let mid = |i: usize| 0.5 * (reference[i] + reference[i + 1]);
+    let (mut i0, mut i1) = (8, 22);
+    while (reference[i0 + 1] - reference[i0]).abs() < 1e-6 * reference[i0] {
+        i0 += 1;
+    }
+    while (reference[i1 + 1] - reference[i1]).abs() < 1e-6 * reference[i1] {
+        i1 += 1;
+    }
+    let (lo, hi) = (mid(i0), mid(i1));
+    let inside: Vec<f64> = reference.iter().copied().filter(|&l| l > lo && l < hi).collect();
+    assert!(inside.windows(2).any(|w| (w[1] - w[0]).abs() < 1e-9 * w[1]), "the window should hold a multiple eigenvalue");
+    for b in [1, 4] {
+        let ks = KrylovSchurOptions { block_size: b, tol: 1e-10, ..Default::default() };
+        let opts = DriverOptions { ks, ..Default::default() };
+        let r = femor_eigen::eigenpairs_in_window(&comm, &p.k, &p.m, &analysis, &mut a, lo, hi, &opts).unwrap();
+        let c = r.completeness.as_ref().unwrap();
+        assert!(c.complete && c.expected == inside.len(), "b = {b}: {}", c.message);
+        assert_eq!(r.solution.eigenvalues.len(), inside.len(), "b = {b}");
+        for (l, d) in r.solution.eigenvalues.iter().zip(&inside) {
+            assert!((l - d).abs() <= 1e-8 * d, "b = {b}: λ = {l:e}, dense {d:e}");
+        }
+    }
+    // a window between two neighbours holds nothing, and says so
+    let (lo, hi) =
+        (reference[i1] + 0.1 * (reference[i1 + 1] - reference[i1]), reference[i1] + 0.9 * (reference[i1 + 1] - reference[i1]));
+    let r = femor_eigen::eigenpairs_in_window(&comm, &p.k, &p.m, &analysis, &mut a, lo, hi, &DriverOptions::default()).unwrap();
+    assert!(r.solution.eigenvalues.is_empty() && r.completeness.unwrap().complete);
+}
