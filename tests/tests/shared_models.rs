@@ -211,9 +211,10 @@ fn shared_model_eigenfrequencies_match_calculix() {
 }
 
 /// 80 fixed-interface modes of the shared model (the Craig–Bampton inner part, σ = 0):
-/// the far end of the range stalls at σ = 0 (residual floor of the solves' accuracy) and is
-/// finished by spectrum slicing; all 80 pass τ on their true residuals and the inertia
-/// count proves the set complete.
+/// from σ = 0 the far end of the range would stall at the residual floor of the solves'
+/// accuracy, so they come from planned windows (the lowest 40 from σ, then windows by
+/// inertia counts); all 80 pass τ on their true residuals and the inertia counts prove the
+/// set complete.
 #[test]
 fn far_modes_are_finished_by_slicing() {
     use femor_distmat::IndexSet;

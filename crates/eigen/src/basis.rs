@@ -41,6 +41,9 @@ pub struct Orthogonalizer<'a> {
 pub struct Orthonormalized {
     pub q: DistMultiVec,
     pub r: Mat<f64>,
+    /// B·Q from the last pass's product (scaled with Q), for callers that need it next
+    /// (the shift-invert operator applies M to the newest block); `None` for B = I
+    pub bq: Option<DistMultiVec>,
 }
 
 impl<'a> Orthogonalizer<'a> {
@@ -131,7 +134,11 @@ impl<'a> Orthogonalizer<'a> {
         let k = w.ncols();
         let mut q = w.clone();
         let mut r = Mat::<f64>::identity(k, k);
-        for pass in 0..2 {
+        let mut last_bq = None;
+        // twice also for one column: after a projection with heavy cancellation the first
+        // norm carries the M-norm's rounding (one pass made rank counts disagree at 1e-10)
+        let passes = 2;
+        for pass in 0..passes {
             let bq = self.apply_b(comm, &q)?;
             let mut g = DistMultiVec::gram(comm, &q, &bq)?;
             symmetrize(&mut g);
@@ -162,10 +169,13 @@ impl<'a> Orthogonalizer<'a> {
             let r_step =
                 Mat::<f64>::from_fn(rk, kq, |i, j| if keep_col[j] { s[kept[i]].sqrt() * u[(j, kept[i])] * d[j] } else { 0.0 });
             q = q.mul_small(t_mat.as_ref())?;
+            if matches!(self.ip, InnerProduct::Matrix(_)) && pass + 1 == passes {
+                last_bq = Some(bq.mul_small(t_mat.as_ref())?);
+            }
             r = &r_step * &r;
         }
         self.time_s += t.elapsed().as_secs_f64();
-        Ok(Orthonormalized { q, r })
+        Ok(Orthonormalized { q, r, bq: last_bq })
     }
 }
 

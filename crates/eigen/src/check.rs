@@ -20,6 +20,20 @@ pub fn true_residuals(
     k_norm1: f64,
     x: &DistMultiVec,
 ) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
+    let r = rayleigh_and_residuals(comm, k, m, k_norm1, x)?;
+    Ok((r.lambda, r.residuals))
+}
+
+/// [`true_residuals`] plus xᵀMx per column (all three are computed from one product with
+/// K and one with M; the quotient and the relative residual do not depend on the scale
+/// of x, so a caller may normalize afterwards). Collective.
+pub fn rayleigh_and_residuals(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    k_norm1: f64,
+    x: &DistMultiVec,
+) -> Result<RayleighResiduals, EigenError> {
     let c = x.ncols();
     let mut kx = DistMultiVec::zeros(comm, x.map().clone(), c);
     let mut mx = DistMultiVec::zeros(comm, x.map().clone(), c);
@@ -29,7 +43,14 @@ pub fn true_residuals(
     let xmx = DistMultiVec::column_dots(comm, x, &mx)?;
     let lambda: Vec<f64> = (0..c).map(|j| if xmx[j] != 0.0 { xkx[j] / xmx[j] } else { f64::INFINITY }).collect();
     let res = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
-    Ok((lambda, res))
+    Ok(RayleighResiduals { lambda, residuals: res, xmx })
+}
+
+/// Rayleigh quotients, true relative residuals and xᵀMx of a block's columns.
+pub struct RayleighResiduals {
+    pub lambda: Vec<f64>,
+    pub residuals: Vec<f64>,
+    pub xmx: Vec<f64>,
 }
 
 /// The relative residuals of [`true_residuals`] from the products KX, MX and eigenvalues.

@@ -58,6 +58,145 @@ pub fn nearest_eigenpairs(
     deflate: Option<(&DistMultiVec, &[f64])>,
     opts: &DriverOptions,
 ) -> Result<DriverResult, EigenError> {
+    if opts.check && opts.ks.nev > PLAN_SLICES_ABOVE {
+        return lowest_by_windows(comm, k, m, analysis, shifted, factor, sigma, deflate, opts);
+    }
+    nearest_direct(comm, k, m, analysis, shifted, factor, sigma, deflate, opts)
+}
+
+/// More wanted pairs than this are computed in planned windows of [`WINDOW_BATCH`].
+pub const PLAN_SLICES_ABOVE: usize = 48;
+/// Pairs per planned window (about; the bounds come from inertia counts).
+pub const WINDOW_BATCH: usize = 40;
+
+/// Many eigenpairs above σ as a sequence of windows planned from inertia counts instead
+/// of one long run whose far pairs stall at the residual floor: the lowest
+/// [`WINDOW_BATCH`] pairs from σ (proven below a bound b₁), then windows (b_i, b_{i+1})
+/// whose upper bound is chosen from the eigenvalue density seen so far and corrected by
+/// counting (one factorization per count) until it holds about a batch, each solved by
+/// [`eigenpairs_in_window`] and proven complete on its own. Collective.
+#[allow(clippy::too_many_arguments)]
+fn lowest_by_windows(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    shifted: &mut ShiftedMatrix,
+    factor: &Factor,
+    sigma: f64,
+    deflate: Option<(&DistMultiVec, &[f64])>,
+    opts: &DriverOptions,
+) -> Result<DriverResult, EigenError> {
+    let nev = opts.ks.nev;
+    let first_opts = DriverOptions { ks: KrylovSchurOptions { nev: WINDOW_BATCH, ..opts.ks.clone() }, ..opts.clone() };
+    let first = nearest_direct(comm, k, m, analysis, shifted, factor, sigma, deflate, &first_opts)?;
+    let Some(c0) = first.completeness.clone().filter(|c| c.complete) else {
+        return Ok(first);
+    };
+    let mut sol = first.solution;
+    let (mut rounds, mut slices, mut time_check) = (first.rounds, first.slices, first.time_check_s);
+    let mut b_lo = c0.hi;
+    let mut windows = 1;
+    let mut complete = true;
+    let mut message = String::new();
+    // count below b_lo (σ's count plus everything proven above σ)
+    let mut below_lo = factor.inertia().negative + c0.expected;
+    while sol.eigenvalues.len() < nev {
+        if windows > MAX_WINDOWS {
+            complete = false;
+            message = format!("stopped after {MAX_WINDOWS} windows with {} of {nev} pairs", sol.eigenvalues.len());
+            break;
+        }
+        let want = (nev - sol.eigenvalues.len()).min(WINDOW_BATCH);
+        // density of the last pairs found: their spread per pair
+        let tail = &sol.eigenvalues[sol.eigenvalues.len().saturating_sub(WINDOW_BATCH)..];
+        let spread = (tail[tail.len() - 1] - tail[0]).max(1e-12 * b_lo.abs()) / tail.len().max(2) as f64;
+        let mut width = spread * want as f64 * 1.1;
+        let t = Instant::now();
+        let mut b_hi;
+        let mut count;
+        let mut tries = 0;
+        let mut counted;
+        loop {
+            b_hi = b_lo + width;
+            counted = check_completeness(comm, shifted, k, m, analysis, &opts.factor, &[], b_lo, Some(below_lo), b_hi)?;
+            b_hi = counted.hi;
+            count = counted.expected;
+            tries += 1;
+            // about `want`: a last window need not hold a whole batch
+            let too_many = count > (want + want / 2).max(want + 4);
+            let too_few = count < (want / 2).max(1);
+            if tries >= 6 || !(too_many || too_few) {
+                break;
+            }
+            width *= if too_many { 1.1 * want as f64 / count as f64 } else { 1.5 * want as f64 / count.max(1) as f64 };
+        }
+        time_check += t.elapsed().as_secs_f64();
+        tracing::debug!("window {windows}: ({b_lo:e}, {b_hi:e}) holds {count} eigenvalue(s) by inertia");
+        let wopts = DriverOptions { ks: KrylovSchurOptions { nev: count.max(1), ..opts.ks.clone() }, ..opts.clone() };
+        let w = window_counted(comm, k, m, analysis, shifted, counted, 0.0, &wopts)?;
+        rounds += w.rounds;
+        slices += 1;
+        time_check += w.time_check_s;
+        let wc = w.completeness.as_ref().expect("windows are always checked");
+        let mut ws = w.solution;
+        if !wc.complete {
+            complete = false;
+            message = format!("window ({b_lo:e}, {b_hi:e}): {}", wc.message);
+        }
+        ws.stats.absorb(&sol.stats);
+        sol.vectors.append(&ws.vectors)?;
+        sol.eigenvalues.extend_from_slice(&ws.eigenvalues);
+        sol.residuals.extend_from_slice(&ws.residuals);
+        sol.stats = ws.stats;
+        below_lo += wc.expected;
+        b_lo = b_hi;
+        windows += 1;
+        if !complete {
+            break;
+        }
+    }
+    // the n_EV lowest, with a cluster cut by n_EV kept whole
+    let mut keep = nev.min(sol.eigenvalues.len());
+    while keep < sol.eigenvalues.len() && sol.eigenvalues[keep] - sol.eigenvalues[keep - 1] <= 1e-8 * sol.eigenvalues[keep].abs()
+    {
+        keep += 1;
+    }
+    let hi = match sol.eigenvalues.get(keep) {
+        Some(&next) => 0.5 * (sol.eigenvalues[keep - 1] + next),
+        None => b_lo,
+    };
+    let found_total = sol.eigenvalues.len();
+    truncate(&mut sol, keep)?;
+    sol.unconverged.clear();
+    if complete {
+        message = format!(
+            "no eigenvalue missed: {keep} eigenvalue(s) in ({:e}, {hi:e}), as the inertia counts over {windows} window(s) say ({found_total} computed)",
+            c0.lo
+        );
+    }
+    let completeness =
+        Completeness { lo: c0.lo, hi, expected: if complete { keep } else { nev }, found: keep, complete, message };
+    Ok(DriverResult { solution: sol, completeness: Some(completeness), rounds, slices, time_check_s: time_check })
+}
+
+/// Planned windows at most (beyond: reported incomplete).
+pub const MAX_WINDOWS: usize = 64;
+
+/// [`nearest_eigenpairs`] in one Krylov–Schur run (plus completeness rounds and slicing
+/// where pairs stall). Collective.
+#[allow(clippy::too_many_arguments)]
+fn nearest_direct(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    shifted: &mut ShiftedMatrix,
+    factor: &Factor,
+    sigma: f64,
+    deflate: Option<(&DistMultiVec, &[f64])>,
+    opts: &DriverOptions,
+) -> Result<DriverResult, EigenError> {
     let nev = opts.ks.nev;
     let nu_sigma = factor.inertia().negative;
     let mut op = ShiftInvert::new(m, factor, sigma);
@@ -268,7 +407,22 @@ pub fn eigenpairs_in_window(
     }
     let t = Instant::now();
     let empty = check_completeness(comm, shifted, k, m, analysis, &opts.factor, &[], lo, None, hi)?;
-    let mut time_check = t.elapsed().as_secs_f64();
+    window_counted(comm, k, m, analysis, shifted, empty, t.elapsed().as_secs_f64(), opts)
+}
+
+/// [`eigenpairs_in_window`] once the counts are known (`empty`: the check with nothing
+/// found yet, bounds possibly moved off eigenvalues). Collective.
+#[allow(clippy::too_many_arguments)]
+fn window_counted(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    analysis: &Analysis,
+    shifted: &mut ShiftedMatrix,
+    empty: Completeness,
+    mut time_check: f64,
+    opts: &DriverOptions,
+) -> Result<DriverResult, EigenError> {
     let expected = empty.expected;
     let (lo, hi) = (empty.lo, empty.hi);
     if expected == 0 {

@@ -16,7 +16,7 @@ use faer::Mat;
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 
 use crate::basis::{random_block, InnerProduct, Orthogonalizer};
-use crate::check::true_residuals;
+use crate::check::{rayleigh_and_residuals, true_residuals};
 use crate::dense::{residual_estimates, ritz_pairs};
 use crate::st::{Operator, ShiftInvert};
 use crate::EigenError;
@@ -157,7 +157,7 @@ pub fn krylov_schur(
     // start block: S·random, so that it lies in the range of S (free of M's null space)
     let start = random_block(comm, &map, b, seed);
     let w = op.apply(comm, &start)?;
-    let q = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?.0;
+    let NewBlock { q, mq: mut newest_mq, .. } = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?;
     v.append(&q)?;
     let mut mcols = nlock; // columns of V in the Krylov relation (the residual block follows)
     let mut h = Mat::<f64>::zeros(nk + 2 * b, nk + b);
@@ -170,9 +170,14 @@ pub fn krylov_schur(
     loop {
         // expansion, with a convergence test after every block
         while mcols + b <= nk {
-            let qb = v.columns(mcols, mcols + b);
-            let w = op.apply(comm, &qb)?;
-            let (q, coeff, r) = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?;
+            // the block to expand is always the newest one (also after a restart, which
+            // keeps it as the residual block), whose M-image the orthogonalization made
+            let w = match newest_mq.take() {
+                Some(mq) => op.solve(comm, &mq)?,
+                None => op.apply(comm, &v.columns(mcols, mcols + b))?,
+            };
+            let NewBlock { q, coeff, r, mq } = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?;
+            newest_mq = mq;
             for i in 0..mcols + b {
                 for j in 0..b {
                     h[(i, mcols + j)] = coeff[(i, j)];
@@ -299,9 +304,18 @@ pub fn krylov_schur(
     }
 }
 
+/// A new orthonormal block Q with the coefficients against the basis, its R, and M·Q
+/// when the orthogonalization produced it.
+struct NewBlock {
+    q: DistMultiVec,
+    coeff: Mat<f64>,
+    r: Mat<f64>,
+    mq: Option<DistMultiVec>,
+}
+
 /// Orthogonalizes S·Q against V and inside itself; deflated columns are replaced by
 /// random vectors (orthogonalized, with zero coupling) so that the block keeps b columns.
-/// Returns the new block, its coefficients against V and R (b × b).
+/// Returns the new block, its coefficients against V, R (b × b) and M·Q.
 #[allow(clippy::too_many_arguments)]
 fn new_block(
     comm: &Comm,
@@ -312,10 +326,11 @@ fn new_block(
     b: usize,
     seed: &mut u64,
     stats: &mut EigenStats,
-) -> Result<(DistMultiVec, Mat<f64>, Mat<f64>), EigenError> {
+) -> Result<NewBlock, EigenError> {
     let (coeff, before) = orth.project_out(comm, v, &mut w)?;
     let o = orth.orthonormalize(comm, &w, Some(&before))?;
     let mut q = o.q;
+    let mut mq = o.bq;
     let mut r = Mat::<f64>::zeros(b, b);
     for i in 0..o.r.nrows() {
         for j in 0..b {
@@ -324,6 +339,8 @@ fn new_block(
     }
     let mut tries = 0;
     while q.ncols() < b {
+        // refilled columns come without their M-image
+        mq = None;
         tries += 1;
         if tries > 10 {
             return Err(EigenError::Invalid("could not extend the basis: the problem is smaller than the basis".into()));
@@ -343,7 +360,7 @@ fn new_block(
         let oz = orth.orthonormalize(comm, &z, None)?;
         q.append(&oz.q)?;
     }
-    Ok((q, coeff, r))
+    Ok(NewBlock { q, coeff, r, mq })
 }
 
 /// x_j = V_act y_j + θ_j⁻¹ V₊ (H₊ y_j) for the first `take` Ritz pairs.
@@ -388,12 +405,11 @@ fn finish(
     t_total: Instant,
 ) -> Result<EigenSolution, EigenError> {
     let tr = Instant::now();
-    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
-    m.spmm(comm, &x, &mut mx)?;
-    let nrm: Vec<f64> = DistMultiVec::column_dots(comm, &x, &mx)?.into_iter().map(|d| 1.0 / d.max(1e-300).sqrt()).collect();
+    let rr = rayleigh_and_residuals(comm, k, m, k_norm1, &x)?;
+    let (lambda, res) = (rr.lambda, rr.residuals);
+    let nrm: Vec<f64> = rr.xmx.into_iter().map(|d| 1.0 / d.max(1e-300).sqrt()).collect();
     let mut x = x;
     x.scale_columns(&nrm);
-    let (lambda, res) = true_residuals(comm, k, m, k_norm1, &x)?;
     let mut order: Vec<usize> = (0..lambda.len()).collect();
     order.sort_by(|&a, &b| lambda[a].total_cmp(&lambda[b]));
     let vectors = x.select_columns(&order);

@@ -350,3 +350,39 @@ fn a_window_inside_the_spectrum_is_found_whole() {
     let r = femor_eigen::eigenpairs_in_window(&comm, &p.k, &p.m, &analysis, &mut a, lo, hi, &DriverOptions::default()).unwrap();
     assert!(r.solution.eigenvalues.is_empty() && r.completeness.unwrap().complete);
 }
+
+#[test]
+fn many_pairs_come_from_planned_windows() {
+    let (_, p) = bar(1500, 1.0);
+    let reference = dense_gen_eigs(&dense(&p.k), &dense(&p.m));
+    let comm = Comm::single();
+    let sigma = femor_eigen::default_shift(&comm, &p.k, &p.m);
+    let mut a = ShiftedMatrix::new(&comm, &p.k, &p.m, sigma).unwrap();
+    let analysis = Analysis::new(&comm, &a.a, &AnalysisOptions::default()).unwrap();
+    let f = a.factor(&comm, &analysis, &FactorOptions::default()).unwrap();
+    let nev = 110;
+    assert!(nev > femor_eigen::driver::PLAN_SLICES_ABOVE);
+    let ks = KrylovSchurOptions { nev, tol: 1e-10, ..Default::default() };
+    let r =
+        nearest_eigenpairs(&comm, &p.k, &p.m, &analysis, &mut a, &f, sigma, None, &DriverOptions { ks, ..Default::default() })
+            .unwrap();
+    let c = r.completeness.as_ref().unwrap();
+    assert!(c.complete, "{}", c.message);
+    assert!(r.slices >= 2, "{} windows after the first batch", r.slices);
+    let sol = &r.solution;
+    assert!(sol.eigenvalues.len() >= nev);
+    let scale = reference[6];
+    for (j, (&l, &d)) in sol.eigenvalues.iter().zip(&reference).enumerate() {
+        let tol = if j < 6 { 1e-8 * scale } else { 1e-8 * d };
+        assert!((l - d).abs() <= tol, "λ_{j} = {l:e}, dense {d:e}");
+    }
+    assert!(sol.residuals.iter().all(|&x| x <= 1e-10));
+    // M-orthonormal across windows
+    let g = DistMultiVec::gram_a(&comm, &sol.vectors, &p.m, &sol.vectors).unwrap();
+    for i in 0..g.nrows() {
+        for j in 0..g.ncols() {
+            let e = if i == j { 1.0 } else { 0.0 };
+            assert!((g[(i, j)] - e).abs() < 1e-7, "(VᵀMV)[{i},{j}] = {:e}", g[(i, j)]);
+        }
+    }
+}

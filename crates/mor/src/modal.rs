@@ -42,6 +42,8 @@ pub struct ModalBasis {
 /// Correction steps of the static solve at most, and the relative change that ends them.
 const MAX_STATIC_STEPS: usize = 60;
 const STATIC_TOL: f64 = 1e-13;
+/// Static columns below this fraction of their norm after projection are dropped.
+const STATIC_DEFLATION: f64 = 1e-8;
 
 fn fro(comm: &Comm, x: &DistMultiVec) -> f64 {
     x.column_norms(comm).iter().map(|n| n * n).sum::<f64>().sqrt()
@@ -116,7 +118,7 @@ pub fn modal_basis(
         let rhs = b_eq.as_ref().unwrap_or(b);
         let (sigma, factor) = session.base_factor()?;
         let mut orth = Orthogonalizer::new(InnerProduct::Matrix(&p.m));
-        // K x = B_e solved with the factor of K − σM: x ← (K − σM)⁻¹(B_e + σMx), the kept
+        // K x = B_e solved with the factor of K − σM: x ← (K − σM)⁻¹(B_e − σMx), the kept
         // modes projected out each time (their part of x is not needed). Mode j's part
         // contracts by |σ|/(λ_j − σ) per step, so the slowest is λ_{n+1}'s.
         let mut x = factor.solve(comm, rhs)?;
@@ -137,6 +139,10 @@ pub fn modal_basis(
                 break;
             }
         }
+        // a column that keeps less than 1e-8 of its norm after the modes are projected out
+        // is residual flexibility the modes already carry; its direction is round-off
+        // amplified 1e8 times (and so differs with the rank count), so it is dropped
+        orth.deflation_tol = STATIC_DEFLATION;
         let o = orth.orthonormalize(comm, &x, Some(&before))?;
         static_columns = o.q.ncols();
         v.append(&o.q)?;
