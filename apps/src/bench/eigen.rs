@@ -106,34 +106,55 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         }
         sweep.push(json!({"nev": nev, "runs": runs}));
     }
-    // 40 lowest modes, everything included (analysis, factor, Krylov–Schur, inertia check)
-    let mut totals = Vec::new();
-    for _ in 0..reps {
-        let t = Instant::now();
-        let mut a2 = ShiftedMatrix::new(&comm, &model.k, &model.m, sigma)?;
-        let an2 = Analysis::new(&comm, &a2.a, &AnalysisOptions::default())?;
-        let f2 = a2.factor(&comm, &an2, &FactorOptions::default())?;
-        let o = DriverOptions { ks: KrylovSchurOptions { nev: 40, ..Default::default() }, check: false, ..Default::default() };
-        let r = nearest_eigenpairs(&comm, &model.k, &model.m, &an2, &mut a2, &f2, sigma, None, &o)?;
-        let without_check = util::secs(t);
-        let t2 = Instant::now();
-        let hi = 0.5 * (r.solution.eigenvalues[39] + r.solution.next_estimate.unwrap_or(r.solution.eigenvalues[39] * 1.01));
-        let c = femor_eigen::check_completeness(
-            &comm,
-            &mut a2,
-            &model.k,
-            &model.m,
-            &an2,
-            &FactorOptions::default(),
-            &r.solution.eigenvalues,
-            sigma,
-            Some(f2.inertia().negative),
-            hi,
-        )?;
-        totals.push((without_check, without_check + util::secs(t2), c.complete, r.solution.stats.n_solves));
-    }
+    // 40 lowest modes, everything included (analysis, factor, Krylov–Schur, inertia check),
+    // with the default block size and with n_BS = 4 (the fastest of the table above)
+    // the same accuracy figure as the peers print: max relative error of modes 7–40
+    // against CalculiX's own frequencies (it prints 8 significant digits)
+    let ccx: Option<Vec<f64>> = std::fs::read_to_string(Path::new(super::SHARED_MODEL).join("reference_freqs_free.txt"))
+        .ok()
+        .filter(|_| shared)
+        .map(|t| t.lines().filter(|l| !l.starts_with('#')).filter_map(|l| l.split_whitespace().nth(2)?.parse().ok()).collect());
+    let freq_err = |lam: &[f64]| -> Option<f64> {
+        let r = ccx.as_ref()?;
+        (6..40.min(r.len()).min(lam.len()))
+            .map(|j| (femor_mor::dense::hz(lam[j]) - r[j]).abs() / r[j])
+            .fold(None, |a: Option<f64>, e| Some(a.map_or(e, |a| a.max(e))))
+    };
+    let lowest40 = |block_size: usize| -> Result<Vec<(f64, f64, bool, usize, Option<f64>)>> {
+        let mut totals = Vec::new();
+        for _ in 0..reps {
+            let t = Instant::now();
+            let mut a2 = ShiftedMatrix::new(&comm, &model.k, &model.m, sigma)?;
+            let an2 = Analysis::new(&comm, &a2.a, &AnalysisOptions::default())?;
+            let f2 = a2.factor(&comm, &an2, &FactorOptions::default())?;
+            let ks = KrylovSchurOptions { nev: 40, block_size, ..Default::default() };
+            let o = DriverOptions { ks, check: false, ..Default::default() };
+            let r = nearest_eigenpairs(&comm, &model.k, &model.m, &an2, &mut a2, &f2, sigma, None, &o)?;
+            let without_check = util::secs(t);
+            let t2 = Instant::now();
+            let hi = 0.5 * (r.solution.eigenvalues[39] + r.solution.next_estimate.unwrap_or(r.solution.eigenvalues[39] * 1.01));
+            let c = femor_eigen::check_completeness(
+                &comm,
+                &mut a2,
+                &model.k,
+                &model.m,
+                &an2,
+                &FactorOptions::default(),
+                &r.solution.eigenvalues,
+                sigma,
+                Some(f2.inertia().negative),
+                hi,
+            )?;
+            totals.push((without_check, without_check + util::secs(t2), c.complete, r.solution.stats.n_solves, freq_err(&r.solution.eigenvalues)));
+        }
+        Ok(totals)
+    };
+    let totals = lowest40(1)?;
     let (med, lo, hi) = util::median_spread(&totals.iter().map(|t| t.0).collect::<Vec<_>>());
     let (medc, _, _) = util::median_spread(&totals.iter().map(|t| t.1).collect::<Vec<_>>());
+    let totals4 = lowest40(4)?;
+    let (med4, lo4, hi4) = util::median_spread(&totals4.iter().map(|t| t.0).collect::<Vec<_>>());
+    let (medc4, _, _) = util::median_spread(&totals4.iter().map(|t| t.1).collect::<Vec<_>>());
     // the peers, same machine, same run
     let mut peers = json!({});
     if shared && !quick {
@@ -155,7 +176,9 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     let v = json!({"model": name, "n": model.n(), "shift": sigma, "threads": rayon::current_num_threads(),
         "analysis_s": t_an, "factor_s": t_fac, "block_sizes": bs, "basis_sweep": sweep,
         "lowest40": {"median_s": med, "spread": [lo, hi], "with_check_median_s": medc, "complete": totals.iter().all(|t| t.2),
-                     "n_solves": totals[0].3},
+                     "n_solves": totals[0].3, "max_rel_freq_err_vs_ccx_elastic_7_40": totals[0].4},
+        "lowest40_block4": {"median_s": med4, "spread": [lo4, hi4], "with_check_median_s": medc4, "complete": totals4.iter().all(|t| t.2),
+                     "n_solves": totals4[0].3, "max_rel_freq_err_vs_ccx_elastic_7_40": totals4[0].4},
         "peers": peers, "peak_rss_bytes": util::peak_rss_bytes()});
     // report
     let mut md = format!(
@@ -203,20 +226,33 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         totals[0].3,
         totals.iter().all(|t| t.2)
     ));
+    md.push_str(&format!(
+        "With n_BS = 4 (n_K = 120): median {med4:.2} s ({lo4:.2}–{hi4:.2}), n_sol = {}; with the check {medc4:.2} s, complete: {}.\n",
+        totals4[0].3,
+        totals4.iter().all(|t| t.2)
+    ));
+    if let (Some(e1), Some(e4)) = (totals[0].4, totals4[0].4) {
+        md.push_str(&format!(
+            "femor's accuracy figure (as the peers'): max relative frequency error of modes 7–40 vs CalculiX {e1:.1e} (n_BS = 1), {e4:.1e} (n_BS = 4).\n"
+        ));
+    }
     if let Some(obj) = peers.as_object().filter(|o| !o.is_empty()) {
-        md.push_str("\n| peer (same run, 2 threads) | 40 modes (s) | femor / peer | peer's own accuracy figure | note |\n|---|---:|---:|---|---|\n");
+        md.push_str("\n| peer (same run, 2 threads) | 40 modes (s) | femor / peer (n_BS = 1, no check) | with check | n_BS = 4, no check | with check | peer's own accuracy figure | note |\n|---|---:|---:|---:|---:|---:|---|---|\n");
         for (k, p) in obj {
             match p["eig40_s"].as_f64() {
                 Some(t) => md.push_str(&format!(
-                    "| {k} | {t:.2} | {:.2} | max freq. error vs CalculiX (7–40) {:.1e} | tol {} |\n",
+                    "| {k} | {t:.2} | {:.2} | {:.2} | {:.2} | {:.2} | max freq. error vs CalculiX (7–40) {:.1e} | tol {} |\n",
+                    med / t,
                     medc / t,
+                    med4 / t,
+                    medc4 / t,
                     p["max_rel_freq_err_vs_ccx_elastic_7_40"].as_f64().unwrap_or(f64::NAN),
                     p["tol"]
                 )),
-                None => md.push_str(&format!("| {k} | – | – | – | not run: {} |\n", p["error"].as_str().unwrap_or("?"))),
+                None => md.push_str(&format!("| {k} | – | – | – | – | – | – | not run: {} |\n", p["error"].as_str().unwrap_or("?"))),
             }
         }
-        md.push_str("\n(femor / peer uses femor's time *with* the completeness check; the peers do not check completeness.)\n");
+        md.push_str("\n(The peers do the same work as femor without the check: analysis, factorization, Krylov–Schur; they do not prove completeness. Peers run after femor in the same process tree.)\n");
     }
     Ok((v, md))
 }

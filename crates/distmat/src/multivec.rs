@@ -228,7 +228,7 @@ impl DistMultiVec {
         }
         let n = self.local_len();
         let mut out = DistMultiVec { map: self.map.clone(), rank: self.rank, ncols: s.ncols(), data: vec![0.0; n * s.ncols()] };
-        matmul(out.local_mut(), Accum::Replace, self.local(), s, 1.0, par_for(n, s.ncols()));
+        matmul(out.local_mut(), Accum::Replace, self.local(), s, 1.0, par_for(n, s.nrows() * s.ncols()));
         Ok(out)
     }
 
@@ -249,7 +249,8 @@ impl DistMultiVec {
         }
         let n = self.local_len();
         let k = self.ncols;
-        matmul(self.local_mut(), Accum::Add, x.local(), s, alpha, par_for(n, k));
+        // the work is n × (columns of X) × k: a tall X times a thin S is worth threads
+        matmul(self.local_mut(), Accum::Add, x.local(), s, alpha, par_for(n, x.ncols * k));
         Ok(())
     }
 
