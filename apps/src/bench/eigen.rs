@@ -145,7 +145,13 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
                 Some(f2.inertia().negative),
                 hi,
             )?;
-            totals.push((without_check, without_check + util::secs(t2), c.complete, r.solution.stats.n_solves, freq_err(&r.solution.eigenvalues)));
+            totals.push((
+                without_check,
+                without_check + util::secs(t2),
+                c.complete,
+                r.solution.stats.n_solves,
+                freq_err(&r.solution.eigenvalues),
+            ));
         }
         Ok(totals)
     };
@@ -249,7 +255,9 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
                     p["max_rel_freq_err_vs_ccx_elastic_7_40"].as_f64().unwrap_or(f64::NAN),
                     p["tol"]
                 )),
-                None => md.push_str(&format!("| {k} | – | – | – | – | – | – | not run: {} |\n", p["error"].as_str().unwrap_or("?"))),
+                None => {
+                    md.push_str(&format!("| {k} | – | – | – | – | – | – | not run: {} |\n", p["error"].as_str().unwrap_or("?")))
+                }
             }
         }
         md.push_str("\n(The peers do the same work as femor without the check: analysis, factorization, Krylov–Schur; they do not prove completeness. Peers run after femor in the same process tree.)\n");

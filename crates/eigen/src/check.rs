@@ -187,6 +187,7 @@ pub fn mass_check(
     let sigma = shifted.sigma;
     shifted.refill(k, m, 0.0, 1.0)?;
     let o = FactorOptions { allow_singular: true, ..opts.clone() };
+    shifted.factorizations.set(shifted.factorizations.get() + 1);
     let f = femor_multifrontal::Factor::new(comm, analysis, &shifted.a, &o).map_err(|e| EigenError::factor(f64::INFINITY, e));
     shifted.set_shift(k, m, sigma)?;
     let f = f?;

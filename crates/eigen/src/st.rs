@@ -34,13 +34,15 @@ pub struct ShiftedMatrix {
     pub a: DistCsr,
     plan: CombinationPlan,
     pub sigma: f64,
+    /// numeric factorizations made from this matrix (checks, slices, windows included)
+    pub factorizations: std::cell::Cell<usize>,
 }
 
 impl ShiftedMatrix {
     /// A = K − σM. Collective.
     pub fn new(comm: &Comm, k: &DistCsr, m: &DistCsr, sigma: f64) -> Result<ShiftedMatrix, EigenError> {
         let (a, plan) = DistCsr::linear_combination(comm, 1.0, k, -sigma, m)?;
-        Ok(ShiftedMatrix { a, plan, sigma })
+        Ok(ShiftedMatrix { a, plan, sigma, factorizations: Default::default() })
     }
 
     /// Refills A = αK + βM in place (the pattern and every index map stay).
@@ -59,6 +61,7 @@ impl ShiftedMatrix {
 
     /// Factors the current values with the given analysis of this pattern. Collective.
     pub fn factor(&self, comm: &Comm, analysis: &Analysis, opts: &FactorOptions) -> Result<Factor, EigenError> {
+        self.factorizations.set(self.factorizations.get() + 1);
         Factor::new(comm, analysis, &self.a, opts).map_err(|e| EigenError::factor(self.sigma, e))
     }
 }

@@ -95,7 +95,9 @@ pub fn craig_bampton_basis(
         let ks = KrylovSchurOptions { nev: opts.n_modes, ..session.ks.clone() };
         let dopts =
             DriverOptions { ks, check: session.check_completeness, factor: session.factor_opts.clone(), ..Default::default() };
+        let before = shifted.factorizations.get();
         let r = nearest_eigenpairs(comm, &kii, &mii, &analysis, &mut shifted, &factor, 0.0, None, &dopts)?;
+        session.timings.factorizations += shifted.factorizations.get() - before;
         let s = r.solution;
         (s.vectors.columns(0, opts.n_modes), s.eigenvalues[..opts.n_modes].to_vec())
     } else {

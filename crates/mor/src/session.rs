@@ -118,6 +118,7 @@ impl<'a> Session<'a> {
             let dopts =
                 DriverOptions { ks, check: self.check_completeness, factor: self.factor_opts.clone(), ..Default::default() };
             let p = self.problem;
+            let before = self.shifted.as_ref().unwrap().factorizations.get();
             let r = nearest_eigenpairs(
                 self.comm,
                 &p.k,
@@ -130,7 +131,8 @@ impl<'a> Session<'a> {
                 &dopts,
             )?;
             self.timings.eigen_s += t.elapsed().as_secs_f64();
-            self.timings.factorizations += r.completeness.is_some() as usize * r.rounds;
+            // the driver's own factorizations (inertia checks, slices, windows)
+            self.timings.factorizations += self.shifted.as_ref().unwrap().factorizations.get() - before;
             self.modes = Some(r);
         }
         Ok(self.modes.as_ref().unwrap())
