@@ -120,7 +120,9 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             .map(|j| (femor_mor::dense::hz(lam[j]) - r[j]).abs() / r[j])
             .fold(None, |a: Option<f64>, e| Some(a.map_or(e, |a| a.max(e))))
     };
-    let lowest40 = |block_size: usize| -> Result<Vec<(f64, f64, bool, usize, Option<f64>)>> {
+    // (time, time with the check, complete, n_sol, frequency error vs CalculiX) per repetition
+    type Run = (f64, f64, bool, usize, Option<f64>);
+    let lowest40 = |block_size: usize| -> Result<Vec<Run>> {
         let mut totals = Vec::new();
         for _ in 0..reps {
             let t = Instant::now();
