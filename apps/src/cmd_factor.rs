@@ -12,7 +12,9 @@ use serde_json::json;
 use crate::util;
 
 #[derive(clap::Args)]
-#[command(after_help = "Example:\n  femor factor crank.h5 --shift-hz 2000 --nrhs 24 --json")]
+#[command(
+    after_help = "Examples:\n  femor factor crank.h5 --shift-hz 2000 --nrhs 24 --json\n  femor factor crank.h5 --shift-hz 2000 --ooc /scratch --ooc-budget 512M"
+)]
 pub struct Args {
     /// Model file
     model: PathBuf,
@@ -43,9 +45,33 @@ pub struct Args {
     /// Maximum refinement steps
     #[arg(long, default_value_t = 10)]
     refine: usize,
+    /// Out-of-core: write the factor's panels beyond the budget to a file in this directory
+    /// (unlinked at once, so nothing is left behind)
+    #[arg(long)]
+    ooc: Option<PathBuf>,
+    /// Panel bytes kept in memory with --ooc (suffixes K, M, G: powers of 1024)
+    #[arg(long, default_value = "0", value_parser = parse_bytes, requires = "ooc")]
+    ooc_budget: u64,
     /// Print one JSON object on stdout
     #[arg(long)]
     json: bool,
+}
+
+/// "512M", "2G", "1000": bytes.
+fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (num, mult) = match t.chars().last() {
+        Some('K' | 'k') => (&t[..t.len() - 1], 1u64 << 10),
+        Some('M' | 'm') => (&t[..t.len() - 1], 1 << 20),
+        Some('G' | 'g') => (&t[..t.len() - 1], 1 << 30),
+        _ => (t, 1),
+    };
+    num.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| *v >= 0.0)
+        .map(|v| (v * mult as f64) as u64)
+        .ok_or_else(|| format!("{s:?} is not a byte count (e.g. 512M)"))
 }
 
 /// A = K − λM with the combination plan (pattern shared for every shift).
@@ -73,6 +99,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         threshold: a.threshold,
         static_pivoting: a.static_pivoting,
         null_pivot_tol: a.null_tol,
+        ooc: a.ooc.clone().map(|dir| femor_multifrontal::OocOptions { dir, budget_bytes: a.ooc_budget }),
         ..Default::default()
     };
     let t = Instant::now();
@@ -98,7 +125,9 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let v = json!({
         "n": mat.nrows(), "nnz": mat.global_nnz(comm), "shift": lambda, "ordering": format!("{:?}", a.ordering).to_lowercase(),
         "ranks": comm.size(), "threads": rayon::current_num_threads(),
-        "factor_entries": s.factor_entries, "predicted_factor_entries": p.factor_entries, "factor_bytes": s.factor_bytes,
+        "factor_entries": s.factor_entries, "predicted_factor_entries": p.factor_entries, "factor_bytes": s.factor_bytes + s.factor_bytes_on_disk,
+        "factor_bytes_in_core": s.factor_bytes, "factor_bytes_on_disk": s.factor_bytes_on_disk,
+        "ooc": a.ooc.as_ref().map(|d| json!({"dir": d.display().to_string(), "budget_bytes": a.ooc_budget})),
         "flops": s.flops, "predicted_flops": p.flops, "delayed_pivots": s.delayed_pivots, "two_by_two_pivots": s.two_by_two_pivots,
         "static_pivots": s.static_pivots, "null_pivots": s.null_pivots,
         "inertia": {"positive": s.inertia.positive, "negative": s.inertia.negative, "zero": s.inertia.zero},

@@ -40,6 +40,7 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec, ReduceOp};
 pub use error::FactorError;
 pub use numeric::{FactorOptions, FactorStats, Inertia, NumericFactor};
 pub use ordering::Ordering;
+pub use store::OocOptions;
 pub use symbolic::{AnalysisOptions, Prediction, Symbolic};
 
 /// This rank's part of the lower triangle by columns: for each local row i, the entries

@@ -27,7 +27,7 @@ use rayon::prelude::*;
 
 use crate::dense::{factor_front, Pivot, PivotParams};
 use crate::error::FactorError;
-use crate::store::{FactorStore, FrontFactor, InCoreStore};
+use crate::store::{FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
 use crate::symbolic::{front_flops, trapezoid_entries, Symbolic};
 
 /// Options of the numeric phase.
@@ -49,6 +49,8 @@ pub struct FactorOptions {
     pub block: usize,
     /// factor independent subtrees in parallel and use parallel dense kernels
     pub parallel: bool,
+    /// keep at most this many panel bytes in memory and write the rest to disk
+    pub ooc: Option<OocOptions>,
 }
 
 impl Default for FactorOptions {
@@ -62,6 +64,7 @@ impl Default for FactorOptions {
             root_defer_tol: 1e-5,
             block: 64,
             parallel: true,
+            ooc: None,
         }
     }
 }
@@ -78,7 +81,11 @@ pub struct Inertia {
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FactorStats {
     pub factor_entries: u64,
+    /// panel bytes held in memory (all of them in core)
     pub factor_bytes: u64,
+    /// panel bytes written to disk by an out-of-core store
+    #[serde(default)]
+    pub factor_bytes_on_disk: u64,
     pub flops: f64,
     pub delayed_pivots: usize,
     pub two_by_two_pivots: usize,
@@ -380,7 +387,40 @@ fn inertia_of(pivots: &[Pivot], out: &mut Inertia) {
 
 /// Factors A (its lower entries in the analysis's order) into an in-core store.
 pub fn factor_values(sym: &Symbolic, values: &[f64], opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
-    factor_values_into(sym, values, opts, Box::new(InCoreStore::new(sym.fronts.len())))
+    let store: Box<dyn FactorStore> = match &opts.ooc {
+        None => Box::new(InCoreStore::new(sym.fronts.len())),
+        Some(o) => {
+            check_disk_space(o, sym.prediction.factor_bytes)?;
+            Box::new(OutOfCoreStore::create(o, sym.fronts.len())?)
+        }
+    };
+    factor_values_into(sym, values, opts, store)
+}
+
+/// Refuses to start when the directory cannot hold what the budget leaves for the disk
+/// (the predicted factor bytes plus a quarter for delayed pivots and encoding).
+fn check_disk_space(o: &OocOptions, factor_bytes: u64) -> Result<(), FactorError> {
+    let need = (factor_bytes.saturating_sub(o.budget_bytes) as f64 * 1.25) as u64;
+    let c = std::ffi::CString::new(o.dir.as_os_str().as_encoded_bytes())
+        .map_err(|_| FactorError::Store(format!("out-of-core directory {}: invalid path", o.dir.display())))?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path and `st` a valid out-parameter
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(FactorError::Store(format!(
+            "out-of-core directory {}: {}",
+            o.dir.display(),
+            std::io::Error::last_os_error()
+        )));
+    }
+    let free = st.f_bavail as u64 * st.f_frsize as u64;
+    if free < need {
+        return Err(FactorError::Store(format!(
+            "out-of-core directory {} has {free} bytes free; the factor needs about {need} bytes on disk beyond the {}-byte budget",
+            o.dir.display(),
+            o.budget_bytes
+        )));
+    }
+    Ok(())
 }
 
 /// Factors A into the given store.
@@ -454,6 +494,7 @@ pub fn factor_values_into(
     let stats = FactorStats {
         factor_entries: total.entries,
         factor_bytes: store.bytes_in_core(),
+        factor_bytes_on_disk: store.bytes_on_disk(),
         flops: total.flops,
         delayed_pivots: total.delayed,
         two_by_two_pivots: total.n2x2,

@@ -11,6 +11,10 @@
 //! subtree again on its own rows, reading the (final) top rows from a shared copy. Each
 //! row is written by exactly one task, so the result does not depend on the thread count.
 //!
+//! Panels come through [`FactorStore::stream`] in the order each task needs them, so an
+//! out-of-core store reads ahead for every subtree (and the arithmetic, hence the result,
+//! is the same in core and out of core).
+//!
 //! The right-hand sides are held row-major (n × k, a row's k values together) so that a
 //! subtree's rows are one contiguous slice.
 
@@ -257,12 +261,13 @@ pub fn solve_permuted(
     let nf = sym.fronts.len();
     let mut buf = Vec::new();
     let Some(sp) = split else {
+        // one pass each way in factorization order, the panels streamed in as needed
         let mut x = Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] };
-        for s in 0..nf {
-            forward_front(&*store.get(s)?, &mut x, &mut buf);
+        for p in store.stream((0..nf).collect()) {
+            forward_front(&*p?, &mut x, &mut buf);
         }
-        for s in (0..nf).rev() {
-            backward_front(&*store.get(s)?, &mut x, &mut buf);
+        for p in store.stream((0..nf).rev().collect()) {
+            backward_front(&*p?, &mut x, &mut buf);
         }
         return Ok(());
     };
@@ -275,8 +280,8 @@ pub fn solve_permuted(
             let mut acc = vec![0.0; nt * k];
             let mut buf = Vec::new();
             let mut x = Rows { own, lo, hi, k, side: Side::Acc(&mut acc), slot: &sp.slot };
-            for s in f0..f1 {
-                forward_front(&*store.get(s)?, &mut x, &mut buf);
+            for p in store.stream((f0..f1).collect()) {
+                forward_front(&*p?, &mut x, &mut buf);
             }
             Ok(acc)
         })
@@ -290,19 +295,19 @@ pub fn solve_permuted(
     }
     drop(accs);
     let mut x = Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] };
-    for &s in &sp.top {
-        forward_front(&*store.get(s)?, &mut x, &mut buf);
+    for p in store.stream(sp.top.clone()) {
+        forward_front(&*p?, &mut x, &mut buf);
     }
-    for &s in sp.top.iter().rev() {
-        backward_front(&*store.get(s)?, &mut x, &mut buf);
+    for p in store.stream(sp.top.iter().rev().copied().collect()) {
+        backward_front(&*p?, &mut x, &mut buf);
     }
     // backward in the subtrees, reading the final top rows from a copy
     let top_vals: Vec<f64> = sp.top_rows.iter().flat_map(|&r| xp[r * k..(r + 1) * k].iter().copied()).collect();
     own_slices(&sp.subtrees, xp, k).into_par_iter().zip(sp.subtrees.par_iter()).try_for_each(|(own, &(f0, f1, lo, hi))| {
         let mut buf = Vec::new();
         let mut x = Rows { own, lo, hi, k, side: Side::Read(&top_vals), slot: &sp.slot };
-        for s in (f0..f1).rev() {
-            backward_front(&*store.get(s)?, &mut x, &mut buf);
+        for p in store.stream((f0..f1).rev().collect()) {
+            backward_front(&*p?, &mut x, &mut buf);
         }
         Ok::<(), FactorError>(())
     })

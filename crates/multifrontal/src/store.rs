@@ -11,6 +11,10 @@
 //! the solves read them back in the order they need; an out-of-core store implements the
 //! same trait.
 
+use std::fs::{File, OpenOptions};
+use std::os::unix::fs::FileExt;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use crate::dense::Pivot;
@@ -43,6 +47,206 @@ pub trait FactorStore: Send + Sync {
     fn get(&self, front: usize) -> Result<Arc<FrontFactor>, FactorError>;
     /// Bytes currently held in memory.
     fn bytes_in_core(&self) -> u64;
+    /// Bytes written to disk.
+    fn bytes_on_disk(&self) -> u64 {
+        0
+    }
+    /// The panels of `order`, one after the other, as the solves consume them (an
+    /// out-of-core store reads ahead on another thread).
+    fn stream(&self, order: Vec<usize>) -> Box<dyn Iterator<Item = Result<Arc<FrontFactor>, FactorError>> + '_> {
+        Box::new(order.into_iter().map(move |s| self.get(s)))
+    }
+}
+
+/// Where an out-of-core store writes and how many panel bytes it keeps in memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OocOptions {
+    pub dir: PathBuf,
+    pub budget_bytes: u64,
+}
+
+/// Panels beyond a memory budget go to a per-process file in `dir`, which is unlinked
+/// right after it is created: it disappears when the store is dropped or the process
+/// ends, also after an error or a crash. Reads for the solves stream in the order they
+/// are needed, [`READ_AHEAD`] panels ahead on a separate thread.
+pub struct OutOfCoreStore {
+    file: Arc<File>,
+    path: PathBuf,
+    budget: u64,
+    /// append position; writes hold this lock
+    end: Mutex<u64>,
+    slots: Mutex<Vec<Slot>>,
+    in_core: AtomicU64,
+    on_disk: AtomicU64,
+}
+
+#[derive(Clone)]
+enum Slot {
+    Empty,
+    Core(Arc<FrontFactor>),
+    Disk { offset: u64, len: u64 },
+}
+
+/// Panels the out-of-core stream reads ahead of the solve.
+pub const READ_AHEAD: usize = 8;
+
+impl OutOfCoreStore {
+    /// Creates the (already unlinked) file in `opts.dir`; an unwritable directory is an
+    /// error naming it.
+    pub fn create(opts: &OocOptions, n_fronts: usize) -> Result<OutOfCoreStore, FactorError> {
+        let mut k = 0u32;
+        let (file, path) = loop {
+            let path = opts.dir.join(format!("femor-ooc-{}-{k}.panels", std::process::id()));
+            match OpenOptions::new().read(true).write(true).create_new(true).open(&path) {
+                Ok(f) => break (f, path),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && k < 1000 => k += 1,
+                Err(e) => {
+                    return Err(FactorError::Store(format!(
+                        "out-of-core directory {}: cannot create a panel file: {e}",
+                        opts.dir.display()
+                    )))
+                }
+            }
+        };
+        std::fs::remove_file(&path)
+            .map_err(|e| FactorError::Store(format!("out-of-core file {}: cannot unlink it: {e}", path.display())))?;
+        Ok(OutOfCoreStore {
+            file: Arc::new(file),
+            path,
+            budget: opts.budget_bytes,
+            end: Mutex::new(0),
+            slots: Mutex::new(vec![Slot::Empty; n_fronts]),
+            in_core: AtomicU64::new(0),
+            on_disk: AtomicU64::new(0),
+        })
+    }
+
+    fn read_panel(file: &File, path: &std::path::Path, front: usize, offset: u64, len: u64) -> Result<FrontFactor, FactorError> {
+        let mut buf = vec![0u8; len as usize];
+        file.read_exact_at(&mut buf, offset).map_err(|e| {
+            FactorError::Store(format!("out-of-core file {}: reading the panel of front {front}: {e}", path.display()))
+        })?;
+        decode(&buf).ok_or_else(|| {
+            FactorError::Store(format!("out-of-core file {}: the panel of front {front} is corrupt", path.display()))
+        })
+    }
+}
+
+/// The panel as bytes: m, ne, number of pivots, then index, L, pivots (tag, a, b, c).
+fn encode(p: &FrontFactor) -> Vec<u8> {
+    let mut w: Vec<u64> = Vec::with_capacity(3 + p.index.len() + p.l.len() + 4 * p.pivots.len());
+    w.extend([p.index.len() as u64, p.ne as u64, p.pivots.len() as u64]);
+    w.extend(p.index.iter().map(|&i| i as u64));
+    w.extend(p.l.iter().map(|x| x.to_bits()));
+    for piv in &p.pivots {
+        match *piv {
+            Pivot::One(d) => w.extend([1, d.to_bits(), 0, 0]),
+            Pivot::Two([a, b, d]) => w.extend([2, a.to_bits(), b.to_bits(), d.to_bits()]),
+        }
+    }
+    w.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn decode(b: &[u8]) -> Option<FrontFactor> {
+    if b.len() % 8 != 0 || b.len() < 24 {
+        return None;
+    }
+    let w: Vec<u64> = b.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect();
+    let (m, ne, np) = (w[0] as usize, w[1] as usize, w[2] as usize);
+    if w.len() != 3 + m + m * ne + 4 * np {
+        return None;
+    }
+    let index = w[3..3 + m].iter().map(|&i| i as usize).collect();
+    let l = w[3 + m..3 + m + m * ne].iter().map(|&x| f64::from_bits(x)).collect();
+    let mut pivots = Vec::with_capacity(np);
+    for c in w[3 + m + m * ne..].chunks_exact(4) {
+        pivots.push(match c[0] {
+            1 => Pivot::One(f64::from_bits(c[1])),
+            2 => Pivot::Two([f64::from_bits(c[1]), f64::from_bits(c[2]), f64::from_bits(c[3])]),
+            _ => return None,
+        });
+    }
+    Some(FrontFactor { index, ne, l, pivots })
+}
+
+impl FactorStore for OutOfCoreStore {
+    fn put(&self, front: usize, panel: FrontFactor) -> Result<(), FactorError> {
+        let bytes = panel.bytes();
+        let mut slots = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
+        if front >= slots.len() {
+            return Err(FactorError::Store(format!("front {front} out of range")));
+        }
+        if self.in_core.load(Ordering::Relaxed) + bytes <= self.budget {
+            self.in_core.fetch_add(bytes, Ordering::Relaxed);
+            slots[front] = Slot::Core(Arc::new(panel));
+            return Ok(());
+        }
+        drop(slots);
+        let data = encode(&panel);
+        drop(panel);
+        let offset = {
+            let mut end = self.end.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
+            let offset = *end;
+            self.file.write_all_at(&data, offset).map_err(|e| {
+                FactorError::Store(format!(
+                    "out-of-core file {}: writing the panel of front {front} ({} bytes): {e}",
+                    self.path.display(),
+                    data.len()
+                ))
+            })?;
+            *end += data.len() as u64;
+            offset
+        };
+        self.on_disk.fetch_add(data.len() as u64, Ordering::Relaxed);
+        let mut slots = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
+        slots[front] = Slot::Disk { offset, len: data.len() as u64 };
+        Ok(())
+    }
+
+    fn get(&self, front: usize) -> Result<Arc<FrontFactor>, FactorError> {
+        let slot = {
+            let s = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
+            s.get(front).cloned().unwrap_or(Slot::Empty)
+        };
+        match slot {
+            Slot::Core(p) => Ok(p),
+            Slot::Disk { offset, len } => Ok(Arc::new(Self::read_panel(&self.file, &self.path, front, offset, len)?)),
+            Slot::Empty => Err(FactorError::Store(format!("front {front} has no panel"))),
+        }
+    }
+
+    fn bytes_in_core(&self) -> u64 {
+        self.in_core.load(Ordering::Relaxed)
+    }
+
+    fn bytes_on_disk(&self) -> u64 {
+        self.on_disk.load(Ordering::Relaxed)
+    }
+
+    fn stream(&self, order: Vec<usize>) -> Box<dyn Iterator<Item = Result<Arc<FrontFactor>, FactorError>> + '_> {
+        let slots: Vec<Slot> = match self.slots.lock() {
+            Ok(s) => order.iter().map(|&f| s.get(f).cloned().unwrap_or(Slot::Empty)).collect(),
+            Err(_) => return Box::new(std::iter::once(Err(FactorError::Store("poisoned lock".into())))),
+        };
+        let (tx, rx) = std::sync::mpsc::sync_channel(READ_AHEAD);
+        let file = Arc::clone(&self.file);
+        let path = self.path.clone();
+        std::thread::spawn(move || {
+            for (slot, front) in slots.into_iter().zip(order) {
+                let item = match slot {
+                    Slot::Core(p) => Ok(p),
+                    Slot::Disk { offset, len } => Self::read_panel(&file, &path, front, offset, len).map(Arc::new),
+                    Slot::Empty => Err(FactorError::Store(format!("front {front} has no panel"))),
+                };
+                let failed = item.is_err();
+                // the solve stopped early (an error upstream): stop reading
+                if tx.send(item).is_err() || failed {
+                    break;
+                }
+            }
+        });
+        Box::new(rx.into_iter())
+    }
 }
 
 /// Every panel in memory.

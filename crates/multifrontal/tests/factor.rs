@@ -304,3 +304,41 @@ fn subtree_parallel_solve_equals_the_sequential_one() {
         }
     }
 }
+
+#[test]
+fn out_of_core_equals_in_core_bit_for_bit_and_leaves_no_file() {
+    let comm = Comm::single();
+    let a = grid_kkt(40, 30, 0.37);
+    let d = to_dist(&comm, &a);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    let b = DistMultiVec::from_fn(&comm, d.row_map().clone(), 3, |i, c| ((i * 5 + c) % 7) as f64 - 3.0);
+    let fin = Factor::new(&comm, &an, &d, &FactorOptions::default()).unwrap();
+    let x_in = fin.solve(&comm, &b).unwrap();
+    let dir = std::env::temp_dir().join(format!("femor-ooc-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let total = fin.stats().factor_bytes;
+    for budget in [0, total / 3] {
+        let opts = FactorOptions {
+            ooc: Some(femor_multifrontal::OocOptions { dir: dir.clone(), budget_bytes: budget }),
+            ..Default::default()
+        };
+        let f = Factor::new(&comm, &an, &d, &opts).unwrap();
+        let s = f.stats();
+        assert!(s.factor_bytes <= budget, "budget {budget}: {} bytes in core", s.factor_bytes);
+        assert!(s.factor_bytes_on_disk > 0);
+        assert_eq!(s.inertia, fin.stats().inertia);
+        // the panel file is unlinked from the start: nothing in the directory
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+        let x = f.solve(&comm, &b).unwrap();
+        assert_eq!(x.local_data(), x_in.local_data(), "budget {budget}: out-of-core solve differs");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+    // an unwritable (here: missing) directory is a clear error naming it
+    let missing = std::env::temp_dir().join("femor-no-such-dir/sub");
+    let opts = FactorOptions {
+        ooc: Some(femor_multifrontal::OocOptions { dir: missing.clone(), budget_bytes: 0 }),
+        ..Default::default()
+    };
+    let e = Factor::new(&comm, &an, &d, &opts).err().expect("a missing directory must fail").to_string();
+    assert!(e.contains("femor-no-such-dir"), "{e}");
+}
