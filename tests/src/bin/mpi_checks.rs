@@ -441,6 +441,21 @@ fn check_factor(comm: &Comm) -> Check {
     let ev = ad.self_adjoint_eigenvalues(faer::Side::Lower).map_err(|e| format!("{e:?}"))?;
     let neg = ev.iter().filter(|&&v| v < 0.0).count();
     ensure!(f.inertia().negative == neg && f.inertia().positive == n - neg, "inertia {:?} vs {neg} negative", f.inertia());
+    // out of core with no memory budget: the same solution bit for bit; a missing
+    // directory is an error on every rank (no hang)
+    let ooc = |dir: std::path::PathBuf| FactorOptions {
+        ooc: Some(femor_multifrontal::OocOptions { dir, budget_bytes: 0 }),
+        ..Default::default()
+    };
+    let fo = Factor::new(comm, &an, &a, &ooc(std::env::temp_dir())).map_err(|e| e.to_string())?;
+    ensure!(fo.stats().factor_bytes == 0 && fo.stats().factor_bytes_on_disk > 0, "out-of-core store kept panels in core");
+    let (xo, _) = fo.solve_refined(comm, &a, &b, &RefineOptions::default()).map_err(|e| e.to_string())?;
+    ensure!(xo == x, "out-of-core solution differs from the in-core one");
+    match Factor::new(comm, &an, &a, &ooc(std::env::temp_dir().join("femor-missing-dir/x"))) {
+        Err(e) if e.to_string().contains("femor-missing-dir") => {}
+        Err(e) => return Err(format!("unwritable ooc_dir: unclear error {e}")),
+        Ok(_) => return Err("an unwritable ooc_dir was accepted".into()),
+    }
     // singular: a zero row and column at DOF 7, reported on every rank
     let keep: Vec<usize> = (0..t.r.len()).filter(|&k| t.r[k] != 7 && t.c[k] != 7).collect();
     let ts = Triplets {
