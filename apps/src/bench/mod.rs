@@ -8,6 +8,7 @@
 mod eigen;
 mod factor;
 mod import;
+mod ooc;
 mod reduce;
 mod spmm;
 
@@ -18,11 +19,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor", "import", "eigen", "reduce"];
+pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, import, eigen, reduce
+    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -186,6 +187,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             "import" => import::drive(a.quick, reps)?,
             "eigen" => eigen::drive(a.quick, reps)?,
             "reduce" => reduce::drive(a.quick, reps)?,
+            "ooc" => ooc::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {
@@ -247,6 +249,8 @@ pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
         "spmm" => spmm::worker(comm, a.dofs, a.reps)?,
         "factor" => factor::worker(comm, a.dofs, a.reps)?,
         "import" => import::worker(comm, a.dofs, a.reps)?,
+        "ooc-incore" => ooc::worker(comm, a.dofs, a.reps, false)?,
+        "ooc-disk" => ooc::worker(comm, a.dofs, a.reps, true)?,
         s => bail!("unknown worker suite {s:?}"),
     };
     crate::util::print_json(comm, &v);

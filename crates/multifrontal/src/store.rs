@@ -73,7 +73,7 @@ pub struct OutOfCoreStore {
     file: Arc<File>,
     path: PathBuf,
     budget: u64,
-    /// append position; writes hold this lock
+    /// end of the reserved records (each write reserves its place under this lock)
     end: Mutex<u64>,
     slots: Mutex<Vec<Slot>>,
     in_core: AtomicU64,
@@ -122,51 +122,53 @@ impl OutOfCoreStore {
     }
 
     fn read_panel(file: &File, path: &std::path::Path, front: usize, offset: u64, len: u64) -> Result<FrontFactor, FactorError> {
-        let mut buf = vec![0u8; len as usize];
-        file.read_exact_at(&mut buf, offset).map_err(|e| {
+        let io = |e: std::io::Error| {
             FactorError::Store(format!("out-of-core file {}: reading the panel of front {front}: {e}", path.display()))
-        })?;
-        decode(&buf).ok_or_else(|| {
-            FactorError::Store(format!("out-of-core file {}: the panel of front {front} is corrupt", path.display()))
-        })
+        };
+        let corrupt =
+            || FactorError::Store(format!("out-of-core file {}: the panel of front {front} is corrupt", path.display()));
+        let mut h = [0u64; 3];
+        file.read_exact_at(bytemuck::cast_slice_mut(&mut h), offset).map_err(io)?;
+        let (m, ne, np) = (h[0] as usize, h[1] as usize, h[2] as usize);
+        if 8 * (3 + m + 4 * np + m * ne) as u64 != len {
+            return Err(corrupt());
+        }
+        let mut w = vec![0u64; m + 4 * np];
+        file.read_exact_at(bytemuck::cast_slice_mut(&mut w), offset + 24).map_err(io)?;
+        let mut l = vec![0.0f64; m * ne];
+        file.read_exact_at(bytemuck::cast_slice_mut(&mut l), offset + 24 + 8 * w.len() as u64).map_err(io)?;
+        let index = w[..m].iter().map(|&i| i as usize).collect();
+        let mut pivots = Vec::with_capacity(np);
+        for c in w[m..].chunks_exact(4) {
+            pivots.push(match c[0] {
+                1 => Pivot::One(f64::from_bits(c[1])),
+                2 => Pivot::Two([f64::from_bits(c[1]), f64::from_bits(c[2]), f64::from_bits(c[3])]),
+                _ => return Err(corrupt()),
+            });
+        }
+        Ok(FrontFactor { index, ne, l, pivots })
     }
 }
 
-/// The panel as bytes: m, ne, number of pivots, then index, L, pivots (tag, a, b, c).
-fn encode(p: &FrontFactor) -> Vec<u8> {
-    let mut w: Vec<u64> = Vec::with_capacity(3 + p.index.len() + p.l.len() + 4 * p.pivots.len());
+/// The panel's record on disk: a head of u64 words (m, ne, number of pivots, the index,
+/// the pivots as tag, a, b, c) and then L's values as they lie in memory, so that L is
+/// written from and read into its own buffer without a copy.
+fn encode_head(p: &FrontFactor) -> Vec<u8> {
+    let mut w: Vec<u64> = Vec::with_capacity(3 + p.index.len() + 4 * p.pivots.len());
     w.extend([p.index.len() as u64, p.ne as u64, p.pivots.len() as u64]);
     w.extend(p.index.iter().map(|&i| i as u64));
-    w.extend(p.l.iter().map(|x| x.to_bits()));
     for piv in &p.pivots {
         match *piv {
             Pivot::One(d) => w.extend([1, d.to_bits(), 0, 0]),
             Pivot::Two([a, b, d]) => w.extend([2, a.to_bits(), b.to_bits(), d.to_bits()]),
         }
     }
-    w.iter().flat_map(|x| x.to_le_bytes()).collect()
+    bytemuck::cast_slice(&w).to_vec()
 }
 
-fn decode(b: &[u8]) -> Option<FrontFactor> {
-    if b.len() % 8 != 0 || b.len() < 24 {
-        return None;
-    }
-    let w: Vec<u64> = b.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect();
-    let (m, ne, np) = (w[0] as usize, w[1] as usize, w[2] as usize);
-    if w.len() != 3 + m + m * ne + 4 * np {
-        return None;
-    }
-    let index = w[3..3 + m].iter().map(|&i| i as usize).collect();
-    let l = w[3 + m..3 + m + m * ne].iter().map(|&x| f64::from_bits(x)).collect();
-    let mut pivots = Vec::with_capacity(np);
-    for c in w[3 + m + m * ne..].chunks_exact(4) {
-        pivots.push(match c[0] {
-            1 => Pivot::One(f64::from_bits(c[1])),
-            2 => Pivot::Two([f64::from_bits(c[1]), f64::from_bits(c[2]), f64::from_bits(c[3])]),
-            _ => return None,
-        });
-    }
-    Some(FrontFactor { index, ne, l, pivots })
+/// Bytes of a panel's record.
+fn record_len(p: &FrontFactor) -> u64 {
+    8 * (3 + p.index.len() + 4 * p.pivots.len() + p.l.len()) as u64
 }
 
 impl FactorStore for OutOfCoreStore {
@@ -182,24 +184,27 @@ impl FactorStore for OutOfCoreStore {
             return Ok(());
         }
         drop(slots);
-        let data = encode(&panel);
-        drop(panel);
+        let head = encode_head(&panel);
+        let len = record_len(&panel);
+        // reserve the record's place, then write without holding the lock
         let offset = {
             let mut end = self.end.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
             let offset = *end;
-            self.file.write_all_at(&data, offset).map_err(|e| {
-                FactorError::Store(format!(
-                    "out-of-core file {}: writing the panel of front {front} ({} bytes): {e}",
-                    self.path.display(),
-                    data.len()
-                ))
-            })?;
-            *end += data.len() as u64;
+            *end += len;
             offset
         };
-        self.on_disk.fetch_add(data.len() as u64, Ordering::Relaxed);
+        let werr = |e: std::io::Error| {
+            FactorError::Store(format!(
+                "out-of-core file {}: writing the panel of front {front} ({len} bytes): {e}",
+                self.path.display()
+            ))
+        };
+        self.file.write_all_at(&head, offset).map_err(werr)?;
+        self.file.write_all_at(bytemuck::cast_slice(&panel.l), offset + head.len() as u64).map_err(werr)?;
+        drop(panel);
+        self.on_disk.fetch_add(len, Ordering::Relaxed);
         let mut slots = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
-        slots[front] = Slot::Disk { offset, len: data.len() as u64 };
+        slots[front] = Slot::Disk { offset, len };
         Ok(())
     }
 
