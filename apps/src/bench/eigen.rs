@@ -106,6 +106,21 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         }
         sweep.push(json!({"nev": nev, "runs": runs}));
     }
+    // run time against the number of eigenpairs, split by phase (the driver as a user runs
+    // it: inertia-proven, planned windows beyond 48 pairs); the base factorization is shared
+    let counts: &[usize] = if quick { &[10, 20] } else { &[10, 20, 40, 80, 160] };
+    let mut by_nev = Vec::new();
+    for &nev in counts {
+        let mut a3 = ShiftedMatrix::new(&comm, &model.k, &model.m, sigma)?;
+        let o = DriverOptions { ks: KrylovSchurOptions { nev, ..Default::default() }, ..Default::default() };
+        let t = Instant::now();
+        let r = nearest_eigenpairs(&comm, &model.k, &model.m, &analysis, &mut a3, &f, sigma, None, &o)?;
+        let st = &r.solution.stats;
+        by_nev.push(json!({"nev": nev, "time_s": util::secs(t), "n_solves": st.n_solves, "time_solve_s": st.time_solve_s,
+            "time_orthogonalization_s": st.time_orthogonalization_s, "time_dense_s": st.time_dense_s,
+            "time_residual_s": st.time_residual_s, "time_factor_and_check_s": r.time_check_s,
+            "factorizations": a3.factorizations.get(), "windows": r.slices, "complete": r.completeness.map(|c| c.complete)}));
+    }
     // 40 lowest modes, everything included (analysis, factor, Krylov–Schur, inertia check),
     // with the default block size and with n_BS = 4 (the fastest of the table above)
     // the same accuracy figure as the peers print: max relative error of modes 7–40
@@ -182,7 +197,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         peers["slepc_cholmod"] = peer("/usr/bin/python3", &["../shared/peers/slepc_eig.py", &d, "cholmod"]);
     }
     let v = json!({"model": name, "n": model.n(), "shift": sigma, "threads": rayon::current_num_threads(),
-        "analysis_s": t_an, "factor_s": t_fac, "block_sizes": bs, "basis_sweep": sweep,
+        "analysis_s": t_an, "factor_s": t_fac, "block_sizes": bs, "basis_sweep": sweep, "by_nev": by_nev,
         "lowest40": {"median_s": med, "spread": [lo, hi], "with_check_median_s": medc, "complete": totals.iter().all(|t| t.2),
                      "n_solves": totals[0].3, "max_rel_freq_err_vs_ccx_elastic_7_40": totals[0].4},
         "lowest40_block4": {"median_s": med4, "spread": [lo4, hi4], "with_check_median_s": medc4, "complete": totals4.iter().all(|t| t.2),
@@ -228,6 +243,24 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             })
             .collect();
         md.push_str(&format!("| {} | {} |\n", s["nev"], cells.join("; ")));
+    }
+    md.push_str("\n**Run time against n_EV** (n_BS = 1, n_K = 3·n_EV, the driver with its inertia proof; more than 48 pairs come from planned windows; the base factorization is shared and not counted; factorizations = the driver's own: inertia counts and one per window):\n\n| n_EV | time (s) | solves (s) | orthogonalization (s) | dense (s) | residuals (s) | inertia counts (s) | factorizations | windows | n_sol | complete |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
+    for r in &by_nev {
+        let g = |k: &str| r[k].as_f64().unwrap_or(0.0);
+        md.push_str(&format!(
+            "| {} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {:.2} | {} | {} | {} | {} |\n",
+            r["nev"],
+            g("time_s"),
+            g("time_solve_s"),
+            g("time_orthogonalization_s"),
+            g("time_dense_s"),
+            g("time_residual_s"),
+            g("time_factor_and_check_s"),
+            r["factorizations"],
+            r["windows"],
+            r["n_solves"],
+            r["complete"]
+        ));
     }
     md.push_str(&format!(
         "\n**40 lowest eigenpairs, everything included** (analysis, factorization, Krylov–Schur n_BS = 1, n_K = 120): median {med:.2} s ({lo:.2}–{hi:.2}) over {reps}, n_sol = {}; with the inertia completeness check (one more factorization) {medc:.2} s, complete: {}.\n",
