@@ -6,13 +6,20 @@ use femor_distmat::Comm;
 
 /// Peak resident set size of this process in bytes (VmHWM), 0 where unknown.
 pub fn peak_rss_bytes() -> u64 {
+    status_bytes("VmHWM:")
+}
+
+/// Resident set size of this process now in bytes (VmRSS), 0 where unknown.
+pub fn rss_bytes() -> u64 {
+    status_bytes("VmRSS:")
+}
+
+/// A kB field of /proc/self/status in bytes, 0 where unknown.
+fn status_bytes(field: &str) -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|v| v.parse::<u64>().ok())
+            s.lines().find(|l| l.starts_with(field)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<u64>().ok())
         })
         .map(|kb| kb * 1024)
         .unwrap_or(0)

@@ -12,7 +12,7 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Mat, Par, Side};
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
-use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions};
+use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions, RefinementReport};
 use serde_json::{json, Value};
 
 use super::{run_worker, Layout};
@@ -103,6 +103,20 @@ fn faer_time(a: &DistCsr, perm: &[usize], lblt: bool, reps: usize) -> Result<Vec
     Ok(times)
 }
 
+/// Seconds of `reps` solves with the benchmarks' 24 right-hand sides, and the refined
+/// solve's report.
+pub fn time_solve24(comm: &Comm, f: &Factor, a: &DistCsr, reps: usize) -> Result<(Vec<f64>, RefinementReport)> {
+    let b = DistMultiVec::from_fn(comm, a.row_map().clone(), 24, |i, c| (((i * 31 + c * 17) % 97) as f64) / 97.0 - 0.5);
+    let mut st = Vec::new();
+    for _ in 0..reps {
+        let t = Instant::now();
+        let _ = f.solve(comm, &b)?;
+        st.push(t.elapsed().as_secs_f64());
+    }
+    let (_, rep) = f.solve_refined(comm, a, &b, &RefineOptions::default())?;
+    Ok((st, rep))
+}
+
 /// One measurement: femor (analysis once, numeric reps) vs faer on one matrix.
 fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
     let t = Instant::now();
@@ -117,14 +131,7 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
         factor = Some(f);
     }
     let f = factor.context("at least one repetition")?;
-    let b = DistMultiVec::from_fn(comm, a.row_map().clone(), 24, |i, c| (((i * 31 + c * 17) % 97) as f64) / 97.0 - 0.5);
-    let mut st = Vec::new();
-    for _ in 0..reps {
-        let t = Instant::now();
-        let _ = f.solve(comm, &b)?;
-        st.push(t.elapsed().as_secs_f64());
-    }
-    let (_, rep) = f.solve_refined(comm, a, &b, &RefineOptions::default())?;
+    let (st, rep) = time_solve24(comm, &f, a, reps)?;
     let perm = analysis.symbolic().context("rank 0 holds the analysis")?.perm.clone();
     let ft = faer_time(a, &perm, lblt, reps)?;
     let (fm, flo, fhi) = median_spread(&times);

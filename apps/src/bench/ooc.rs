@@ -6,22 +6,13 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use femor_distmat::{Comm, DistCsr, DistMultiVec};
+use femor_distmat::{Comm, DistCsr};
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
-use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, OocOptions, RefineOptions};
+use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, OocOptions};
 use serde_json::{json, Value};
 
 use super::{run_worker, Layout};
 use crate::util::{fmt_bytes, median_spread};
-
-/// Resident bytes now (VmRSS).
-fn rss_now() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok()))
-        .map(|kib| kib * 1024)
-        .unwrap_or(0)
-}
 
 /// One layout: in core (`on_disk` false) or every panel on disk (budget 0).
 pub fn worker(comm: &Comm, dofs: usize, reps: usize, on_disk: bool) -> Result<Value> {
@@ -31,7 +22,7 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, on_disk: bool) -> Result<Va
     let a = a.with_symmetric(true);
     drop(g);
     let analysis = Analysis::new(comm, &a, &AnalysisOptions::default())?;
-    let rss_before = rss_now();
+    let rss_before = crate::util::rss_bytes();
     // restart the peak (VmHWM) here, so that the generator's peak does not hide the
     // factorization's (Linux ≥ 4.0: writing 5 to clear_refs resets it)
     let phase_peak_reset = std::fs::write("/proc/self/clear_refs", "5").is_ok();
@@ -46,14 +37,7 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, on_disk: bool) -> Result<Va
         times.push(t.elapsed().as_secs_f64());
     }
     let f = factor.context("at least one repetition")?;
-    let b = DistMultiVec::from_fn(comm, a.row_map().clone(), 24, |i, c| (((i * 31 + c * 17) % 97) as f64) / 97.0 - 0.5);
-    let mut st = Vec::new();
-    for _ in 0..reps {
-        let t = Instant::now();
-        let _ = f.solve(comm, &b)?;
-        st.push(t.elapsed().as_secs_f64());
-    }
-    let (_, rep) = f.solve_refined(comm, &a, &b, &RefineOptions::default())?;
+    let (st, rep) = super::factor::time_solve24(comm, &f, &a, reps)?;
     let (fm, flo, fhi) = median_spread(&times);
     let (sm, slo, shi) = median_spread(&st);
     let s = f.stats();

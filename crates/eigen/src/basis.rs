@@ -41,8 +41,9 @@ pub struct Orthogonalizer<'a> {
 pub struct Orthonormalized {
     pub q: DistMultiVec,
     pub r: Mat<f64>,
-    /// B·Q from the last pass's product (scaled with Q), for callers that need it next
-    /// (the shift-invert operator applies M to the newest block); `None` for B = I
+    /// B·Q from the last pass's product (scaled with Q), when asked for
+    /// ([`Orthogonalizer::orthonormalize_with_image`]; the shift-invert operator applies M
+    /// to the newest block); `None` otherwise and for B = I
     pub bq: Option<DistMultiVec>,
 }
 
@@ -130,6 +131,28 @@ impl<'a> Orthogonalizer<'a> {
         w: &DistMultiVec,
         reference: Option<&[f64]>,
     ) -> Result<Orthonormalized, EigenError> {
+        self.orthonormalize_impl(comm, w, reference, false)
+    }
+
+    /// [`Orthogonalizer::orthonormalize`], also returning B·Q (from the last pass's
+    /// product, at the cost of one more tall-by-small product; `None` for B = I).
+    /// Collective.
+    pub fn orthonormalize_with_image(
+        &mut self,
+        comm: &Comm,
+        w: &DistMultiVec,
+        reference: Option<&[f64]>,
+    ) -> Result<Orthonormalized, EigenError> {
+        self.orthonormalize_impl(comm, w, reference, true)
+    }
+
+    fn orthonormalize_impl(
+        &mut self,
+        comm: &Comm,
+        w: &DistMultiVec,
+        reference: Option<&[f64]>,
+        want_image: bool,
+    ) -> Result<Orthonormalized, EigenError> {
         let t = Instant::now();
         let k = w.ncols();
         let mut q = w.clone();
@@ -169,7 +192,7 @@ impl<'a> Orthogonalizer<'a> {
             let r_step =
                 Mat::<f64>::from_fn(rk, kq, |i, j| if keep_col[j] { s[kept[i]].sqrt() * u[(j, kept[i])] * d[j] } else { 0.0 });
             q = q.mul_small(t_mat.as_ref())?;
-            if matches!(self.ip, InnerProduct::Matrix(_)) && pass + 1 == passes {
+            if want_image && matches!(self.ip, InnerProduct::Matrix(_)) && pass + 1 == passes {
                 last_bq = Some(bq.mul_small(t_mat.as_ref())?);
             }
             r = &r_step * &r;

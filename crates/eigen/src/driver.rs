@@ -229,18 +229,11 @@ fn nearest_direct(
                 "the inertia count says {missing} eigenvalue(s) below {hi:e} were missed; searching with the found ones deflated"
             );
             rounds += 1;
-            let known = sol.vectors.clone();
-            let known_l = sol.eigenvalues.clone();
-            let ks = KrylovSchurOptions {
-                nev: known.ncols() + missing,
-                seed: opts.ks.seed.wrapping_add(rounds as u64 * 7919),
-                basis_size: opts.ks.basis_size.map(|b| b.max(known.ncols() + missing + 2 * opts.ks.block_size)),
-                ..opts.ks.clone()
-            };
+            let (known, known_l) = (sol.vectors.clone(), sol.eigenvalues.clone());
             let stats_before = sol.stats.clone();
-            let mut op = ShiftInvert::new(m, factor, sigma);
-            sol = krylov_schur(comm, &mut op, k, m, &ks, Some((&known, &known_l)))?;
-            sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, ks.nev, opts, &mut slices)?;
+            sol = search_deflated(comm, k, m, factor, sigma, &known, &known_l, missing, rounds, opts)?;
+            let nev_round = known.ncols() + missing;
+            sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, nev_round, opts, &mut slices)?;
             sol.stats.absorb(&stats_before);
         }
         // keep what lies in the proven window (at least n_EV when complete)
@@ -254,6 +247,32 @@ fn nearest_direct(
         truncate(&mut sol, nev)?;
     }
     Ok(DriverResult { solution: sol, completeness, rounds, slices, time_check_s: time_check })
+}
+
+/// A new Krylov–Schur run for the `known` pairs plus `missing` more, with the known ones
+/// deflated (a fresh seed per round, the basis widened to hold them). Collective.
+#[allow(clippy::too_many_arguments)]
+fn search_deflated(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    factor: &Factor,
+    sigma: f64,
+    known: &DistMultiVec,
+    known_l: &[f64],
+    missing: usize,
+    round: usize,
+    opts: &DriverOptions,
+) -> Result<EigenSolution, EigenError> {
+    let nev = known.ncols() + missing;
+    let ks = KrylovSchurOptions {
+        nev,
+        seed: opts.ks.seed.wrapping_add(round as u64 * 7919),
+        basis_size: opts.ks.basis_size.map(|b| b.max(nev + 2 * opts.ks.block_size)),
+        ..opts.ks.clone()
+    };
+    let mut op = ShiftInvert::new(m, factor, sigma);
+    krylov_schur(comm, &mut op, k, m, &ks, Some((known, known_l)))
 }
 
 /// Where Krylov–Schur stalled on eigenvalues far from σ (their residual floor is set by
@@ -467,16 +486,8 @@ fn window_counted(
         rounds += 1;
         let known = sol.vectors.select_columns(&keep);
         let known_l: Vec<f64> = keep.iter().map(|&j| sol.eigenvalues[j]).collect();
-        let missing = expected - found;
-        let ks = KrylovSchurOptions {
-            nev: found + missing,
-            seed: opts.ks.seed.wrapping_add(rounds as u64 * 7919),
-            basis_size: opts.ks.basis_size.map(|b| b.max(found + missing + 2 * opts.ks.block_size)),
-            ..opts.ks.clone()
-        };
         let stats_before = sol.stats.clone();
-        let mut op = ShiftInvert::new(m, &factor, sigma);
-        sol = krylov_schur(comm, &mut op, k, m, &ks, Some((&known, &known_l)))?;
+        sol = search_deflated(comm, k, m, &factor, sigma, &known, &known_l, expected - found, rounds, opts)?;
         sol.stats.absorb(&stats_before);
     }
     let t = Instant::now();

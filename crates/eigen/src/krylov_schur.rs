@@ -329,7 +329,7 @@ fn new_block(
     stats: &mut EigenStats,
 ) -> Result<NewBlock, EigenError> {
     let (coeff, before) = orth.project_out(comm, v, &mut w)?;
-    let o = orth.orthonormalize(comm, &w, Some(&before))?;
+    let o = orth.orthonormalize_with_image(comm, &w, Some(&before))?;
     let mut q = o.q;
     let mut mq = o.bq;
     let mut r = Mat::<f64>::zeros(b, b);

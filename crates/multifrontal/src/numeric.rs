@@ -110,6 +110,8 @@ pub struct FactorStats {
 pub struct NumericFactor {
     pub store: Box<dyn FactorStore>,
     pub stats: FactorStats,
+    /// the solves' cut of the tree, made once per thread count (it costs O(n) memory)
+    split: std::sync::Mutex<Option<(usize, Arc<Option<crate::solve::SolveSplit>>)>>,
 }
 
 /// A front's Schur complement waiting for its parent: index list (final positions,
@@ -520,10 +522,23 @@ pub fn factor_values_into(
             negative: inertia.negative,
         });
     }
-    Ok(NumericFactor { store, stats })
+    Ok(NumericFactor { store, stats, split: Default::default() })
 }
 
 impl NumericFactor {
+    /// The tree's cut for `threads`, from the cache when it was made for as many.
+    fn split_for(&self, sym: &Symbolic, threads: usize) -> Arc<Option<crate::solve::SolveSplit>> {
+        let mut cache = self.split.lock().unwrap_or_else(|e| e.into_inner());
+        match &*cache {
+            Some((t, s)) if *t == threads => Arc::clone(s),
+            _ => {
+                let s = Arc::new(crate::solve::split_tree(sym, threads));
+                *cache = Some((threads, Arc::clone(&s)));
+                s
+            }
+        }
+    }
+
     /// Solves A X = B in place for `k` right-hand sides stored column-major (n × k) in the
     /// original numbering. Null pivots give zero components (a least-norm-like choice).
     pub fn solve_in_place(&self, sym: &Symbolic, x: &mut [f64], k: usize) -> Result<(), FactorError> {
@@ -538,8 +553,8 @@ impl NumericFactor {
                 xp[new * k + c] = x[old + c * n];
             }
         }
-        let split = crate::solve::split_tree(sym, rayon::current_num_threads());
-        crate::solve::solve_permuted(sym, self.store.as_ref(), split.as_ref(), &mut xp, k)?;
+        let split = self.split_for(sym, rayon::current_num_threads());
+        crate::solve::solve_permuted(sym, self.store.as_ref(), split.as_ref().as_ref(), &mut xp, k)?;
         for (new, &old) in sym.perm.iter().enumerate() {
             for c in 0..k {
                 x[old + c * n] = xp[new * k + c];
