@@ -6,6 +6,7 @@
 mod bench;
 mod cmd_demo;
 mod cmd_eigen;
+mod cmd_export;
 mod cmd_factor;
 mod cmd_generate;
 mod cmd_import;
@@ -43,6 +44,8 @@ enum Command {
     Reduce(cmd_reduce::Args),
     /// Transfer-function error of a stored reduced model against the full model.
     Tfc(cmd_tfc::Args),
+    /// Export a reduced body: SID for multibody codes, or HDF5 / Matrix Market + JSON.
+    Export(cmd_export::Args),
     /// Sizes, nonzeros, symmetry error, sets, mass and bounding box of a model file.
     Info(cmd_info::Args),
     /// The main job on a built-in model (what `make demo` runs).
@@ -74,6 +77,7 @@ fn main() {
         Command::Eigen(a) => cmd_eigen::run(&comm, a),
         Command::Reduce(a) => cmd_reduce::run(&comm, a),
         Command::Tfc(a) => cmd_tfc::run(&comm, a),
+        Command::Export(a) => cmd_export::run(&comm, a),
         Command::Info(a) => cmd_info::run(&comm, a),
         Command::Demo(a) => cmd_demo::run(&comm, &rt, a),
         Command::Bench(a) => bench::run(&comm, a),

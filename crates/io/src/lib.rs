@@ -9,6 +9,7 @@
 //! assert!(model.total_mass(&comm).unwrap() > 0.0);
 //! ```
 
+pub mod bundle;
 pub mod calculix;
 pub mod config;
 pub mod generate;
@@ -17,6 +18,7 @@ pub mod import;
 pub mod model;
 pub mod mtx;
 pub mod result;
+pub mod sid;
 
 pub use model::{DofTable, FeModel, NodeTable, Provenance, SourceFile, Units};
 

@@ -21,6 +21,27 @@ pub fn reduced_eigenvalues(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<V
     c.self_adjoint_eigenvalues(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))
 }
 
+/// Eigenpairs of (Kr, Mr), ascending, with Mr-orthonormal eigenvectors X (XᵀMrX = I).
+pub fn reduced_eigenpairs(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>), MorError> {
+    let n = kr.nrows();
+    if n == 0 {
+        return Ok((vec![], Mat::zeros(0, 0)));
+    }
+    let l = mr.llt(Side::Lower).map_err(|_| MorError::Invalid("the reduced mass matrix is not positive definite".into()))?;
+    let lf = l.L();
+    let mut x = kr.to_owned();
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, x.as_mut(), faer::Par::Seq);
+    let mut xt = x.transpose().to_owned();
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, xt.as_mut(), faer::Par::Seq);
+    // C = L⁻¹ Kr L⁻ᵀ = Y Λ Yᵀ, X = L⁻ᵀ Y
+    let c = Mat::from_fn(n, n, |i, j| 0.5 * (xt[(i, j)] + xt[(j, i)]));
+    let evd = c.self_adjoint_eigen(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))?;
+    let lambda: Vec<f64> = (0..n).map(|i| evd.S().column_vector()[i]).collect();
+    let mut y = evd.U().to_owned();
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(lf.transpose(), y.as_mut(), faer::Par::Seq);
+    Ok((lambda, y))
+}
+
 /// G̃(s) = Brᵀ (Kr − s Mr)⁻¹ Br.
 pub fn reduced_transfer(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>, br: MatRef<'_, f64>, s: f64) -> Mat<f64> {
     let n = kr.nrows();

@@ -33,6 +33,8 @@
 pub mod cms;
 pub mod dense;
 pub mod error;
+pub mod export;
+pub mod invariants;
 pub mod krylov;
 pub mod modal;
 pub mod pipeline;

@@ -1,0 +1,149 @@
+//! `femor export`: a reduced body for a multibody code (SID) or for scripts (HDF5, Matrix Market + JSON).
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use femor_distmat::Comm;
+use femor_io::sid::{write_sid, M1Order};
+use femor_mor::export::{prepare_body, ExportBasis, ExportOptions};
+use serde_json::json;
+
+use crate::util;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// Standard Input Data (`.SID_FEM`), for SIMPACK, Neweul-M², Modelica EMBS
+    Sid,
+    /// one HDF5 file (layout in the README)
+    H5,
+    /// a directory of Matrix Market files with a JSON index
+    Mtx,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Basis {
+    /// eigenvectors of the reduced model (Me = I, Ke diagonal), rigid-body modes dropped
+    Modal,
+    /// the reduction's own coordinates
+    Reduced,
+}
+
+#[derive(clap::Args)]
+#[command(after_help = "Example:\n  femor export crank.h5 crank-reduced.h5 --format sid --out crank.SID_FEM --damping 0.02\n\n\
+The result file must hold V (`output.write_v = true` in the run configuration). The output\n\
+nodes are the nodes of the DOF set --nodes (default: interface) plus --node-ids. Mass invariants\n\
+come from the model's mass matrix and node coordinates; the second-order ones are exact for\n\
+solid-element models and lumped otherwise (the output says which).")]
+pub struct Args {
+    /// Model file
+    model: PathBuf,
+    /// Result file of `femor reduce` (with V)
+    result: PathBuf,
+    #[arg(long, value_enum, default_value = "sid")]
+    format: Format,
+    /// Output file (sid, h5) or directory (mtx)
+    #[arg(long)]
+    out: PathBuf,
+    /// DOF set whose nodes are output nodes ("" for none)
+    #[arg(long, default_value = "interface")]
+    nodes: String,
+    /// Further output node ids, comma separated
+    #[arg(long, value_delimiter = ',')]
+    node_ids: Vec<u64>,
+    /// Origin of the body reference frame (model coordinates), x,y,z
+    #[arg(long, value_delimiter = ',', default_value = "0,0,0")]
+    reference: Vec<f64>,
+    /// Modal damping ratio of every elastic mode
+    #[arg(long, default_value_t = 0.0)]
+    damping: f64,
+    /// Keep rigid-body modes among the coordinates (modal basis)
+    #[arg(long)]
+    keep_rigid: bool,
+    #[arg(long, value_enum, default_value = "modal")]
+    basis: Basis,
+    /// Index order of SID first-order terms: row-mode-col (PY_SID, EMBS) or row-col-mode (welib)
+    #[arg(long, default_value = "row-mode-col")]
+    sid_m1_order: M1Order,
+    #[arg(long)]
+    json: bool,
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// The node ids of the DOF in `set`, ascending. Collective.
+fn nodes_of_set(comm: &Comm, model: &femor_io::FeModel, name: &str) -> Result<Vec<u64>> {
+    let set = model.sets.get(name).with_context(|| {
+        format!("the model has no DOF set {name:?} (it has: {})", model.sets.keys().cloned().collect::<Vec<_>>().join(", "))
+    })?;
+    let map = model.k.row_map();
+    let r = map.range(comm.rank());
+    let mine: Vec<u64> = set.iter().filter(|g| r.contains(g)).map(|&g| model.dofs.node[g - r.start]).collect();
+    let mut all: Vec<u64> = comm.allgatherv(&mine).into_iter().flatten().collect();
+    all.sort_unstable();
+    all.dedup();
+    Ok(all)
+}
+
+pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    util::set_threads(a.threads)?;
+    if a.reference.len() != 3 {
+        bail!("--reference needs three coordinates x,y,z, got {}", a.reference.len());
+    }
+    let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    if model.nodes.is_none() {
+        bail!("{}: the model has no node coordinates; an export with mass invariants (SID) needs them", a.model.display());
+    }
+    let red = femor_io::result::read_result(&a.result).with_context(|| format!("reading {}", a.result.display()))?;
+    if red.n_full as usize != model.n() {
+        bail!("{} was reduced from a model of {} DOF, {} has {}", a.result.display(), red.n_full, a.model.display(), model.n());
+    }
+    let n = red.kr.nrows();
+    let v = femor_io::result::read_v_columns(comm, &a.result, model.k.row_map().clone(), 0, n).with_context(|| {
+        format!("reading V from {} (write it with `output.write_v = true` in the run configuration)", a.result.display())
+    })?;
+    let mut ids = if a.nodes.is_empty() { vec![] } else { nodes_of_set(comm, &model, &a.nodes)? };
+    ids.extend(&a.node_ids);
+    ids.sort_unstable();
+    ids.dedup();
+    let opts = ExportOptions {
+        reference: [a.reference[0], a.reference[1], a.reference[2]],
+        damping_ratio: a.damping,
+        keep_rigid: a.keep_rigid,
+        basis: if a.basis == Basis::Modal { ExportBasis::Modal } else { ExportBasis::AsReduced },
+    };
+    let t = std::time::Instant::now();
+    let body = prepare_body(comm, &model, &red, &v, &ids, &opts)?;
+    let time_s = util::secs(t);
+    if comm.is_root() {
+        let comment =
+            format!("femor {} export of {} ({} of {})", env!("CARGO_PKG_VERSION"), a.result.display(), red.method, model.name);
+        match a.format {
+            Format::Sid => write_sid(&body.to_sid(&comment), &a.out, a.sid_m1_order)?,
+            Format::H5 => femor_io::bundle::write_h5(&body.to_bundle(), &a.out)?,
+            Format::Mtx => femor_io::bundle::write_mtx_dir(&body.to_bundle(), &a.out)?,
+        }
+    }
+    comm.barrier();
+    let inv = &body.invariants;
+    let v = json!({"out": a.out.display().to_string(), "format": format!("{:?}", a.format).to_lowercase(), "nq": body.nq(),
+        "dropped_rigid_modes": body.dropped_rigid, "nodes": ids.len(), "mass": inv.mass, "centre_of_mass": inv.centre_of_mass(),
+        "inertia": inv.inertia, "second_order": inv.second_order, "frequencies_hz": body.frequencies_hz, "time_s": time_s});
+    if a.json {
+        util::print_json(comm, &v);
+    } else if comm.is_root() {
+        let c = inv.centre_of_mass();
+        println!(
+            "{}: {} coordinates ({} rigid-body modes dropped), {} nodes; m = {:.6e}, c = ({:.4e}, {:.4e}, {:.4e}), second-order invariants {:?}",
+            a.out.display(),
+            body.nq(),
+            body.dropped_rigid,
+            ids.len(),
+            inv.mass,
+            c[0],
+            c[1],
+            c[2],
+            inv.second_order
+        );
+    }
+    Ok(())
+}
