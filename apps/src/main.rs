@@ -4,6 +4,7 @@
 //! object on stdout (rank 0) and logs on stderr.
 
 mod bench;
+mod cmd_couple;
 mod cmd_demo;
 mod cmd_eigen;
 mod cmd_export;
@@ -44,6 +45,8 @@ enum Command {
     Reduce(cmd_reduce::Args),
     /// Transfer-function error of a stored reduced model against the full model.
     Tfc(cmd_tfc::Args),
+    /// Add interface reference nodes (6 DOF) tied to surface patches (RBE2- or RBE3-like).
+    Couple(cmd_couple::Args),
     /// Export a reduced body: SID for multibody codes, or HDF5 / Matrix Market + JSON.
     Export(cmd_export::Args),
     /// Sizes, nonzeros, symmetry error, sets, mass and bounding box of a model file.
@@ -78,6 +81,7 @@ fn main() {
         Command::Reduce(a) => cmd_reduce::run(&comm, a),
         Command::Tfc(a) => cmd_tfc::run(&comm, a),
         Command::Export(a) => cmd_export::run(&comm, a),
+        Command::Couple(a) => cmd_couple::run(&comm, a),
         Command::Info(a) => cmd_info::run(&comm, a),
         Command::Demo(a) => cmd_demo::run(&comm, &rt, a),
         Command::Bench(a) => bench::run(&comm, a),

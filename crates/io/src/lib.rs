@@ -12,6 +12,7 @@
 pub mod bundle;
 pub mod calculix;
 pub mod config;
+pub mod couple;
 pub mod generate;
 pub mod h5store;
 pub mod import;
