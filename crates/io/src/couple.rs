@@ -228,7 +228,7 @@ pub fn couple(
         let ttt = tm.transpose() * &tm;
         let ev = ttt.self_adjoint_eigenvalues(faer::Side::Lower).map_err(|e| bad(format!("rigid fit: {e:?}")))?;
         let cond = ev[5] / ev[0].max(0.0);
-        if !(cond < 1e12) {
+        if cond.is_nan() || cond >= 1e12 {
             return Err(bad(format!(
                 "the patch of reference node {} ({} nodes) cannot carry rotations (nearly collinear or too small: condition {cond:.1e})",
                 rn.id,
