@@ -133,6 +133,8 @@ moments = [2]
 [tfc]
 points = {}
 reference_modes = 20
+[output]
+write_v = true
 "#,
             a.points
         ),
@@ -159,6 +161,45 @@ reference_modes = 20
         &a.out.join("crankshaft-reduced.h5"),
         Some(&a.out),
     )?;
+    // the Craig–Bampton body for a multibody code: SID with mass invariants at the interface nodes
+    let t = Instant::now();
+    let cb = &report.methods[1];
+    let red = femor_io::result::ReducedModel {
+        method: "craig-bampton".into(),
+        mr: cb.reduced.mr.clone(),
+        kr: cb.reduced.kr.clone(),
+        n_full: back.n() as u64,
+        ..Default::default()
+    };
+    let ids: Vec<u64> = {
+        let r = back.k.row_map().range(comm.rank());
+        let mine: Vec<u64> =
+            back.sets["interface"].iter().filter(|g| r.contains(g)).map(|&g| back.dofs.node[g - r.start]).collect();
+        let mut all: Vec<u64> = comm.allgatherv(&mine).into_iter().flatten().collect();
+        all.sort_unstable();
+        all.dedup();
+        all
+    };
+    let opts = femor_mor::export::ExportOptions { damping_ratio: 0.02, ..Default::default() };
+    let body =
+        femor_mor::export::prepare_body(comm, &back, &red, cb.v.as_ref().context("V of the Craig–Bampton basis")?, &ids, &opts)?;
+    let sid_path = a.out.join("crankshaft-cb.SID_FEM");
+    if root {
+        femor_io::sid::write_sid(&body.to_sid("femor demo: Craig-Bampton crankshaft"), &sid_path, Default::default())?;
+    }
+    comm.barrier();
+    rows.push((
+        "export Craig–Bampton body to SID (mass invariants)".into(),
+        util::secs(t),
+        format!(
+            "{} elastic coordinates, {} interface nodes, m = {:.4} kg, second-order invariants {:?}: {}",
+            body.nq(),
+            ids.len(),
+            body.invariants.mass,
+            body.invariants.second_order,
+            sid_path.display()
+        ),
+    ));
     if root {
         println!("\n| step | time (s) | result |\n|---|---:|---|");
         for (s, t, r) in &rows {
@@ -166,7 +207,7 @@ reference_modes = 20
         }
         crate::reduce_out::print_table(&report);
         println!(
-            "\nwrote {} files to {} (tf.svg/.png, tf-error.svg/.png, tf.csv, frequencies.csv, one result file per method)",
+            "\nwrote {} files to {} (tf.svg/.png, tf-error.svg/.png, tf.csv, frequencies.csv, one result file per method; crankshaft-cb.SID_FEM for a multibody code)",
             written.len(),
             a.out.display()
         );

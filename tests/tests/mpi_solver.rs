@@ -20,3 +20,8 @@ fn matrix_market_and_hdf5_in_parallel() {
 fn eigen_and_every_reduction_equal_one_rank() {
     check("reduce");
 }
+
+#[test]
+fn reference_nodes_and_mass_invariants_equal_one_rank() {
+    check("export");
+}

@@ -6,6 +6,7 @@
 //! initialization stays one per process and layouts are compared in the same run.
 
 mod eigen;
+mod export;
 mod factor;
 mod import;
 mod ooc;
@@ -19,11 +20,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce"];
+pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce
+    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -188,6 +189,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             "eigen" => eigen::drive(a.quick, reps)?,
             "reduce" => reduce::drive(a.quick, reps)?,
             "ooc" => ooc::drive(a.quick, reps)?,
+            "export" => export::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {

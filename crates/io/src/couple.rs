@@ -284,16 +284,54 @@ pub fn couple(
                 None => vec![(kept_index(g), 1.0)],
             }
         };
+        // entries between two eliminated DOF are summed densely over the columns their G rows
+        // reach (an RBE3 row reaches the whole patch: |P|² triplets per entry otherwise)
+        let support: Vec<usize> = {
+            let mut v: Vec<usize> = elim.values().flatten().map(|&(d, _)| new_index(d)).collect();
+            v.sort_unstable();
+            v.dedup();
+            v
+        };
+        let slot = |c: usize| support.binary_search(&c).expect("in the support");
+        let ns = support.len();
+        let mut block: Vec<f64> = vec![];
         for i in 0..a.local_nrows() {
             let rows = expand(start + i);
+            let mut h: Option<Vec<f64>> = None;
             for (j, v) in a.row(i) {
-                for &(cj, gj) in &expand(j) {
+                let cols = expand(j);
+                if elim.contains_key(&(start + i)) && elim.contains_key(&j) {
+                    let h = h.get_or_insert_with(|| vec![0.0; ns]);
+                    for &(cj, gj) in &cols {
+                        h[slot(cj)] += v * gj;
+                    }
+                    continue;
+                }
+                for &(cj, gj) in &cols {
                     for &(ri, gi) in &rows {
                         rr.push(ri);
                         cc.push(cj);
                         vv.push(gi * v * gj);
                     }
                 }
+            }
+            if let Some(h) = h {
+                if block.is_empty() {
+                    block = vec![0.0; ns * ns];
+                }
+                for &(ri, gi) in &rows {
+                    let r = slot(ri);
+                    for (b, hb) in block[r * ns..(r + 1) * ns].iter_mut().zip(&h) {
+                        *b += gi * hb;
+                    }
+                }
+            }
+        }
+        for (e, &v) in block.iter().enumerate() {
+            if v != 0.0 {
+                rr.push(support[e / ns]);
+                cc.push(support[e % ns]);
+                vv.push(v);
             }
         }
         let g = DistCsr::from_triplets(comm, new_map.clone(), new_map.clone(), &rr, &cc, &vv)?;

@@ -267,10 +267,12 @@ pub fn mass_invariants(
     phi: &DistMultiVec,
     reference: [f64; 3],
 ) -> Result<MassInvariants, MorError> {
-    invariants_with(comm, model, phi, reference, false)
+    mass_invariants_with(comm, model, phi, reference, false)
 }
 
-fn invariants_with(
+/// [`mass_invariants`], with the second-order invariants from lumped point masses even where the
+/// consistent mass would be exact (`force_lumped`), e.g. to measure what lumping costs.
+pub fn mass_invariants_with(
     comm: &Comm,
     model: &FeModel,
     phi: &DistMultiVec,
@@ -586,8 +588,8 @@ mod tests {
         model.m =
             DistCsr::from_triplets(&comm, model.m.row_map().clone(), model.m.row_map().clone(), &rows, &rows, d.col(0)).unwrap();
         let phi = fields(&comm, &model);
-        let exact = invariants_with(&comm, &model, &phi, [0.2, 0.0, 0.0], false).unwrap();
-        let lumped = invariants_with(&comm, &model, &phi, [0.2, 0.0, 0.0], true).unwrap();
+        let exact = mass_invariants_with(&comm, &model, &phi, [0.2, 0.0, 0.0], false).unwrap();
+        let lumped = mass_invariants_with(&comm, &model, &phi, [0.2, 0.0, 0.0], true).unwrap();
         assert_eq!((exact.second_order, lumped.second_order), (Exactness::Exact, Exactness::Lumped));
         let same = |a: &Mat<f64>, b: &Mat<f64>| {
             let s =

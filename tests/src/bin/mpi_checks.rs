@@ -73,6 +73,7 @@ fn run(case: &str, comm: &Comm) -> Check {
         "factor" => check_factor(comm),
         "io" => check_io(comm),
         "reduce" => check_reduce(comm),
+        "export" => check_export(comm),
         other => Err(format!("unknown check {other:?}")),
     }
 }
@@ -601,6 +602,74 @@ reference_modes = 14
             let d = (g - &full1.g[i]).norm_l2();
             ensure!(d <= 1e-10 * full1.g[i].norm_l2(), "{per_point} ranks per point, f = {}: ‖G − G₁‖ = {d:e}", freqs[i]);
         }
+    }
+    Ok(())
+}
+
+/// Reference nodes (rigid and averaging) and the mass invariants of the coupled model on p
+/// ranks equal one rank; the coupled row map cuts through nodes, so the node frames cross ranks.
+fn check_export(comm: &Comm) -> Check {
+    use femor_io::couple::{couple, CouplingKind, ReferenceNode};
+    use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+    use femor_mor::invariants::mass_invariants;
+    let spec = GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 900);
+    let build = |c: &Comm| -> Result<_, String> {
+        let m = generate(c, &spec).map_err(|e| e.to_string())?;
+        let nt = m.nodes.as_ref().unwrap();
+        let face = |x: f64| -> Vec<u64> {
+            let mine: Vec<u64> =
+                nt.ids.iter().zip(&nt.coords).filter(|(_, p)| (p[0] - x).abs() < 1e-12).map(|(&id, _)| id).collect();
+            let mut all: Vec<u64> = c.allgatherv(&mine).into_iter().flatten().collect();
+            all.sort_unstable();
+            all.dedup();
+            all
+        };
+        let refs = [
+            ReferenceNode { id: 800_001, position: [-0.01, 0.0, 0.0], patch_nodes: face(0.0), kind: CouplingKind::Rigid },
+            ReferenceNode { id: 800_002, position: [1.0, 0.01, 0.0], patch_nodes: face(1.0), kind: CouplingKind::Averaging },
+        ];
+        let (cm, _) = couple(c, &m, &refs, "interface").map_err(|e| e.to_string())?;
+        // deterministic fields of the coupled model's DOF
+        let cn = cm.nodes.as_ref().unwrap();
+        let phi = DistMultiVec::from_fn(c, cm.k.row_map().clone(), 3, |i, k| 0.0 * i as f64 + k as f64);
+        let mut phi = phi;
+        for i in 0..phi.local_len() {
+            let x = cn.coord(cm.dofs.node[i]).unwrap();
+            let d = cm.dofs.dir[i] as f64;
+            for k in 0..3 {
+                phi.col_mut(k)[i] = ((k + 1) as f64 * x[0] + d).sin() + x[1] * x[2] * (k as f64 - 1.0) + 0.1 * d * x[0];
+            }
+        }
+        let inv = mass_invariants(c, &cm, &phi, [0.2, 0.0, 0.01]).map_err(|e| e.to_string())?;
+        let shapes =
+            femor_mor::export::node_shapes(c, &cm, &phi, &[800_001, 800_002], [0.2, 0.0, 0.01]).map_err(|e| e.to_string())?;
+        Ok((cm.n(), inv, shapes))
+    };
+    let (n1, i1, s1) = build(&Comm::single())?;
+    let (np, ip, sp) = build(comm)?;
+    ensure!(n1 == np, "coupled sizes {np} vs {n1}");
+    ensure!(ip.second_order == i1.second_order, "second order {:?} vs {:?}", ip.second_order, i1.second_order);
+    let close = |a: f64, b: f64, s: f64| (a - b).abs() <= 1e-10 * s.max(a.abs()).max(f64::MIN_POSITIVE);
+    let mats = |i: &femor_mor::invariants::MassInvariants| {
+        let mut v = vec![i.ct.clone(), i.cr.clone(), i.me.clone(), i.ke.clone(), i.kom0.clone()];
+        v.extend(i.kr.iter().cloned());
+        v.extend(i.kom.iter().cloned());
+        v.push(Mat::from_fn(3, 3, |a, b| i.inertia[a][b]));
+        v.push(Mat::from_fn(i.c4.len(), 9, |k, e| i.c4[k][e / 3][e % 3]));
+        v
+    };
+    ensure!(close(ip.mass, i1.mass, 0.0), "mass {} vs {}", ip.mass, i1.mass);
+    for (k, (a, b)) in mats(&ip).iter().zip(&mats(&i1)).enumerate() {
+        let s = b.norm_max();
+        for r in 0..a.nrows() {
+            for c in 0..a.ncols() {
+                ensure!(close(a[(r, c)], b[(r, c)], s), "invariant {k} ({r},{c}): {} vs {}", a[(r, c)], b[(r, c)]);
+            }
+        }
+    }
+    for (a, b) in sp.iter().zip(&s1) {
+        ensure!(a == b, "node {} shapes differ", b.id);
+        ensure!(a.has_rotations, "reference node {} has no rotations", a.id);
     }
     Ok(())
 }
