@@ -115,8 +115,14 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let body = prepare_body(comm, &model, &red, &v, &ids, &opts)?;
     let time_s = util::secs(t);
     if comm.is_root() {
-        let comment =
-            format!("femor {} export of {} ({} of {})", env!("CARGO_PKG_VERSION"), a.result.display(), red.method, model.name);
+        let comment = format!(
+            "femor {} export of {} ({} of {}); second-order invariants {}",
+            env!("CARGO_PKG_VERSION"),
+            a.result.display(),
+            red.method,
+            model.name,
+            if body.invariants.second_order == femor_mor::invariants::Exactness::Exact { "exact" } else { "lumped" }
+        );
         match a.format {
             Format::Sid => write_sid(&body.to_sid(&comment), &a.out, a.sid_m1_order)?,
             Format::H5 => femor_io::bundle::write_h5(&body.to_bundle(), &a.out)?,
