@@ -330,11 +330,23 @@ fn complete_by_slicing(
             unconv.len(),
             unconv[unconv.len() - 1]
         );
+        // a slice shift within round-off of an eigenvalue moves by 1e-6, 1e-5, … 1e-1 of the
+        // slice width (bounded: a matrix that stays singular is an error, never a hang)
+        let sigma0 = sigma2;
+        let mut attempt = 0;
         let f2 = loop {
             shifted.set_shift(k, m, sigma2)?;
             match shifted.factor(comm, analysis, &opts.factor) {
                 Ok(f) => break f,
-                Err(EigenError::Factor { source: femor_multifrontal::FactorError::Singular { .. }, .. }) => sigma2 *= 1.0 + 1e-6,
+                Err(EigenError::Factor { source: femor_multifrontal::FactorError::Singular { .. }, .. }) if attempt < 6 => {
+                    sigma2 = sigma0 + 1e-6 * 10f64.powi(attempt) * width.max(1e-300);
+                    attempt += 1;
+                }
+                Err(EigenError::Factor { source: femor_multifrontal::FactorError::Singular { .. }, .. }) => {
+                    return Err(EigenError::Invalid(format!(
+                        "K − σM stays singular near the slice shift σ = {sigma0:e} (K and M nearly share a null vector, or the problem is too ill-conditioned for f64)"
+                    )))
+                }
                 Err(e) => return Err(e),
             }
         };

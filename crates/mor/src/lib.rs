@@ -42,6 +42,7 @@ pub mod plot;
 pub mod problem;
 pub mod project;
 pub mod session;
+pub mod stability;
 pub mod tfc;
 
 pub use error::MorError;

@@ -28,6 +28,7 @@ pub mod dense;
 pub mod error;
 pub mod numeric;
 pub mod ordering;
+pub mod scaling;
 pub mod solve;
 pub mod store;
 pub mod symbolic;
@@ -73,6 +74,8 @@ fn check_square(a: &DistCsr) -> Result<(), FactorError> {
 /// The symbolic analysis, held on rank 0; the prediction is known on every rank.
 pub struct Analysis {
     sym: Option<Arc<Symbolic>>,
+    /// the lower pattern A's values arrive in (rank 0), for the scaling
+    pattern: Option<Arc<symbolic::LowerPattern>>,
     prediction: Prediction,
     n: usize,
     local_nnz: usize,
@@ -92,6 +95,7 @@ impl Analysis {
             tracing::info!("multifrontal: gathering the matrix to rank 0 for analysis and factorization");
         }
         let mut result: Result<Option<Symbolic>, FactorError> = Ok(None);
+        let mut pattern = None;
         if let (Some(c), Some(r)) = (all_counts, all_rows) {
             let n = a.nrows();
             let mut colptr = Vec::with_capacity(n + 1);
@@ -102,6 +106,7 @@ impl Analysis {
             let rowidx: Vec<usize> = r.into_iter().flatten().map(|x| x as usize).collect();
             let p = symbolic::LowerPattern { n, colptr, rowidx };
             result = symbolic::analyze_pattern(&p, opts).map(Some);
+            pattern = Some(Arc::new(p));
         }
         // agree on the outcome and share the prediction
         let ok = comm.all_ok(result.is_ok());
@@ -112,7 +117,7 @@ impl Analysis {
         let mut bytes = sym.as_ref().map(|s| serde_json::to_vec(&s.prediction).expect("serializable")).unwrap_or_default();
         comm.broadcast_vec(&mut bytes, 0);
         let prediction: Prediction = serde_json::from_slice(&bytes).map_err(|e| FactorError::Store(e.to_string()))?;
-        Ok(Analysis { sym: sym.map(Arc::new), prediction, n: a.nrows(), local_nnz, time_s: t.elapsed().as_secs_f64() })
+        Ok(Analysis { sym: sym.map(Arc::new), pattern, prediction, n: a.nrows(), local_nnz, time_s: t.elapsed().as_secs_f64() })
     }
 
     /// What the numeric phase will cost (without delayed pivots).
@@ -138,6 +143,8 @@ impl Analysis {
 pub struct Factor {
     sym: Option<Arc<Symbolic>>,
     num: Option<NumericFactor>,
+    /// symmetric scaling S (rank 0; empty: none): the factor is of S A S
+    scale: Vec<f64>,
     stats: FactorStats,
     n: usize,
 }
@@ -177,8 +184,14 @@ impl Factor {
         }
         let all_vals = comm.gatherv(&vals, 0);
         let mut outcome: Result<Option<NumericFactor>, FactorError> = Ok(None);
+        let mut scale = Vec::new();
         if let (Some(v), Some(sym)) = (all_vals, analysis.sym.as_ref()) {
-            let values: Vec<f64> = v.into_iter().flatten().collect();
+            let mut values: Vec<f64> = v.into_iter().flatten().collect();
+            if opts.scaling {
+                let p = analysis.pattern.as_ref().expect("the pattern is kept with the analysis on rank 0");
+                scale = scaling::equilibrate(p, &values);
+                scaling::apply(p, &scale, &mut values);
+            }
             outcome = numeric::factor_values(sym, &values, opts).map(Some);
         }
         // share the outcome: 0 ok, 1 singular, 2 other error (message on rank 0)
@@ -214,7 +227,7 @@ impl Factor {
                 let stats: Option<FactorStats> =
                     serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
                 let stats = stats.unwrap_or_default();
-                Ok(Factor { sym: analysis.sym.clone(), num: outcome?, stats, n: a.nrows() })
+                Ok(Factor { sym: analysis.sym.clone(), num: outcome?, scale, stats, n: a.nrows() })
             }
             1 => {
                 let s: Option<FactorStats> = serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
@@ -253,7 +266,21 @@ impl Factor {
         let mut result = Ok(None);
         if let (Some(fm), Some(num), Some(sym)) = (full, self.num.as_ref(), self.sym.as_ref()) {
             let mut x: Vec<f64> = (0..k).flat_map(|c| (0..self.n).map(move |i| (i, c))).map(|(i, c)| fm[(i, c)]).collect();
-            result = num.solve_in_place(sym, &mut x, k).map(|_| Some(x));
+            // A⁻¹ = S (S A S)⁻¹ S
+            let scale = |x: &mut [f64]| {
+                if !self.scale.is_empty() {
+                    for col in x.chunks_mut(self.n) {
+                        for (xi, si) in col.iter_mut().zip(&self.scale) {
+                            *xi *= si;
+                        }
+                    }
+                }
+            };
+            scale(&mut x);
+            result = num.solve_in_place(sym, &mut x, k).map(|_| {
+                scale(&mut x);
+                Some(x)
+            });
         }
         if !comm.all_ok(result.is_ok()) {
             result?;

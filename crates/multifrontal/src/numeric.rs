@@ -51,6 +51,10 @@ pub struct FactorOptions {
     pub parallel: bool,
     /// keep at most this many panel bytes in memory and write the rest to disk
     pub ooc: Option<OocOptions>,
+    /// factor S A S with S the symmetric equilibration of A (every row's largest entry ≈ 1,
+    /// powers of two), so that the pivot tests (null, tiny, deferred, static) are relative
+    /// to each DOF's own scale rather than to max|aᵢⱼ| of the whole matrix
+    pub scaling: bool,
 }
 
 impl Default for FactorOptions {
@@ -65,6 +69,7 @@ impl Default for FactorOptions {
             block: 64,
             parallel: true,
             ooc: None,
+            scaling: true,
         }
     }
 }

@@ -86,6 +86,8 @@ pub struct GeneratorSpec {
     pub aspect: f64,
     /// optional second material for cells with x > half the length (stiffness contrast)
     pub second_material: Option<Material>,
+    /// stretch of the geometry per direction (elements become aspect-ratio boxes; default 1, 1, 1)
+    pub scale: [f64; 3],
 }
 
 impl GeneratorSpec {
@@ -98,6 +100,7 @@ impl GeneratorSpec {
             material: Material { e: 210e9, nu: 0.3, rho: 7850.0 },
             aspect: 10.0,
             second_material: None,
+            scale: [1.0; 3],
         }
     }
 }
@@ -415,8 +418,16 @@ pub fn generate(comm: &Comm, spec: &GeneratorSpec) -> Result<FeModel, IoError> {
     if !(spec.material.e > 0.0 && spec.material.rho > 0.0 && spec.material.nu > -1.0 && spec.material.nu < 0.5) {
         return Err(IoError::Invalid(format!("invalid material {:?}", spec.material)));
     }
+    if !spec.scale.iter().all(|&s| s > 0.0 && s.is_finite()) {
+        return Err(IoError::Invalid(format!("invalid geometry scale {:?}", spec.scale)));
+    }
     let m = choose_resolution(spec);
-    let ms = mesh(build_grid(spec.shape, spec.aspect, m), spec.element);
+    let mut grid = build_grid(spec.shape, spec.aspect, m);
+    for d in 0..3 {
+        grid.h[d] *= spec.scale[d];
+        grid.origin[d] *= spec.scale[d];
+    }
+    let ms = mesh(grid, spec.element);
     let nn = ms.n_nodes();
     let node_map = RowMap::uniform(nn, comm.size());
     let dof_map =
