@@ -12,6 +12,7 @@ mod import;
 mod ooc;
 mod reduce;
 mod spmm;
+mod stability;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -20,11 +21,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export"];
+pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export
+    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export, stability
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -190,6 +191,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             "reduce" => reduce::drive(a.quick, reps)?,
             "ooc" => ooc::drive(a.quick, reps)?,
             "export" => export::drive(a.quick, reps)?,
+            "stability" => stability::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {

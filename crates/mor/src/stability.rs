@@ -40,7 +40,7 @@ use crate::session::Session;
 pub enum CaseSize {
     /// ≈ 600–1 000 DOF: every dense reference in well under a second (`make test`)
     Small,
-    /// ≈ 2 000–3 000 DOF (`femor bench stability`)
+    /// ≈ 1 500–3 000 DOF (`femor bench stability`)
     Full,
 }
 
@@ -99,11 +99,13 @@ pub struct SuiteOptions {
     pub eigen: bool,
     /// eigen tolerance τ
     pub tol: f64,
+    /// symmetric equilibration in the factorization (the default; off to measure what it buys)
+    pub scaling: bool,
 }
 
 impl Default for SuiteOptions {
     fn default() -> Self {
-        SuiteOptions { static_pivoting: false, eigen: true, tol: 1e-8 }
+        SuiteOptions { static_pivoting: false, eigen: true, tol: 1e-8, scaling: true }
     }
 }
 
@@ -151,7 +153,7 @@ fn bar_spec(dofs: usize) -> GeneratorSpec {
 fn base_dofs(size: CaseSize) -> usize {
     match size {
         CaseSize::Small => 700,
-        CaseSize::Full => 2500,
+        CaseSize::Full => 1500,
     }
 }
 
@@ -683,7 +685,7 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
         let (a, _) = DistCsr::linear_combination(comm, 1.0, &problem.k, -sigma, &problem.m).map_err(|e| e.to_string())?;
         let a = a.with_symmetric(true);
         let analysis = Analysis::new(comm, &a, &AnalysisOptions::default()).map_err(|e| e.to_string())?;
-        let fopts = FactorOptions { static_pivoting: opts.static_pivoting, ..Default::default() };
+        let fopts = FactorOptions { static_pivoting: opts.static_pivoting, scaling: opts.scaling, ..Default::default() };
         let f = Factor::new(comm, &analysis, &a, &fopts).map_err(|e| e.to_string())?;
         let st = f.stats();
         r.delayed_pivots = st.delayed_pivots;
@@ -734,6 +736,7 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
             let mut session = Session::new(comm, &problem);
             session.ks.tol = opts.tol;
             session.factor_opts.static_pivoting = opts.static_pivoting;
+            session.factor_opts.scaling = opts.scaling;
             let res = session.lowest_modes(case.nev).map_err(|e| e.to_string())?;
             let sol = &res.solution;
             r.eigen_pairs = sol.eigenvalues.len();

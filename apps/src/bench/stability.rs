@@ -1,0 +1,89 @@
+//! Suite `stability`: every hard case of `femor_mor::stability` under three solver
+//! settings — the default (delayed pivots, symmetric equilibration), static pivoting with
+//! refinement, and delayed pivots without equilibration — with the verdict, backward
+//! errors, inertia and time of each; eigensolver and reductions under the default only.
+
+use anyhow::Result;
+use femor_distmat::Comm;
+use femor_mor::stability::{hard_cases, run_case, CaseResult, CaseSize, SuiteOptions};
+use serde_json::{json, Value};
+
+pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
+    let comm = Comm::single();
+    let size = if quick { CaseSize::Small } else { CaseSize::Full };
+    let cases = hard_cases(&comm, size).map_err(anyhow::Error::msg)?;
+    let settings = [
+        ("delayed pivots + equilibration (default)", SuiteOptions::default()),
+        ("static pivoting + refinement", SuiteOptions { static_pivoting: true, eigen: false, ..Default::default() }),
+        ("delayed pivots, no equilibration", SuiteOptions { scaling: false, eigen: false, ..Default::default() }),
+    ];
+    let mut all: Vec<Vec<CaseResult>> = vec![];
+    for (name, opts) in &settings {
+        eprintln!("femor bench stability: {name}");
+        all.push(cases.iter().map(|c| run_case(&comm, c, opts)).collect());
+    }
+    let mut md = format!(
+        "{} hard cases ({} DOF bars, hex20), 1 rank; references: dense shift-invert eigenvalues and a dense LU solve. Acceptance: backward error ≤ 1e-14 after ≤ 3 refinement steps, inertia equal to the reference count, eigen residuals ≤ τ = 1e-8 and frequencies within 1e-6 of the reference — or an error naming the cause. Columns per setting: verdict, backward error before → after refinement (steps), factor + solve time.\n\n",
+        cases.len(),
+        if quick { "≈ 400–800" } else { "≈ 1 500–3 000" }
+    );
+    md.push_str("| case | what | default: verdict | be (steps) | fwd error | inertia | eigen: res / freq err | modal+static TF median | static pivoting: verdict | be (steps) | no equilibration: verdict | be (steps) |\n|---|---|---|---|---:|---|---|---:|---|---|---|---|\n");
+    let short = |r: &CaseResult| -> String {
+        if r.ok {
+            if r.diagnostics.is_empty() {
+                "meets".into()
+            } else {
+                "diagnosed".into()
+            }
+        } else {
+            format!("**FAIL** ({})", r.verdict.trim_start_matches("FAIL: ").chars().take(90).collect::<String>())
+        }
+    };
+    let be = |r: &CaseResult| {
+        if r.inertia_negative.is_some() {
+            format!("{:.1e} → {:.1e} ({})", r.backward_error_before, r.backward_error_after, r.refinement_steps)
+        } else {
+            "—".into()
+        }
+    };
+    for (i, c) in cases.iter().enumerate() {
+        let (d, s, n) = (&all[0][i], &all[1][i], &all[2][i]);
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            c.name,
+            c.what,
+            short(d),
+            be(d),
+            if d.inertia_negative.is_some() { format!("{:.1e}", d.forward_error) } else { "—".into() },
+            d.inertia_negative.map(|x| format!("{x} / {}", d.inertia_expected.unwrap_or(0))).unwrap_or("—".into()),
+            if d.eigen_pairs > 0 {
+                format!("{:.1e} / {:.1e}", d.eigen_max_residual, d.eigen_max_frequency_error)
+            } else {
+                "—".into()
+            },
+            d.reductions.first().map(|x| format!("{:.1e}", x.1)).unwrap_or("—".into()),
+            short(s),
+            be(s),
+            short(n),
+            be(n)
+        ));
+    }
+    let tally = |rs: &[CaseResult]| {
+        (
+            rs.iter().filter(|r| r.ok && r.diagnostics.is_empty()).count(),
+            rs.iter().filter(|r| r.ok && !r.diagnostics.is_empty()).count(),
+            rs.iter().filter(|r| !r.ok).count(),
+        )
+    };
+    md.push_str("\n| setting | meet the tolerance | stop with a clear diagnostic | fail | factor + solve time, all cases (s) | max steps |\n|---|---:|---:|---:|---:|---:|\n");
+    for ((name, _), rs) in settings.iter().zip(&all) {
+        let (m, d, f) = tally(rs);
+        let t: f64 = rs.iter().map(|r| r.factor_solve_s).sum();
+        md.push_str(&format!(
+            "| {name} | {m} | {d} | {f} | {t:.2} | {} |\n",
+            rs.iter().map(|r| r.refinement_steps).max().unwrap_or(0)
+        ));
+    }
+    let figures = json!({"settings": settings.iter().map(|s| s.0).collect::<Vec<_>>(), "results": all});
+    Ok((figures, md))
+}
