@@ -430,12 +430,14 @@ pub fn hard_cases(comm: &Comm, size: CaseSize) -> Result<Vec<HardCase>, String> 
         let mut spec = bar_spec(dofs);
         spec.second_material = Some(Material { e: 210e9 / ratio, nu: 0.3, rho: 7850.0 });
         let m = generate(comm, &spec).map_err(|e| e.to_string())?;
-        cases.push(case(
-            &format!("contrast-{ratio:.0e}"),
-            "stiffness contrast",
-            &format!("E ratio {ratio:.0e} between the halves"),
-            m,
-        ));
+        let mut c =
+            case(&format!("contrast-{ratio:.0e}"), "stiffness contrast", &format!("E ratio {ratio:.0e} between the halves"), m);
+        if ratio >= 1e9 {
+            // near a soft-half eigenfrequency the interface pivots sit below round-off of the
+            // stiff rows: a transfer-function point there may only be reported, not computed
+            c.eigen = Some(Expect::MeetsOrDiagnostic(vec!["eigenfrequency"]));
+        }
+        cases.push(c);
     }
     // 2. element aspect ratios (a bar flattened in z)
     for ratio in [1e1, 1e2, 1e3] {
@@ -635,6 +637,13 @@ pub fn reference_eigenvalues(k: &Mat<f64>, m: &Mat<f64>, multipliers: usize) -> 
 // ---------------------------------------------------------------------------------------
 // running a case
 
+/// An expansion point for moment matching in a clear gap of the reference spectrum at or
+/// above index k (geometric mean of two neighbours at least 2 % apart), in Hz.
+fn mm_point_hz(lam: &[f64], k: usize) -> f64 {
+    let j = (k..lam.len().saturating_sub(1)).find(|&j| lam[j] > 0.0 && lam[j + 1] > 1.02 * lam[j]);
+    j.map(|j| crate::dense::hz((lam[j] * lam[j + 1]).sqrt())).unwrap_or(100.0)
+}
+
 fn lower(s: &str) -> String {
     s.to_lowercase()
 }
@@ -762,8 +771,8 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
             let mut methods = format!("[[methods]]\nkind = \"modal\"\nn = {}\nstatic_correction = true\n", case.nev);
             if let Some(i) = &case.interface {
                 methods.push_str(&format!(
-                    "[[methods]]\nkind = \"craig-bampton\"\ninterface = \"{i}\"\nn = 8\n[[methods]]\nkind = \"moment-matching\"\ninterface = \"{i}\"\nfrequencies_hz = [{:.3}]\nmoments = [2]\n",
-                    0.5 * crate::dense::hz(lam.get(case.nev / 2).copied().unwrap_or(0.0) + lam.get(case.nev / 2 + 1).copied().unwrap_or(0.0))
+                    "[[methods]]\nkind = \"craig-bampton\"\ninterface = \"{i}\"\nn = 8\n[[methods]]\nkind = \"moment-matching\"\ninterface = \"{i}\"\nfrequencies_hz = [{:e}]\nmoments = [2]\n",
+                    mm_point_hz(&lam, case.nev / 2)
                 ));
             }
             let iface = case.interface.clone().unwrap_or_else(|| "interface".into());

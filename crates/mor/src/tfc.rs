@@ -91,7 +91,9 @@ pub fn auto_ranks_per_point(comm: &Comm, need_bytes: u64) -> usize {
 }
 
 /// Factors K − (2πf)²M at f, or a little above it when that lands on an eigenfrequency:
-/// up to three nudges of 1e-7 relative, then the singularity is the caller's error.
+/// nudges of 1e-7, 1e-6, 1e-5, 1e-4 relative (within round-off of ‖A‖ of an eigenvalue is
+/// wider than 1e-7 for the low modes of a soft part in a stiff body), then the singularity
+/// is the caller's error. The frequency actually used is returned.
 fn factor_near(f0: f64, mut factor: impl FnMut(f64) -> Result<Factor, FactorError>) -> Result<(f64, Factor, usize), MorError> {
     let mut f = f0;
     let mut tries = 0;
@@ -99,7 +101,7 @@ fn factor_near(f0: f64, mut factor: impl FnMut(f64) -> Result<Factor, FactorErro
         let s = (2.0 * std::f64::consts::PI * f).powi(2);
         match factor(s) {
             Ok(fac) => return Ok((f, fac, tries + 1)),
-            Err(FactorError::Singular { count, .. }) if tries >= 3 => {
+            Err(FactorError::Singular { count, .. }) if tries >= 4 => {
                 return Err(MorError::AtEigenfrequency {
                     f_hz: f,
                     sigma: s,
@@ -108,8 +110,8 @@ fn factor_near(f0: f64, mut factor: impl FnMut(f64) -> Result<Factor, FactorErro
                 })
             }
             Err(FactorError::Singular { .. }) => {
+                f = f0 * (1.0 + 1e-7 * 10f64.powi(tries as i32));
                 tries += 1;
-                f *= 1.0 + 1e-7;
             }
             Err(e) => return Err(MorError::Factor(e)),
         }
