@@ -82,12 +82,7 @@ fn patch_nodes(comm: &Comm, model: &femor_io::FeModel, x: [f64; 3], p: &Patch) -
                 .collect();
             comm.allgatherv(&mine).into_iter().flatten().collect()
         }
-        Patch::Set(name) => {
-            let set = model.sets.get(name).with_context(|| format!("the model has no DOF set {name:?}"))?;
-            let r = model.k.row_map().range(comm.rank());
-            let mine: Vec<u64> = set.iter().filter(|g| r.contains(g)).map(|&g| model.dofs.node[g - r.start]).collect();
-            comm.allgatherv(&mine).into_iter().flatten().collect()
-        }
+        Patch::Set(name) => model.nodes_of_set(comm, name).with_context(|| format!("the model has no DOF set {name:?}"))?,
         Patch::File(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
             let mut v = vec![];

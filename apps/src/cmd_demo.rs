@@ -171,15 +171,7 @@ write_v = true
         n_full: back.n() as u64,
         ..Default::default()
     };
-    let ids: Vec<u64> = {
-        let r = back.k.row_map().range(comm.rank());
-        let mine: Vec<u64> =
-            back.sets["interface"].iter().filter(|g| r.contains(g)).map(|&g| back.dofs.node[g - r.start]).collect();
-        let mut all: Vec<u64> = comm.allgatherv(&mine).into_iter().flatten().collect();
-        all.sort_unstable();
-        all.dedup();
-        all
-    };
+    let ids = back.nodes_of_set(comm, "interface").context("the demo model's interface set")?;
     let opts = femor_mor::export::ExportOptions { damping_ratio: 0.02, ..Default::default() };
     let body =
         femor_mor::export::prepare_body(comm, &back, &red, cb.v.as_ref().context("V of the Craig–Bampton basis")?, &ids, &opts)?;

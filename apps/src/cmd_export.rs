@@ -70,18 +70,11 @@ pub struct Args {
     threads: Option<usize>,
 }
 
-/// The node ids of the DOF in `set`, ascending. Collective.
+/// The node ids of the DOF in `set`, ascending, or an error naming the known sets. Collective.
 fn nodes_of_set(comm: &Comm, model: &femor_io::FeModel, name: &str) -> Result<Vec<u64>> {
-    let set = model.sets.get(name).with_context(|| {
+    model.nodes_of_set(comm, name).with_context(|| {
         format!("the model has no DOF set {name:?} (it has: {})", model.sets.keys().cloned().collect::<Vec<_>>().join(", "))
-    })?;
-    let map = model.k.row_map();
-    let r = map.range(comm.rank());
-    let mine: Vec<u64> = set.iter().filter(|g| r.contains(g)).map(|&g| model.dofs.node[g - r.start]).collect();
-    let mut all: Vec<u64> = comm.allgatherv(&mine).into_iter().flatten().collect();
-    all.sort_unstable();
-    all.dedup();
-    Ok(all)
+    })
 }
 
 pub fn run(comm: &Comm, a: Args) -> Result<()> {

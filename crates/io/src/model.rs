@@ -108,6 +108,17 @@ impl FeModel {
         v
     }
 
+    /// The node ids of the DOF in the named set, ascending (None: no such set). Collective.
+    pub fn nodes_of_set(&self, comm: &Comm, name: &str) -> Option<Vec<u64>> {
+        let set = self.sets.get(name)?;
+        let r = self.k.row_map().range(comm.rank());
+        let mine: Vec<u64> = set.iter().filter(|g| r.contains(g)).map(|&g| self.dofs.node[g - r.start]).collect();
+        let mut all: Vec<u64> = comm.allgatherv(&mine).into_iter().flatten().collect();
+        all.sort_unstable();
+        all.dedup();
+        Some(all)
+    }
+
     /// Bounding box (min, max) of the node coordinates, if present. Collective.
     pub fn bounding_box(&self, comm: &Comm) -> Option<([f64; 3], [f64; 3])> {
         let nodes = self.nodes.as_ref()?;

@@ -5,19 +5,24 @@ use faer::{Mat, MatRef, Side};
 
 use crate::MorError;
 
-/// Eigenvalues of (Kr, Mr), ascending (Mr symmetric positive definite).
-pub fn reduced_eigenvalues(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<Vec<f64>, MorError> {
+/// C = L⁻¹ Kr L⁻ᵀ (symmetrized) with L Lᵀ = Mr, and L.
+fn cholesky_reduced(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<(Mat<f64>, Mat<f64>), MorError> {
     let n = kr.nrows();
-    if n == 0 {
-        return Ok(vec![]);
-    }
     let l = mr.llt(Side::Lower).map_err(|_| MorError::Invalid("the reduced mass matrix is not positive definite".into()))?;
     let lf = l.L();
     let mut x = kr.to_owned();
     faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, x.as_mut(), faer::Par::Seq);
     let mut xt = x.transpose().to_owned();
     faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, xt.as_mut(), faer::Par::Seq);
-    let c = Mat::from_fn(n, n, |i, j| 0.5 * (xt[(i, j)] + xt[(j, i)]));
+    Ok((Mat::from_fn(n, n, |i, j| 0.5 * (xt[(i, j)] + xt[(j, i)])), lf.to_owned()))
+}
+
+/// Eigenvalues of (Kr, Mr), ascending (Mr symmetric positive definite).
+pub fn reduced_eigenvalues(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<Vec<f64>, MorError> {
+    if kr.nrows() == 0 {
+        return Ok(vec![]);
+    }
+    let (c, _) = cholesky_reduced(kr, mr)?;
     c.self_adjoint_eigenvalues(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))
 }
 
@@ -27,14 +32,8 @@ pub fn reduced_eigenpairs(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<(V
     if n == 0 {
         return Ok((vec![], Mat::zeros(0, 0)));
     }
-    let l = mr.llt(Side::Lower).map_err(|_| MorError::Invalid("the reduced mass matrix is not positive definite".into()))?;
-    let lf = l.L();
-    let mut x = kr.to_owned();
-    faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, x.as_mut(), faer::Par::Seq);
-    let mut xt = x.transpose().to_owned();
-    faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, xt.as_mut(), faer::Par::Seq);
     // C = L⁻¹ Kr L⁻ᵀ = Y Λ Yᵀ, X = L⁻ᵀ Y
-    let c = Mat::from_fn(n, n, |i, j| 0.5 * (xt[(i, j)] + xt[(j, i)]));
+    let (c, lf) = cholesky_reduced(kr, mr)?;
     let evd = c.self_adjoint_eigen(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))?;
     let lambda: Vec<f64> = (0..n).map(|i| evd.S().column_vector()[i]).collect();
     let mut y = evd.U().to_owned();
