@@ -355,6 +355,11 @@ impl DistCsr {
         &mut self.vals
     }
 
+    /// Number of owned columns: local column indices below it are owned, the rest ghosts.
+    pub fn n_owned_cols(&self) -> usize {
+        self.col_map.local_len(self.rank)
+    }
+
     /// Global column index of a local column index.
     #[inline]
     pub fn global_col(&self, l: u32) -> usize {

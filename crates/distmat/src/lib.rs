@@ -22,6 +22,7 @@ pub mod error;
 pub mod groups;
 pub mod halo;
 pub mod multivec;
+pub mod product;
 pub mod rowmap;
 
 pub use comm::{Comm, ReduceOp, Runtime};

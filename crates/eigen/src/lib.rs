@@ -53,7 +53,7 @@ pub use check::{check_completeness, mass_check, true_residuals, Completeness, Ma
 pub use driver::{eigenpairs_in_window, nearest_eigenpairs, DriverOptions, DriverResult};
 pub use error::EigenError;
 pub use krylov_schur::{krylov_schur, EigenSolution, EigenStats, KrylovSchurOptions};
-pub use st::{Operator, ShiftInvert, ShiftedMatrix};
+pub use st::{LinearSolve, Operator, ShiftInvert, ShiftedMatrix};
 
 /// A default shift for the lowest eigenvalues: σ = −10⁻⁶ ‖K‖₁/‖M‖₁, below the spectrum
 /// (K − σM is positive definite for any σ < 0 with K ⪰ 0, M ⪰ 0) and small against the

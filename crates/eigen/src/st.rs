@@ -66,10 +66,24 @@ impl ShiftedMatrix {
     }
 }
 
-/// S = (K − σM)⁻¹ M through a multifrontal factor of K − σM.
+/// X = (K − σM)⁻¹ B by some means other than a factorization (e.g. preconditioned CG).
+pub trait LinearSolve {
+    /// Solves (K − σM) X = B to the solver's tolerance. Collective.
+    fn solve(&mut self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, EigenError>;
+}
+
+/// How the shift-invert operator solves with K − σM.
+enum Solver<'a> {
+    Factor(&'a Factor),
+    Other(&'a mut dyn LinearSolve),
+}
+
+/// S = (K − σM)⁻¹ M through a multifrontal factor of K − σM (or another solver: an
+/// iterative one makes the spectral transformation inexact, so its tolerance must be well
+/// below the eigen tolerance, and no inertia is available to prove completeness).
 pub struct ShiftInvert<'a> {
     m: &'a DistCsr,
-    factor: &'a Factor,
+    solver: Solver<'a>,
     sigma: f64,
     ws: SpmmWorkspace,
     stats: OperatorStats,
@@ -78,15 +92,24 @@ pub struct ShiftInvert<'a> {
 impl<'a> ShiftInvert<'a> {
     /// `factor` must be the factorization of K − σM.
     pub fn new(m: &'a DistCsr, factor: &'a Factor, sigma: f64) -> ShiftInvert<'a> {
-        ShiftInvert { m, factor, sigma, ws: SpmmWorkspace::default(), stats: OperatorStats::default() }
+        ShiftInvert { m, solver: Solver::Factor(factor), sigma, ws: SpmmWorkspace::default(), stats: OperatorStats::default() }
+    }
+
+    /// S with the solves done by `solver`, which must solve with K − σM.
+    pub fn with_solver(m: &'a DistCsr, solver: &'a mut dyn LinearSolve, sigma: f64) -> ShiftInvert<'a> {
+        ShiftInvert { m, solver: Solver::Other(solver), sigma, ws: SpmmWorkspace::default(), stats: OperatorStats::default() }
     }
 
     pub fn sigma(&self) -> f64 {
         self.sigma
     }
 
-    pub fn factor(&self) -> &Factor {
-        self.factor
+    /// The factorization, when the operator solves with one.
+    pub fn factor(&self) -> Option<&Factor> {
+        match &self.solver {
+            Solver::Factor(f) => Some(f),
+            Solver::Other(_) => None,
+        }
     }
 
     /// λ = σ + 1/θ: the eigenvalue of (K, M) of an eigenvalue θ of S.
@@ -97,7 +120,10 @@ impl<'a> ShiftInvert<'a> {
     /// X = (K − σM)⁻¹ B without the product with M (for moment matching's first block).
     pub fn solve(&mut self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, EigenError> {
         let t = Instant::now();
-        let x = self.factor.solve(comm, b).map_err(|e| EigenError::factor(self.sigma, e))?;
+        let x = match &mut self.solver {
+            Solver::Factor(f) => f.solve(comm, b).map_err(|e| EigenError::factor(self.sigma, e))?,
+            Solver::Other(s) => s.solve(comm, b)?,
+        };
         self.stats.time_solve_s += t.elapsed().as_secs_f64();
         self.stats.n_solves += b.ncols();
         Ok(x)

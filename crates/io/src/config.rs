@@ -73,6 +73,68 @@ impl Default for EigenConfig {
     }
 }
 
+/// How Craig–Bampton solves for its constraint modes K_ii Ψ_ib = −K_ib.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConstraintSolverKind {
+    /// the multifrontal factorization of K_ii (also serves the fixed-interface modes)
+    #[default]
+    Direct,
+    /// block CG preconditioned by smoothed-aggregation multigrid (far less memory)
+    PcgAmg,
+}
+
+/// Smoother of the multigrid levels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmootherChoice {
+    #[default]
+    Chebyshev,
+    SymmetricGaussSeidel,
+}
+
+/// Craig–Bampton settings shared by every Craig–Bampton method (a method may override
+/// `constraint_solver`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CmsConfig {
+    pub constraint_solver: ConstraintSolverKind,
+    /// pcg-amg: relative residual per column
+    pub tol: f64,
+    pub max_iterations: usize,
+    /// pcg-amg: relative residual of the solves inside shift-invert for the fixed-interface modes
+    pub eigen_solve_tol: f64,
+    pub smoother: SmootherChoice,
+    /// symmetric Gauss–Seidel: sweeps and damping
+    pub sweeps: usize,
+    pub damping: f64,
+    /// Chebyshev: degree and eigenvalue ratio
+    pub chebyshev_degree: usize,
+    pub chebyshev_ratio: f64,
+    /// the coarsest level (factored) has at most this many rows
+    pub max_coarse: usize,
+    /// strength-of-connection drop tolerance θ (0: every connection)
+    pub strength_threshold: f64,
+}
+
+impl Default for CmsConfig {
+    fn default() -> Self {
+        CmsConfig {
+            constraint_solver: ConstraintSolverKind::Direct,
+            tol: 1e-8,
+            max_iterations: 1000,
+            eigen_solve_tol: 1e-10,
+            smoother: SmootherChoice::Chebyshev,
+            sweeps: 1,
+            damping: 1.0,
+            chebyshev_degree: 2,
+            chebyshev_ratio: 20.0,
+            max_coarse: 3000,
+            strength_threshold: 0.0,
+        }
+    }
+}
+
 /// Reduction methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -102,6 +164,9 @@ pub struct MethodConfig {
     /// Craig–Bampton: M-orthonormalize V
     #[serde(default)]
     pub orthonormalize: bool,
+    /// Craig–Bampton: this method's constraint solver (default: `cms.constraint_solver`)
+    #[serde(default)]
+    pub constraint_solver: Option<ConstraintSolverKind>,
     /// moment matching: expansion frequencies
     #[serde(default)]
     pub frequencies_hz: Vec<f64>,
@@ -171,6 +236,8 @@ pub struct RunConfig {
     #[serde(default)]
     pub methods: Vec<MethodConfig>,
     #[serde(default)]
+    pub cms: CmsConfig,
+    #[serde(default)]
     pub tfc: TfcConfig,
     #[serde(default)]
     pub output: OutputConfig,
@@ -218,6 +285,16 @@ impl RunConfig {
         if !(self.eigen.tol > 0.0 && self.eigen.tol < 1.0) || self.eigen.block_size == 0 {
             return bad("eigen.tol must lie in (0, 1) and eigen.block_size be at least 1".into());
         }
+        let c = &self.cms;
+        if !(c.tol > 0.0 && c.tol < 1.0) || !(c.eigen_solve_tol > 0.0 && c.eigen_solve_tol < 1.0) || c.max_iterations == 0 {
+            return bad("cms.tol and cms.eigen_solve_tol must lie in (0, 1), cms.max_iterations be at least 1".into());
+        }
+        if c.sweeps == 0 || !(c.damping > 0.0 && c.damping < 2.0) || c.chebyshev_degree == 0 || c.chebyshev_ratio.is_nan() || c.chebyshev_ratio <= 1.0 {
+            return bad(format!(
+                "cms smoother: sweeps ≥ 1, damping in (0, 2), chebyshev_degree ≥ 1, chebyshev_ratio > 1 (got {}, {}, {}, {})",
+                c.sweeps, c.damping, c.chebyshev_degree, c.chebyshev_ratio
+            ));
+        }
         for (k, m) in self.methods.iter().enumerate() {
             let key = |s: &str| format!("methods[{k}] ({:?}): {s}", m.kind);
             match m.kind {
@@ -229,8 +306,9 @@ impl RunConfig {
                         || !m.frequencies_hz.is_empty()
                         || !m.moments.is_empty()
                         || m.orthonormalize
+                        || m.constraint_solver.is_some()
                     {
-                        return bad(key("`frequencies_hz`, `moments`, `orthonormalize` do not apply (`interface` only with `static_correction`)"));
+                        return bad(key("`frequencies_hz`, `moments`, `orthonormalize`, `constraint_solver` do not apply (`interface` only with `static_correction`)"));
                     }
                 }
                 MethodKind::CraigBampton => {
@@ -248,8 +326,8 @@ impl RunConfig {
                     {
                         return bad(key("needs `frequencies_hz` and `moments` (one value, or one per frequency)"));
                     }
-                    if m.n.is_some() || m.f_max_hz.is_some() || m.static_correction || m.orthonormalize {
-                        return bad(key("`n`, `f_max_hz`, `static_correction`, `orthonormalize` do not apply"));
+                    if m.n.is_some() || m.f_max_hz.is_some() || m.static_correction || m.orthonormalize || m.constraint_solver.is_some() {
+                        return bad(key("`n`, `f_max_hz`, `static_correction`, `orthonormalize`, `constraint_solver` do not apply"));
                     }
                 }
             }

@@ -10,7 +10,7 @@ use femor_io::config::{MethodConfig, MethodKind, OrderingChoice, RunConfig};
 use femor_io::model::FeModel;
 use femor_multifrontal::{AnalysisOptions, FactorOptions, Ordering};
 
-use crate::cms::{craig_bampton_basis, CraigBamptonOptions};
+use crate::cms::{constraint_solver_from_config, craig_bampton_basis, ConstraintSolver, CraigBamptonOptions};
 use crate::dense::{hz, reduced_eigenvalues};
 use crate::krylov::{moment_matching_basis, MomentMatchingOptions};
 use crate::modal::{modal_basis, ModalOptions, RIGID_FRACTION};
@@ -177,6 +177,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                     interface: iface_name.clone(),
                     n_modes: m.n.unwrap_or(0),
                     orthonormalize: m.orthonormalize,
+                    constraint_solver: constraint_solver_from_config(&config.cms, m.constraint_solver),
                 };
                 let cb = craig_bampton_basis(&mut session, &rows, &o)?;
                 let last = cb.fixed_interface_eigenvalues.last().map(|&l| hz(l)).unwrap_or(0.0);
@@ -184,6 +185,12 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                     "fixed_interface_hz": cb.fixed_interface_eigenvalues.iter().map(|&l| hz(l)).collect::<Vec<_>>(),
                     "orthonormalized": m.orthonormalize,
                     "times_s": {"factor": cb.time_factor_s, "constraint_modes": cb.time_constraint_modes_s, "eigen": cb.time_eigen_s},
+                    "constraint_solver": match &o.constraint_solver { ConstraintSolver::Direct => "direct", ConstraintSolver::PcgAmg(_) => "pcg-amg" },
+                    "iterative": cb.iterative.as_ref().map(|r| serde_json::json!({
+                        "levels": r.amg.levels, "operator_complexity": r.amg.operator_complexity, "hierarchy_bytes": r.hierarchy_bytes,
+                        "iterations": r.iterations, "true_residual": r.true_residual, "block_iterations": r.block_iterations,
+                        "setup_s": r.time_setup_s, "solve_s": r.time_solve_s, "eigen_solve_columns": r.eigen_solve_columns,
+                        "eigen_block_iterations": r.eigen_block_iterations})),
                     "transformation": cb.transformation.as_ref().map(|t| (0..t.nrows()).map(|i| (0..t.ncols()).map(|j| t[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>())});
                 (cb.v, last, p)
             }

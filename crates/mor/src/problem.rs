@@ -19,6 +19,14 @@ pub struct Problem {
     /// node and direction (0-based) of this rank's rows
     pub node: Vec<u64>,
     pub dir: Vec<u8>,
+    /// coordinates of this rank's rows' nodes (None: the model has no node table)
+    pub coords: Option<Vec<[f64; 3]>>,
+}
+
+/// The coordinates of the given nodes, if the model has every one of them.
+fn coords_of(model: &FeModel, nodes: &[u64]) -> Option<Vec<[f64; 3]>> {
+    let table = model.nodes.as_ref()?;
+    nodes.iter().map(|&id| table.coord(id)).collect()
 }
 
 /// Looks a DOF set up by name, with the known names in the error.
@@ -43,6 +51,7 @@ impl Problem {
                 to_row: None,
                 node: model.dofs.node.clone(),
                 dir: model.dofs.dir.iter().map(|d| d.saturating_sub(1)).collect(),
+                coords: coords_of(model, &model.dofs.node),
             });
         };
         let set = named_set(model, name)?;
@@ -69,9 +78,10 @@ impl Problem {
             }
         }
         let local: Vec<usize> = free.local().to_vec();
-        let node = local.iter().map(|&g| model.dofs.node[g - start]).collect();
+        let node: Vec<u64> = local.iter().map(|&g| model.dofs.node[g - start]).collect();
         let dir = local.iter().map(|&g| model.dofs.dir[g - start].saturating_sub(1)).collect();
-        Ok(Problem { k, m, model_dofs: local, fixed: Some(name.into()), to_row: Some(to_row), node, dir })
+        let coords = coords_of(model, &node);
+        Ok(Problem { k, m, model_dofs: local, fixed: Some(name.into()), to_row: Some(to_row), node, dir, coords })
     }
 
     pub fn n(&self) -> usize {

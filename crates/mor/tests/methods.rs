@@ -81,7 +81,7 @@ fn craig_bampton_converges_from_above() {
     let b = p.unit_loads(&comm, &rows);
     let mut prev: Option<Vec<f64>> = None;
     for ni in [0, 5, 10, 20, 40] {
-        let o = CraigBamptonOptions { interface: "interface".into(), n_modes: ni, orthonormalize: false };
+        let o = CraigBamptonOptions { interface: "interface".into(), n_modes: ni, orthonormalize: false, constraint_solver: Default::default() };
         let cb = craig_bampton_basis(&mut s, &rows, &o).unwrap();
         let red = project(&comm, &p.k, &p.m, &b, &cb.v).unwrap();
         let lr = reduced_eigenvalues(red.kr.as_ref(), red.mr.as_ref()).unwrap();
@@ -100,7 +100,7 @@ fn craig_bampton_converges_from_above() {
         prev = Some(lr);
     }
     // orthonormalized: same span, so the same eigenvalues, and VᵀMV = I
-    let o = CraigBamptonOptions { interface: "interface".into(), n_modes: 10, orthonormalize: true };
+    let o = CraigBamptonOptions { interface: "interface".into(), n_modes: 10, orthonormalize: true, constraint_solver: Default::default() };
     let cbo = craig_bampton_basis(&mut s, &rows, &o).unwrap();
     let red = project(&comm, &p.k, &p.m, &b, &cbo.v).unwrap();
     for i in 0..red.mr.nrows() {
@@ -306,4 +306,52 @@ fn bad_input_is_named() {
     .err()
     .unwrap();
     assert!(matches!(e, MorError::FloatingInner { .. }), "{e}");
+}
+
+/// Craig–Bampton with the iterative constraint solver (block PCG + smoothed-aggregation
+/// multigrid, several levels) gives the direct solver's basis to the CG tolerance: the same
+/// constraint modes, fixed-interface frequencies and reduced frequencies.
+#[test]
+fn craig_bampton_with_pcg_amg_equals_the_direct_one() {
+    use femor_iterative::{AmgOptions, PcgOptions, SmootherKind};
+    use femor_mor::cms::{ConstraintSolver, PcgAmgOptions};
+    let comm = Comm::single();
+    let model = bar(6000);
+    let p = Problem::new(&comm, &model, None).unwrap();
+    let mut s = Session::new(&comm, &p);
+    let rows = iface(&model);
+    let b = p.unit_loads(&comm, &rows);
+    let direct = CraigBamptonOptions { interface: "interface".into(), n_modes: 8, orthonormalize: false, constraint_solver: Default::default() };
+    let cbd = craig_bampton_basis(&mut s, &rows, &direct).unwrap();
+    let red_d = project(&comm, &p.k, &p.m, &b, &cbd.v).unwrap();
+    let ld = reduced_eigenvalues(red_d.kr.as_ref(), red_d.mr.as_ref()).unwrap();
+    for smoother in [SmootherKind::Chebyshev { degree: 2, ratio: 20.0 }, SmootherKind::SymmetricGaussSeidel { sweeps: 1, damping: 1.0 }] {
+        let it = PcgAmgOptions {
+            pcg: PcgOptions { tol: 1e-10, max_iterations: 500 },
+            amg: AmgOptions { smoother, max_coarse: 300, ..Default::default() },
+            eigen_solve_tol: 1e-10,
+        };
+        let o = CraigBamptonOptions { constraint_solver: ConstraintSolver::PcgAmg(it), ..direct.clone() };
+        let cbi = craig_bampton_basis(&mut s, &rows, &o).unwrap();
+        let rep = cbi.iterative.as_ref().unwrap();
+        eprintln!("{smoother:?}: levels {:?}, complexity {:.2}, iterations {:?}, eigen solves {} in {} block iterations, setup {:.3} s, solve {:.3} s, eigen {:.3} s (direct: factor {:.3} s, Ψ {:.3} s, Φ {:.3} s)", rep.amg.levels.iter().map(|l| l.rows).collect::<Vec<_>>(), rep.amg.operator_complexity, rep.iterations, rep.eigen_solve_columns, rep.eigen_block_iterations, rep.time_setup_s, rep.time_solve_s, cbi.time_eigen_s, cbd.time_factor_s, cbd.time_constraint_modes_s, cbd.time_eigen_s);
+        assert!(rep.amg.levels.len() >= 3, "{smoother:?}: levels {:?}", rep.amg.levels);
+        assert!(rep.true_residual.iter().all(|&r| r <= 1e-10), "{smoother:?}: {:?}", rep.true_residual);
+        // multigrid: iterations far below unpreconditioned CG's (hundreds here)
+        assert!(rep.iterations.iter().all(|&i| i <= 60), "{smoother:?}: iterations {:?}", rep.iterations);
+        assert_eq!(rep.history.len(), rows.len());
+        // constraint modes: same columns to about the tolerance
+        let (vd, vi) = (cbd.v.gather(&comm, 0).unwrap(), cbi.v.gather(&comm, 0).unwrap());
+        let nb = rows.len();
+        let diff = (vd.subcols(0, nb) - vi.subcols(0, nb)).norm_l2() / vd.subcols(0, nb).norm_l2();
+        assert!(diff < 1e-7, "{smoother:?}: constraint modes differ by {diff:e}");
+        for (a, d) in cbi.fixed_interface_eigenvalues.iter().zip(&cbd.fixed_interface_eigenvalues) {
+            assert!((a - d).abs() < 1e-8 * d, "{smoother:?}: fixed-interface eigenvalue {a} vs {d}");
+        }
+        let red_i = project(&comm, &p.k, &p.m, &b, &cbi.v).unwrap();
+        let li = reduced_eigenvalues(red_i.kr.as_ref(), red_i.mr.as_ref()).unwrap();
+        for j in 6..li.len() {
+            assert!((li[j] - ld[j]).abs() < 1e-8 * ld[j], "{smoother:?}: reduced eigenvalue {j}: {} vs {}", li[j], ld[j]);
+        }
+    }
 }
