@@ -422,6 +422,121 @@ impl DistCsr {
         Ok(())
     }
 
+    /// y = A x for row-major local blocks (`x`: owned rows × k, `y`: local rows × k); the
+    /// ghost rows travel while the owned part is computed. `ghost` and `send` are scratch
+    /// space kept between calls.
+    pub fn spmm_rows(
+        &self,
+        comm: &Comm,
+        x: &[f64],
+        k: usize,
+        y: &mut [f64],
+        ghost: &mut Vec<f64>,
+        send: &mut Vec<f64>,
+    ) -> Result<(), DistError> {
+        let n_own = self.col_map.local_len(self.rank);
+        if x.len() != n_own * k || y.len() != self.local_nrows() * k {
+            return Err(DistError::DimMismatch {
+                what: format!(
+                    "row-major product: x has {} values for {n_own} rows × {k}, y {} for {} rows",
+                    x.len(),
+                    y.len(),
+                    self.local_nrows()
+                ),
+            });
+        }
+        let ng = self.ghosts.len();
+        ghost.resize(ng * k, 0.0);
+        let yp = SyncPtr(y.as_mut_ptr());
+        self.plan.import_rows(comm, x, k, ghost, send, || self.rows_kernel(x, k, yp, false, &[]));
+        if ng > 0 {
+            self.rows_kernel(x, k, yp, true, ghost);
+        }
+        Ok(())
+    }
+
+    /// Row-major product kernel: owned part (y = A_own x) or ghost part (y += A_ghost g).
+    fn rows_kernel(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64]) {
+        let nloc = self.local_nrows();
+        let level = crate::kernels::simd_level();
+        (0..nloc.div_ceil(ROW_CHUNK)).into_par_iter().for_each(|chunk| {
+            let r0 = chunk * ROW_CHUNK;
+            let r1 = (r0 + ROW_CHUNK).min(nloc);
+            // SAFETY: the instruction set was detected; rows r0..r1 belong to this task
+            unsafe {
+                match level {
+                    #[cfg(target_arch = "x86_64")]
+                    crate::kernels::SimdLevel::Avx512 => self.rows_avx512(x, k, y, ghost_pass, g, r0, r1),
+                    #[cfg(target_arch = "x86_64")]
+                    crate::kernels::SimdLevel::Avx2 => self.rows_avx2(x, k, y, ghost_pass, g, r0, r1),
+                    _ => self.rows_body(x, k, y, ghost_pass, g, r0, r1),
+                }
+            }
+        });
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn rows_avx512(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
+        self.rows_body(x, k, y, ghost_pass, g, r0, r1)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn rows_avx2(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
+        self.rows_body(x, k, y, ghost_pass, g, r0, r1)
+    }
+
+    /// Rows r0..r1 of the row-major product, 16, 8, 4 or 1 columns at a time.
+    #[inline(always)]
+    fn rows_body(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
+        use crate::kernels::accumulate_rows;
+        let n_own = self.col_map.local_len(self.rank);
+        let (src, shift) = if ghost_pass { (g, n_own) } else { (x, 0) };
+        for i in r0..r1 {
+            // SAFETY: row i belongs to the calling task only; y has nloc·k entries.
+            let yi = unsafe { std::slice::from_raw_parts_mut(y.get().add(i * k), k) };
+            let (a, b) =
+                if ghost_pass { (self.ghost_start[i], self.indptr[i + 1]) } else { (self.indptr[i], self.ghost_start[i]) };
+            if ghost_pass && a == b {
+                continue;
+            }
+            let (cols, vals) = (&self.cols[a..b], &self.vals[a..b]);
+            let mut c0 = 0;
+            while c0 < k {
+                let w = if k - c0 >= 16 {
+                    16
+                } else if k - c0 >= 8 {
+                    8
+                } else if k - c0 >= 4 {
+                    4
+                } else {
+                    1
+                };
+                let dst = &mut yi[c0..c0 + w];
+                macro_rules! put {
+                    ($w:literal) => {{
+                        let acc = accumulate_rows::<$w>(cols, vals, src, k, c0, shift);
+                        for (d, s) in dst.iter_mut().zip(&acc) {
+                            if ghost_pass {
+                                *d += s;
+                            } else {
+                                *d = *s;
+                            }
+                        }
+                    }};
+                }
+                match w {
+                    16 => put!(16),
+                    8 => put!(8),
+                    4 => put!(4),
+                    _ => put!(1),
+                }
+                c0 += w;
+            }
+        }
+    }
+
     /// The product kernel over row chunks. `ghost_pass == false`: y = (owned part) x;
     /// `true`: y += (ghost part) g, with g column-major of leading dimension `ldg`.
     #[allow(clippy::too_many_arguments)]

@@ -162,6 +162,38 @@ impl ImportPlan {
         result
     }
 
+    /// Imports whole rows of a row-major block: `owned` holds this rank's rows, `k` values
+    /// each; on return `ghost` (row-major, `n_ghost × k`) holds the ghost rows. `overlap`
+    /// runs while the messages travel. Row-major blocks keep a row's k values in one cache
+    /// line run, which is what sparse products with many vectors want.
+    #[allow(clippy::too_many_arguments)]
+    pub fn import_rows<T: Pod, R>(
+        &self,
+        comm: &Comm,
+        owned: &[T],
+        k: usize,
+        ghost: &mut [T],
+        send_buf: &mut Vec<T>,
+        overlap: impl FnOnce() -> R,
+    ) -> R {
+        assert_eq!(ghost.len(), self.n_ghost() * k);
+        send_buf.clear();
+        for &i in &self.send_local {
+            send_buf.extend_from_slice(&owned[i as usize * k..(i as usize + 1) * k]);
+        }
+        let sends: Vec<(usize, &[T])> = (0..self.send_ranks.len())
+            .map(|q| (self.send_ranks[q], &send_buf[self.send_offsets[q] * k..self.send_offsets[q + 1] * k]))
+            .collect();
+        let mut recvs: Vec<(usize, &mut [T])> = Vec::with_capacity(self.recv_ranks.len());
+        let mut rest: &mut [T] = ghost;
+        for q in 0..self.recv_ranks.len() {
+            let (head, tail) = rest.split_at_mut((self.recv_offsets[q + 1] - self.recv_offsets[q]) * k);
+            recvs.push((self.recv_ranks[q], head));
+            rest = tail;
+        }
+        comm.exchange(&sends, &mut recvs, HALO_TAG + 2, overlap)
+    }
+
     /// Imports one column of any plain type (e.g. new indices of columns).
     pub fn import<T: Pod>(&self, comm: &Comm, owned: &[T]) -> Vec<T> {
         let mut ghost = vec![T::zeroed(); self.n_ghost()];

@@ -21,6 +21,7 @@ pub mod csr;
 pub mod error;
 pub mod groups;
 pub mod halo;
+pub mod kernels;
 pub mod multivec;
 pub mod product;
 pub mod rowmap;

@@ -63,11 +63,7 @@ fn fetch_ghost_rows(comm: &Comm, a: &DistCsr, b: &DistCsr) -> RemoteRows {
     for l in lens.iter().flatten() {
         ptr.push(ptr.last().unwrap() + *l as usize);
     }
-    RemoteRows {
-        ptr,
-        cols: cols.into_iter().flatten().map(|c| c as usize).collect(),
-        vals: vals.into_iter().flatten().collect(),
-    }
+    RemoteRows { ptr, cols: cols.into_iter().flatten().map(|c| c as usize).collect(), vals: vals.into_iter().flatten().collect() }
 }
 
 /// Rows per rayon task in the product.

@@ -289,7 +289,12 @@ impl RunConfig {
         if !(c.tol > 0.0 && c.tol < 1.0) || !(c.eigen_solve_tol > 0.0 && c.eigen_solve_tol < 1.0) || c.max_iterations == 0 {
             return bad("cms.tol and cms.eigen_solve_tol must lie in (0, 1), cms.max_iterations be at least 1".into());
         }
-        if c.sweeps == 0 || !(c.damping > 0.0 && c.damping < 2.0) || c.chebyshev_degree == 0 || c.chebyshev_ratio.is_nan() || c.chebyshev_ratio <= 1.0 {
+        if c.sweeps == 0
+            || !(c.damping > 0.0 && c.damping < 2.0)
+            || c.chebyshev_degree == 0
+            || c.chebyshev_ratio.is_nan()
+            || c.chebyshev_ratio <= 1.0
+        {
             return bad(format!(
                 "cms smoother: sweeps ≥ 1, damping in (0, 2), chebyshev_degree ≥ 1, chebyshev_ratio > 1 (got {}, {}, {}, {})",
                 c.sweeps, c.damping, c.chebyshev_degree, c.chebyshev_ratio
@@ -326,8 +331,15 @@ impl RunConfig {
                     {
                         return bad(key("needs `frequencies_hz` and `moments` (one value, or one per frequency)"));
                     }
-                    if m.n.is_some() || m.f_max_hz.is_some() || m.static_correction || m.orthonormalize || m.constraint_solver.is_some() {
-                        return bad(key("`n`, `f_max_hz`, `static_correction`, `orthonormalize`, `constraint_solver` do not apply"));
+                    if m.n.is_some()
+                        || m.f_max_hz.is_some()
+                        || m.static_correction
+                        || m.orthonormalize
+                        || m.constraint_solver.is_some()
+                    {
+                        return bad(key(
+                            "`n`, `f_max_hz`, `static_correction`, `orthonormalize`, `constraint_solver` do not apply",
+                        ));
                     }
                 }
             }

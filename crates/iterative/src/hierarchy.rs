@@ -10,6 +10,8 @@
 use std::time::Instant;
 
 use femor_distmat::{Comm, DistCsr, DistMultiVec, ReduceOp};
+
+use crate::block::{spmm, ProductSpace, RowBlock};
 use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions};
 
 use crate::aggregate::{aggregate, strong_node_graph};
@@ -80,6 +82,11 @@ struct Level {
     smoother: Smoother,
     p: DistCsr,
     r: DistCsr,
+    ws: ProductSpace,
+    /// buffers kept between cycles: a fine-level block, the coarse right-hand side and solution
+    fine_scratch: Option<RowBlock>,
+    coarse_rhs: Option<RowBlock>,
+    coarse_sol: Option<RowBlock>,
 }
 
 /// The coarsest level's direct solver.
@@ -159,7 +166,16 @@ impl<'a> AmgHierarchy<'a> {
             let smoother = Smoother::new(opts.smoother, am, inv_diag, lambda)?;
             level_stats.push(LevelStats { rows: n, nnz, lambda_max: lambda });
             bytes += csr_bytes(&p) + csr_bytes(&r) + current.as_ref().map(csr_bytes).unwrap_or(0) + 8 * am.local_nrows() as u64;
-            levels.push(Level { a: current.take(), smoother, p, r });
+            levels.push(Level {
+                a: current.take(),
+                smoother,
+                p,
+                r,
+                ws: ProductSpace::default(),
+                fine_scratch: None,
+                coarse_rhs: None,
+                coarse_sol: None,
+            });
             current = Some(ac);
             blocks = tent.coarse_blocks;
             null = tent.coarse_null;
@@ -204,50 +220,54 @@ impl<'a> AmgHierarchy<'a> {
         comm.allreduce(self.stats.bytes_local, ReduceOp::Max)
     }
 
-    /// One V-cycle from level `l` for right-hand sides b, from a zero guess.
-    fn vcycle(&mut self, comm: &Comm, l: usize, b: &DistMultiVec) -> Result<DistMultiVec, IterError> {
+    /// One V-cycle from level `l` for right-hand sides b, from a zero guess, into x.
+    fn vcycle(&mut self, comm: &Comm, l: usize, b: &RowBlock, x: &mut RowBlock) -> Result<(), IterError> {
         if l == self.levels.len() {
-            return Ok(self.coarse.factor.solve(comm, b)?);
+            let sol = self.coarse.factor.solve(comm, &b.to_multivec(comm)?)?;
+            *x = RowBlock::from_multivec(&sol);
+            return Ok(());
         }
         let a0 = self.a0;
         let k = b.ncols();
-        let mut x = DistMultiVec::zeros(comm, b.map().clone(), k);
-        {
-            let lev = &mut self.levels[l];
-            let a = lev.a.as_ref().unwrap_or(a0);
-            lev.smoother.smooth(comm, a, b, &mut x)?;
-        }
-        // coarse correction: x += P A_c⁻¹ Pᵀ (b − A x)
-        let bc = {
-            let lev = &self.levels[l];
-            let a = lev.a.as_ref().unwrap_or(a0);
-            let mut r = DistMultiVec::zeros(comm, b.map().clone(), k);
-            a.spmm(comm, &x, &mut r)?;
-            for (ri, bi) in r.local_data_mut().iter_mut().zip(b.local_data()) {
-                *ri = bi - *ri;
-            }
-            let mut bc = DistMultiVec::zeros(comm, lev.r.row_map().clone(), k);
-            lev.r.spmm(comm, &r, &mut bc)?;
-            bc
-        };
-        let xc = self.vcycle(comm, l + 1, &bc)?;
+        x.set_ncols(k);
+        x.data_mut().fill(0.0);
         let lev = &mut self.levels[l];
-        let mut px = DistMultiVec::zeros(comm, b.map().clone(), k);
-        lev.p.spmm(comm, &xc, &mut px)?;
-        x.axpy(1.0, &px)?;
         let a = lev.a.as_ref().unwrap_or(a0);
-        lev.smoother.smooth(comm, a, b, &mut x)?;
-        Ok(x)
+        lev.smoother.smooth(comm, a, b, x, true)?;
+        // coarse correction: x += P A_c⁻¹ Pᵀ (b − A x)
+        let mut r = RowBlock::reuse(&mut lev.fine_scratch, b, k);
+        spmm(comm, a, x, &mut r, &mut lev.ws)?;
+        r.rsub_from(b);
+        let mut bc = match lev.coarse_rhs.take() {
+            Some(mut c) => {
+                c.set_ncols(k);
+                c
+            }
+            None => RowBlock::zeros(comm, lev.r.row_map().clone(), k),
+        };
+        spmm(comm, &lev.r, &r, &mut bc, &mut lev.ws)?;
+        let mut xc = lev.coarse_sol.take().unwrap_or_else(|| RowBlock::zeros(comm, lev.r.row_map().clone(), k));
+        self.vcycle(comm, l + 1, &bc, &mut xc)?;
+        let lev = &mut self.levels[l];
+        // r now holds P x_c
+        spmm(comm, &lev.p, &xc, &mut r, &mut lev.ws)?;
+        x.axpy(1.0, &r);
+        let a = lev.a.as_ref().unwrap_or(a0);
+        lev.smoother.smooth(comm, a, b, x, false)?;
+        lev.fine_scratch = Some(r);
+        lev.coarse_rhs = Some(bc);
+        lev.coarse_sol = Some(xc);
+        Ok(())
     }
 }
 
 impl Preconditioner for AmgHierarchy<'_> {
-    fn apply(&mut self, comm: &Comm, r: &DistMultiVec) -> Result<DistMultiVec, IterError> {
+    fn apply(&mut self, comm: &Comm, r: &RowBlock, z: &mut RowBlock) -> Result<(), IterError> {
         let t = Instant::now();
-        let z = self.vcycle(comm, 0, r)?;
+        self.vcycle(comm, 0, r, z)?;
         self.stats.cycles += 1;
         self.stats.columns += r.ncols();
         self.stats.apply_s += t.elapsed().as_secs_f64();
-        Ok(z)
+        Ok(())
     }
 }

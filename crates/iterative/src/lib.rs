@@ -31,6 +31,7 @@
 //! exchange halos, the coarsest level is factored by `femor-multifrontal`.
 
 pub mod aggregate;
+pub mod block;
 pub mod error;
 pub mod hierarchy;
 pub mod nullspace;
@@ -38,6 +39,7 @@ pub mod pcg;
 pub mod prolongator;
 pub mod smoother;
 
+pub use block::{ProductSpace, RowBlock};
 pub use error::IterError;
 pub use hierarchy::{AmgHierarchy, AmgOptions, AmgStats, LevelStats};
 pub use nullspace::{rigid_body_near_null_space, NodeBlocks};

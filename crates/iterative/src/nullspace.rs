@@ -80,11 +80,7 @@ pub fn rigid_body_near_null_space(
         )));
     }
     if let Some(i) = dirs.iter().position(|&d| d > 5) {
-        return Err(IterError::Invalid(format!(
-            "row {} has direction {} (0–5 expected)",
-            map.start(comm.rank()) + i,
-            dirs[i]
-        )));
+        return Err(IterError::Invalid(format!("row {} has direction {} (0–5 expected)", map.start(comm.rank()) + i, dirs[i])));
     }
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];

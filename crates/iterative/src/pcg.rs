@@ -20,20 +20,23 @@ use std::time::Instant;
 use faer::{Mat, Side};
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 
+use crate::block::{spmm, ProductSpace, RowBlock};
 use crate::IterError;
 
 /// M⁻¹: an SPD approximation of A⁻¹ applied to a block of residuals.
 pub trait Preconditioner {
-    /// Z = M⁻¹ R. Collective.
-    fn apply(&mut self, comm: &Comm, r: &DistMultiVec) -> Result<DistMultiVec, IterError>;
+    /// Z = M⁻¹ R (z is reshaped to R's columns; its allocation is reused). Collective.
+    fn apply(&mut self, comm: &Comm, r: &RowBlock, z: &mut RowBlock) -> Result<(), IterError>;
 }
 
 /// No preconditioning (M = I).
 pub struct Identity;
 
 impl Preconditioner for Identity {
-    fn apply(&mut self, _comm: &Comm, r: &DistMultiVec) -> Result<DistMultiVec, IterError> {
-        Ok(r.clone())
+    fn apply(&mut self, _comm: &Comm, r: &RowBlock, z: &mut RowBlock) -> Result<(), IterError> {
+        z.set_ncols(r.ncols());
+        z.data_mut().copy_from_slice(r.data());
+        Ok(())
     }
 }
 
@@ -107,8 +110,10 @@ pub fn block_pcg(
     }
     let k = b.ncols();
     let map = a.row_map().clone();
+    let b = RowBlock::from_multivec(b);
     let bnorm = b.column_norms(comm);
-    let mut x = DistMultiVec::zeros(comm, map.clone(), k);
+    let mut ws = ProductSpace::default();
+    let mut x = RowBlock::zeros(comm, map.clone(), k);
     let mut history: Vec<Vec<f64>> = (0..k).map(|_| Vec::new()).collect();
     let mut iterations = vec![0usize; k];
     let mut converged = vec![false; k];
@@ -140,27 +145,32 @@ pub fn block_pcg(
             }
         }
         active = still.iter().map(|&c| active[c]).collect();
-        r = r.select_columns(&still);
-        let mut p: Option<DistMultiVec> = None;
-        let mut q_prev: Option<DistMultiVec> = None;
-        let mut z;
+        r.retain_columns(&still);
+        // buffers for the whole solve: the search block P and Q = A P, the new block Z
+        // and A Z, and the update P α
+        let mut p = RowBlock::zeros(comm, map.clone(), 0);
+        let mut q = RowBlock::zeros(comm, map.clone(), 0);
+        let mut z = RowBlock::zeros(comm, map.clone(), 0);
+        let mut az = RowBlock::zeros(comm, map.clone(), 0);
+        let mut dx = RowBlock::zeros(comm, map.clone(), 0);
+        let mut first = true;
         while !active.is_empty() && block_iterations < opts.max_iterations {
             let t = Instant::now();
-            z = precond.apply(comm, &r)?;
+            precond.apply(comm, &r, &mut z)?;
             t_pre += t.elapsed().as_secs_f64();
             // new search block: Z + P β with β = −Qᵀ Z (P A-orthonormal, Q = A P)
-            let mut pz = z;
-            if let (Some(pp), Some(qq)) = (&p, &q_prev) {
-                let beta = DistMultiVec::gram(comm, qq, &pz)?;
-                pz.add_mul_small(-1.0, pp, beta.as_ref())?;
+            if !first {
+                let beta = RowBlock::gram(comm, &q, &z);
+                z.add_mul_small(-1.0, &p, beta.as_ref());
             }
+            first = false;
             // A-orthonormalize with rank revealing
             let t = Instant::now();
-            let mut qz = DistMultiVec::zeros(comm, map.clone(), pz.ncols());
-            a.spmm(comm, &pz, &mut qz)?;
+            az.set_ncols(z.ncols());
+            spmm(comm, a, &z, &mut az, &mut ws)?;
             t_mv += t.elapsed().as_secs_f64();
-            let g = DistMultiVec::gram(comm, &pz, &qz)?;
-            let s = pz.ncols();
+            let g = RowBlock::gram(comm, &z, &az);
+            let s = z.ncols();
             let d: Vec<f64> = (0..s).map(|i| g[(i, i)]).collect();
             if let Some(i) = d.iter().position(|&x| x.is_nan() || x < 0.0) {
                 return Err(IterError::NotPositiveDefinite { iteration: block_iterations, curvature: d[i] });
@@ -175,28 +185,23 @@ pub fn block_pcg(
             if emax <= 0.0 {
                 return Err(IterError::NotPositiveDefinite { iteration: block_iterations, curvature: emax });
             }
-            let kept: Vec<usize> = (0..s).filter(|&i| ev[i] > DEPENDENT * emax).collect();
-            if let Some(&i) = (0..s).find(|&i| ev[i] < -1e-8 * emax).as_ref() {
+            if let Some(i) = (0..s).find(|&i| ev[i] < -1e-8 * emax) {
                 return Err(IterError::NotPositiveDefinite { iteration: block_iterations, curvature: ev[i] });
             }
+            let kept: Vec<usize> = (0..s).filter(|&i| ev[i] > DEPENDENT * emax).collect();
             dropped += s - kept.len();
             if kept.is_empty() {
                 // nothing independent is left to search: stagnation, reported as unconverged
                 break;
             }
             let w = Mat::<f64>::from_fn(s, kept.len(), |i, j| dinv[i] * u[(i, kept[j])] / ev[kept[j]].sqrt());
-            let pn = pz.mul_small(w.as_ref())?;
-            let qn = qz.mul_small(w.as_ref())?;
-            drop((pz, qz));
+            z.mul_small_into(w.as_ref(), &mut p);
+            az.mul_small_into(w.as_ref(), &mut q);
             // α = Pᵀ R; X += P α; R −= Q α
-            let alpha = DistMultiVec::gram(comm, &pn, &r)?;
-            let dx = pn.mul_small(alpha.as_ref())?;
-            for (c, &j) in active.iter().enumerate() {
-                for (xi, di) in x.col_mut(j).iter_mut().zip(dx.col(c)) {
-                    *xi += di;
-                }
-            }
-            r.add_mul_small(-1.0, &qn, alpha.as_ref())?;
+            let alpha = RowBlock::gram(comm, &p, &r);
+            p.mul_small_into(alpha.as_ref(), &mut dx);
+            x.add_to_columns(&active, &dx);
+            r.add_mul_small(-1.0, &q, alpha.as_ref());
             block_iterations += 1;
             let norms = r.column_norms(comm);
             let mut keep = Vec::with_capacity(active.len());
@@ -212,18 +217,15 @@ pub fn block_pcg(
             }
             if keep.len() < active.len() {
                 active = keep.iter().map(|&c| active[c]).collect();
-                r = r.select_columns(&keep);
+                r.retain_columns(&keep);
             }
-            p = Some(pn);
-            q_prev = Some(qn);
         }
         // the true residual of every column
         let t = Instant::now();
-        let mut ax = DistMultiVec::zeros(comm, map.clone(), k);
-        a.spmm(comm, &x, &mut ax)?;
+        let mut res = RowBlock::zeros(comm, map.clone(), k);
+        spmm(comm, a, &x, &mut res, &mut ws)?;
         t_mv += t.elapsed().as_secs_f64();
-        let mut res = b.clone();
-        res.axpy(-1.0, &ax)?;
+        res.rsub_from(&b);
         let rn = res.column_norms(comm);
         for j in 0..k {
             true_residual[j] = if bnorm[j] > 0.0 { rn[j] / bnorm[j] } else { 0.0 };
@@ -248,7 +250,7 @@ pub fn block_pcg(
         converged[j] = true_residual[j] <= opts.tol;
     }
     Ok(PcgResult {
-        x,
+        x: x.to_multivec(comm)?,
         history,
         iterations,
         converged,

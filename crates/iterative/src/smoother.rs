@@ -17,8 +17,10 @@
 
 use rayon::prelude::*;
 
-use femor_distmat::{Comm, DistCsr, DistMultiVec, SpmmWorkspace};
+use femor_distmat::kernels::{accumulate_rows, simd_level, SimdLevel};
+use femor_distmat::{Comm, DistCsr};
 
+use crate::block::{spmm, ProductSpace, RowBlock};
 use crate::IterError;
 
 /// Which smoother, with its parameters.
@@ -47,7 +49,17 @@ pub struct Smoother {
     blocks: Vec<usize>,
     /// Gauss–Seidel: 1 / (a_ii + Σ_{j in another block or rank} |a_ij|)
     inv_l1_diag: Vec<f64>,
-    ws: SpmmWorkspace,
+    /// Gauss–Seidel, per row: where its entries switch from columns before its block to
+    /// inside it, to after it, to ghosts (columns are ascending, owned before ghosts)
+    segments: Vec<[u32; 3]>,
+    ws: ProductSpace,
+    /// scratch kept between applications: A x, the Chebyshev direction, ghost rows,
+    /// the start-of-sweep copy, the send buffer
+    ax: Option<RowBlock>,
+    dir: Vec<f64>,
+    ghost: Vec<f64>,
+    old: Vec<f64>,
+    send: Vec<f64>,
 }
 
 /// Raw pointer shared by the thread blocks of a sweep, each writing only its own rows.
@@ -105,15 +117,54 @@ impl Smoother {
         } else {
             Vec::new()
         };
-        Ok(Smoother { kind, inv_diag, lambda_max: 1.1 * lambda_max, blocks, inv_l1_diag, ws: SpmmWorkspace::default() })
+        let mut segments = Vec::new();
+        if matches!(kind, SmootherKind::SymmetricGaussSeidel { .. }) {
+            let n_own = a.n_owned_cols() as u32;
+            segments.reserve(n);
+            for t in 0..nb {
+                let (r0, r1) = (blocks[t] as u32, blocks[t + 1] as u32);
+                for i in blocks[t]..blocks[t + 1] {
+                    let (p, q) = (a.indptr()[i], a.indptr()[i + 1]);
+                    let cols = &a.local_cols()[p..q];
+                    let s1 = cols.partition_point(|&l| l < r0);
+                    let s2 = cols.partition_point(|&l| l < r1);
+                    let s3 = cols.partition_point(|&l| l < n_own);
+                    segments.push([(p + s1) as u32, (p + s2) as u32, (p + s3) as u32]);
+                }
+            }
+            if a.local_nnz() > u32::MAX as usize {
+                return Err(IterError::Invalid("Gauss–Seidel: more than 2^32 entries on one rank".into()));
+            }
+        }
+        Ok(Smoother {
+            kind,
+            inv_diag,
+            lambda_max: 1.1 * lambda_max,
+            blocks,
+            inv_l1_diag,
+            segments,
+            ws: ProductSpace::default(),
+            ax: None,
+            dir: Vec::new(),
+            ghost: Vec::new(),
+            old: Vec::new(),
+            send: Vec::new(),
+        })
     }
 
     pub fn kind(&self) -> SmootherKind {
         self.kind
     }
 
-    /// Improves x for A x = b (x may start as zero). Collective.
-    pub fn smooth(&mut self, comm: &Comm, a: &DistCsr, b: &DistMultiVec, x: &mut DistMultiVec) -> Result<(), IterError> {
+    /// Improves x for A x = b; `zero_start`: x is zero on entry (saves a product). Collective.
+    pub fn smooth(
+        &mut self,
+        comm: &Comm,
+        a: &DistCsr,
+        b: &RowBlock,
+        x: &mut RowBlock,
+        zero_start: bool,
+    ) -> Result<(), IterError> {
         match self.kind {
             SmootherKind::SymmetricGaussSeidel { sweeps, damping } => {
                 for _ in 0..sweeps {
@@ -121,80 +172,56 @@ impl Smoother {
                     self.gauss_seidel(comm, a, b, x, damping, true);
                 }
             }
-            SmootherKind::Chebyshev { degree, ratio } => self.chebyshev(comm, a, b, x, degree, ratio)?,
+            SmootherKind::Chebyshev { degree, ratio } => self.chebyshev(comm, a, b, x, degree, ratio, zero_start)?,
         }
         Ok(())
     }
 
     /// One damped Gauss–Seidel sweep, forward or backward.
-    fn gauss_seidel(&mut self, comm: &Comm, a: &DistCsr, b: &DistMultiVec, x: &mut DistMultiVec, omega: f64, backward: bool) {
+    fn gauss_seidel(&mut self, comm: &Comm, a: &DistCsr, b: &RowBlock, x: &mut RowBlock, omega: f64, backward: bool) {
         let k = x.ncols();
-        let ld = x.local_len();
-        let n_own = a.n_owned_cols();
         let ng = a.ghosts().len();
-        let mut ghost = vec![0.0; ng * k];
-        let (mut s, mut r) = (Vec::new(), Vec::new());
-        a.import_plan().import_cols(comm, x.local_data(), ld, k, &mut ghost, &mut s, &mut r, || ());
-        let old: Vec<f64> = if self.blocks.len() > 2 { x.local_data().to_vec() } else { Vec::new() };
-        let ptr = RowsPtr(x.local_data_mut().as_mut_ptr());
-        let bd = b.local_data();
-        let inv_diag = &self.inv_l1_diag;
-        let blocks = &self.blocks;
-        (0..blocks.len() - 1).into_par_iter().for_each(|t| {
-            let (r0, r1) = (blocks[t], blocks[t + 1]);
-            let xp = ptr.get();
-            let mut acc = [0.0f64; 32];
-            let mut row = |i: usize| {
-                let mut c0 = 0;
-                while c0 < k {
-                    let w = (k - c0).min(32);
-                    for (c, s) in acc[..w].iter_mut().enumerate() {
-                        *s = bd[i + (c0 + c) * ld];
-                    }
-                    for e in a.indptr()[i]..a.indptr()[i + 1] {
-                        let l = a.local_cols()[e] as usize;
-                        let v = a.values()[e];
-                        if l >= n_own {
-                            let g = l - n_own;
-                            for (c, s) in acc[..w].iter_mut().enumerate() {
-                                *s -= v * ghost[g + (c0 + c) * ng];
-                            }
-                        } else if l >= r0 && l < r1 {
-                            // SAFETY: rows r0..r1 belong to this task alone
-                            for (c, s) in acc[..w].iter_mut().enumerate() {
-                                *s -= v * unsafe { *xp.add(l + (c0 + c) * ld) };
-                            }
-                        } else {
-                            for (c, s) in acc[..w].iter_mut().enumerate() {
-                                *s -= v * old[l + (c0 + c) * ld];
-                            }
-                        }
-                    }
-                    let f = omega * inv_diag[i];
-                    for (c, s) in acc[..w].iter().enumerate() {
-                        // SAFETY: row i is in this task's block
-                        unsafe { *xp.add(i + (c0 + c) * ld) += f * s };
-                    }
-                    c0 += w;
+        let mut ghost = std::mem::take(&mut self.ghost);
+        let mut send = std::mem::take(&mut self.send);
+        let mut old = std::mem::take(&mut self.old);
+        ghost.resize(ng * k, 0.0);
+        a.import_plan().import_rows(comm, x.data(), k, &mut ghost, &mut send, || ());
+        if self.blocks.len() > 2 {
+            old.clear();
+            old.extend_from_slice(x.data());
+        }
+        let ptr = RowsPtr(x.data_mut().as_mut_ptr());
+        let level = simd_level();
+        let this = &*self;
+        (0..self.blocks.len() - 1).into_par_iter().for_each(|t| {
+            let sweep = GsSweep { a, k, b: b.data(), old: &old, ghost: &ghost, x: ptr, omega, smoother: this, t };
+            // SAFETY: the instruction set was detected; block t's rows belong to this task
+            unsafe {
+                match level {
+                    #[cfg(target_arch = "x86_64")]
+                    SimdLevel::Avx512 => sweep.run_avx512(backward),
+                    #[cfg(target_arch = "x86_64")]
+                    SimdLevel::Avx2 => sweep.run_avx2(backward),
+                    _ => sweep.run(backward),
                 }
-            };
-            if backward {
-                (r0..r1).rev().for_each(&mut row);
-            } else {
-                (r0..r1).for_each(&mut row);
             }
         });
+        self.ghost = ghost;
+        self.send = send;
+        self.old = old;
     }
 
     /// x ← x + p(D⁻¹A) D⁻¹(b − A x) with the Chebyshev polynomial of the interval.
+    #[allow(clippy::too_many_arguments)]
     fn chebyshev(
         &mut self,
         comm: &Comm,
         a: &DistCsr,
-        b: &DistMultiVec,
-        x: &mut DistMultiVec,
+        b: &RowBlock,
+        x: &mut RowBlock,
         degree: usize,
         ratio: f64,
+        zero_start: bool,
     ) -> Result<(), IterError> {
         let (lmax, lmin) = (self.lambda_max, self.lambda_max / ratio);
         let theta = 0.5 * (lmax + lmin);
@@ -202,48 +229,154 @@ impl Smoother {
         let sigma = theta / delta;
         let mut rho = 1.0 / sigma;
         let k = x.ncols();
-        let n = x.local_len();
-        let mut ax = DistMultiVec::zeros(comm, x.map().clone(), k);
-        let mut d = vec![0.0; n * k];
+        let mut ax = RowBlock::reuse(&mut self.ax, x, k);
+        let mut d = std::mem::take(&mut self.dir);
+        d.resize(x.data().len(), 0.0);
         let dinv = &self.inv_diag;
         // d = D⁻¹(b − A x)/θ
-        a.spmm_with(comm, x, &mut ax, &mut self.ws)?;
-        par_rows(&mut d, n, |i, c, di| *di = dinv[i] * (b.local_data()[i + c * n] - ax.local_data()[i + c * n]) / theta);
-        add_to(x.local_data_mut(), &d);
+        if zero_start {
+            ax.data_mut().fill(0.0);
+        } else {
+            spmm(comm, a, x, &mut ax, &mut self.ws)?;
+        }
+        let bd = b.data();
+        rows_apply(&mut d, k, |i, e, di| *di = dinv[i] * (bd[e] - ax.data()[e]) / theta);
+        add_to(x.data_mut(), &d);
         for _ in 1..degree {
             let rho_new = 1.0 / (2.0 * sigma - rho);
-            a.spmm_with(comm, x, &mut ax, &mut self.ws)?;
+            spmm(comm, a, x, &mut ax, &mut self.ws)?;
             let (c1, c2) = (rho_new * rho, 2.0 * rho_new / delta);
-            par_rows(&mut d, n, |i, c, di| {
-                *di = c1 * *di + c2 * dinv[i] * (b.local_data()[i + c * n] - ax.local_data()[i + c * n])
-            });
-            add_to(x.local_data_mut(), &d);
+            rows_apply(&mut d, k, |i, e, di| *di = c1 * *di + c2 * dinv[i] * (bd[e] - ax.data()[e]));
+            add_to(x.data_mut(), &d);
             rho = rho_new;
         }
+        self.ax = Some(ax);
+        self.dir = d;
         Ok(())
     }
 }
 
-/// Applies `f(row, column, entry)` to a column-major block in parallel.
-fn par_rows(d: &mut [f64], n: usize, f: impl Fn(usize, usize, &mut f64) + Sync) {
-    if n == 0 {
+/// Applies `f(row, flat index, entry)` to a row-major block in parallel.
+fn rows_apply(d: &mut [f64], k: usize, f: impl Fn(usize, usize, &mut f64) + Sync) {
+    if k == 0 {
         return;
     }
-    d.par_chunks_mut(n).enumerate().for_each(|(c, col)| {
-        for (i, di) in col.iter_mut().enumerate() {
-            f(i, c, di);
+    const ROWS: usize = 512;
+    d.par_chunks_mut(k * ROWS).enumerate().for_each(|(c, chunk)| {
+        for (r, row) in chunk.chunks_mut(k).enumerate() {
+            let i = c * ROWS + r;
+            for (q, di) in row.iter_mut().enumerate() {
+                f(i, i * k + q, di);
+            }
         }
     });
 }
 
+/// One thread block's part of a Gauss–Seidel sweep.
+struct GsSweep<'s> {
+    a: &'s DistCsr,
+    k: usize,
+    b: &'s [f64],
+    old: &'s [f64],
+    ghost: &'s [f64],
+    x: RowsPtr,
+    omega: f64,
+    smoother: &'s Smoother,
+    t: usize,
+}
+
+impl GsSweep<'_> {
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn run_avx512(&self, backward: bool) {
+        self.run(backward)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(&self, backward: bool) {
+        self.run(backward)
+    }
+
+    #[inline(always)]
+    fn run(&self, backward: bool) {
+        let (r0, r1) = (self.smoother.blocks[self.t], self.smoother.blocks[self.t + 1]);
+        if backward {
+            for i in (r0..r1).rev() {
+                self.row(i, r0, r1);
+            }
+        } else {
+            for i in r0..r1 {
+                self.row(i, r0, r1);
+            }
+        }
+    }
+
+    /// x_i += ω (b_i − Σ_j a_ij x_j) / d_i with the newest values inside the block.
+    #[inline(always)]
+    fn row(&self, i: usize, r0: usize, r1: usize) {
+        let (a, k) = (self.a, self.k);
+        let n_own = a.n_owned_cols();
+        let seg = &self.smoother.segments[i];
+        let (e0, e1, e2, e3, e4) = (a.indptr()[i], seg[0] as usize, seg[1] as usize, seg[2] as usize, a.indptr()[i + 1]);
+        let cols = a.local_cols();
+        let vals = a.values();
+        let f = self.omega * self.smoother.inv_l1_diag[i];
+        // SAFETY: rows r0..r1 are written by this task only; the shared view ends before
+        // the write of row i
+        let current = unsafe { std::slice::from_raw_parts(self.x.get().add(r0 * k) as *const f64, (r1 - r0) * k) };
+        let mut c0 = 0;
+        while c0 < k {
+            let w = if k - c0 >= 16 {
+                16
+            } else if k - c0 >= 8 {
+                8
+            } else if k - c0 >= 4 {
+                4
+            } else {
+                1
+            };
+            let mut acc = [0.0f64; 16];
+            macro_rules! sum {
+                ($w:literal) => {{
+                    let mut s = [0.0f64; $w];
+                    let parts: [(&[f64], usize, usize, usize); 4] =
+                        [(self.old, 0, e0, e1), (current, r0, e1, e2), (self.old, 0, e2, e3), (self.ghost, n_own, e3, e4)];
+                    for (src, shift, p, q) in parts {
+                        if p < q {
+                            let v = accumulate_rows::<$w>(&cols[p..q], &vals[p..q], src, k, c0, shift);
+                            for t in 0..$w {
+                                s[t] += v[t];
+                            }
+                        }
+                    }
+                    acc[..$w].copy_from_slice(&s);
+                }};
+            }
+            match w {
+                16 => sum!(16),
+                8 => sum!(8),
+                4 => sum!(4),
+                _ => sum!(1),
+            }
+            // SAFETY: row i is in this task's block
+            let xi = unsafe { std::slice::from_raw_parts_mut(self.x.get().add(i * k + c0), w) };
+            for q in 0..w {
+                xi[q] += f * (self.b[i * k + c0 + q] - acc[q]);
+            }
+            c0 += w;
+        }
+    }
+}
+
 fn add_to(x: &mut [f64], d: &[f64]) {
-    x.par_iter_mut().zip(d.par_iter()).for_each(|(a, b)| *a += b);
+    x.par_iter_mut().zip(d.par_iter()).with_min_len(4096).for_each(|(a, b)| *a += b);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use femor_distmat::RowMap;
+    use femor_distmat::{DistMultiVec, RowMap};
 
     fn laplace(comm: &Comm, n: usize) -> DistCsr {
         let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
@@ -276,21 +409,23 @@ mod tests {
         ] {
             let mut s = Smoother::new(kind, &a, dinv.clone(), 2.0).unwrap();
             // error reduction from a random initial guess for b = 0
-            let b = DistMultiVec::zeros(&comm, a.row_map().clone(), 2);
-            let mut x = DistMultiVec::from_fn(&comm, a.row_map().clone(), 2, |i, c| ((i * 7 + c * 3) % 11) as f64 - 5.0);
-            let e0 = DistMultiVec::gram_a(&comm, &x, &a, &x).unwrap()[(0, 0)];
-            s.smooth(&comm, &a, &b, &mut x).unwrap();
-            let e1 = DistMultiVec::gram_a(&comm, &x, &a, &x).unwrap()[(0, 0)];
+            let b = RowBlock::zeros(&comm, a.row_map().clone(), 2);
+            let x0 = DistMultiVec::from_fn(&comm, a.row_map().clone(), 2, |i, c| ((i * 7 + c * 3) % 11) as f64 - 5.0);
+            let e0 = DistMultiVec::gram_a(&comm, &x0, &a, &x0).unwrap()[(0, 0)];
+            let mut x = RowBlock::from_multivec(&x0);
+            s.smooth(&comm, &a, &b, &mut x, false).unwrap();
+            let x1 = x.to_multivec(&comm).unwrap();
+            let e1 = DistMultiVec::gram_a(&comm, &x1, &a, &x1).unwrap()[(0, 0)];
             assert!(e1 < 0.5 * e0, "{kind:?}: {e0} → {e1}");
             // symmetry
-            let u = DistMultiVec::from_fn(&comm, a.row_map().clone(), 1, |i, _| (i as f64).sin());
-            let v = DistMultiVec::from_fn(&comm, a.row_map().clone(), 1, |i, _| (0.3 * i as f64).cos());
-            let mut su = DistMultiVec::zeros(&comm, a.row_map().clone(), 1);
-            let mut sv = DistMultiVec::zeros(&comm, a.row_map().clone(), 1);
-            s.smooth(&comm, &a, &u, &mut su).unwrap();
-            s.smooth(&comm, &a, &v, &mut sv).unwrap();
-            let l = DistMultiVec::gram(&comm, &v, &su).unwrap()[(0, 0)];
-            let r = DistMultiVec::gram(&comm, &u, &sv).unwrap()[(0, 0)];
+            let u = RowBlock::from_multivec(&DistMultiVec::from_fn(&comm, a.row_map().clone(), 1, |i, _| (i as f64).sin()));
+            let v = RowBlock::from_multivec(&DistMultiVec::from_fn(&comm, a.row_map().clone(), 1, |i, _| (0.3 * i as f64).cos()));
+            let mut su = RowBlock::zeros(&comm, a.row_map().clone(), 1);
+            let mut sv = RowBlock::zeros(&comm, a.row_map().clone(), 1);
+            s.smooth(&comm, &a, &u, &mut su, true).unwrap();
+            s.smooth(&comm, &a, &v, &mut sv, true).unwrap();
+            let l = RowBlock::gram(&comm, &v, &su)[(0, 0)];
+            let r = RowBlock::gram(&comm, &u, &sv)[(0, 0)];
             // SGS with several sweeps from a zero start is symmetric as well
             assert!((l - r).abs() < 1e-10 * l.abs().max(1.0), "{kind:?}: {l} vs {r}");
         }

@@ -13,8 +13,8 @@ use std::time::Instant;
 
 use faer::linalg::solvers::DenseSolveCore;
 use faer::Mat;
-use femor_distmat::{Comm, DistMultiVec, IndexSet};
 use femor_distmat::DistCsr;
+use femor_distmat::{Comm, DistMultiVec, IndexSet};
 use femor_eigen::{
     krylov_schur, nearest_eigenpairs, DriverOptions, EigenError, InnerProduct, KrylovSchurOptions, LinearSolve, Orthogonalizer,
     ShiftInvert, ShiftedMatrix,
@@ -295,8 +295,7 @@ fn iterative_modes(
     let xyz: Vec<[f64; 3]> = rows.iter().map(|&r| coords[r]).collect();
     let t = Instant::now();
     let null = rigid_body_near_null_space(comm, kii.row_map(), &xyz, &dirs).map_err(iter_err)?;
-    let mut amg =
-        AmgHierarchy::new(comm, kii, NodeBlocks::from_node_ids(&node_ids), null, &it.amg).map_err(iter_err)?;
+    let mut amg = AmgHierarchy::new(comm, kii, NodeBlocks::from_node_ids(&node_ids), null, &it.amg).map_err(iter_err)?;
     let time_setup_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let sol = block_pcg(comm, kii, kib_cols, &mut amg, &it.pcg).map_err(iter_err)?;
@@ -321,7 +320,9 @@ fn iterative_modes(
     let t = Instant::now();
     let mut eig = (0usize, 0usize, 0usize);
     let (phi, lam) = if opts.n_modes > 0 {
-        tracing::info!("fixed-interface modes: shift-invert through PCG-AMG (no inertia completeness check without a factorization)");
+        tracing::info!(
+            "fixed-interface modes: shift-invert through PCG-AMG (no inertia completeness check without a factorization)"
+        );
         let mut solver = PcgSolve {
             a: kii,
             amg: &mut amg,

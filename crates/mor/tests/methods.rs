@@ -81,7 +81,12 @@ fn craig_bampton_converges_from_above() {
     let b = p.unit_loads(&comm, &rows);
     let mut prev: Option<Vec<f64>> = None;
     for ni in [0, 5, 10, 20, 40] {
-        let o = CraigBamptonOptions { interface: "interface".into(), n_modes: ni, orthonormalize: false, constraint_solver: Default::default() };
+        let o = CraigBamptonOptions {
+            interface: "interface".into(),
+            n_modes: ni,
+            orthonormalize: false,
+            constraint_solver: Default::default(),
+        };
         let cb = craig_bampton_basis(&mut s, &rows, &o).unwrap();
         let red = project(&comm, &p.k, &p.m, &b, &cb.v).unwrap();
         let lr = reduced_eigenvalues(red.kr.as_ref(), red.mr.as_ref()).unwrap();
@@ -100,7 +105,12 @@ fn craig_bampton_converges_from_above() {
         prev = Some(lr);
     }
     // orthonormalized: same span, so the same eigenvalues, and VᵀMV = I
-    let o = CraigBamptonOptions { interface: "interface".into(), n_modes: 10, orthonormalize: true, constraint_solver: Default::default() };
+    let o = CraigBamptonOptions {
+        interface: "interface".into(),
+        n_modes: 10,
+        orthonormalize: true,
+        constraint_solver: Default::default(),
+    };
     let cbo = craig_bampton_basis(&mut s, &rows, &o).unwrap();
     let red = project(&comm, &p.k, &p.m, &b, &cbo.v).unwrap();
     for i in 0..red.mr.nrows() {
@@ -321,11 +331,18 @@ fn craig_bampton_with_pcg_amg_equals_the_direct_one() {
     let mut s = Session::new(&comm, &p);
     let rows = iface(&model);
     let b = p.unit_loads(&comm, &rows);
-    let direct = CraigBamptonOptions { interface: "interface".into(), n_modes: 8, orthonormalize: false, constraint_solver: Default::default() };
+    let direct = CraigBamptonOptions {
+        interface: "interface".into(),
+        n_modes: 8,
+        orthonormalize: false,
+        constraint_solver: Default::default(),
+    };
     let cbd = craig_bampton_basis(&mut s, &rows, &direct).unwrap();
     let red_d = project(&comm, &p.k, &p.m, &b, &cbd.v).unwrap();
     let ld = reduced_eigenvalues(red_d.kr.as_ref(), red_d.mr.as_ref()).unwrap();
-    for smoother in [SmootherKind::Chebyshev { degree: 2, ratio: 20.0 }, SmootherKind::SymmetricGaussSeidel { sweeps: 1, damping: 1.0 }] {
+    for smoother in
+        [SmootherKind::Chebyshev { degree: 2, ratio: 20.0 }, SmootherKind::SymmetricGaussSeidel { sweeps: 1, damping: 1.0 }]
+    {
         let it = PcgAmgOptions {
             pcg: PcgOptions { tol: 1e-10, max_iterations: 500 },
             amg: AmgOptions { smoother, max_coarse: 300, ..Default::default() },
