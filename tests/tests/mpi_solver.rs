@@ -25,3 +25,8 @@ fn eigen_and_every_reduction_equal_one_rank() {
 fn reference_nodes_and_mass_invariants_equal_one_rank() {
     check("export");
 }
+
+#[test]
+fn pcg_amg_craig_bampton_on_several_ranks_equals_the_direct_one() {
+    check("pcg");
+}

@@ -74,6 +74,7 @@ fn run(case: &str, comm: &Comm) -> Check {
         "io" => check_io(comm),
         "reduce" => check_reduce(comm),
         "export" => check_export(comm),
+        "pcg" => check_pcg(comm),
         other => Err(format!("unknown check {other:?}")),
     }
 }
@@ -603,6 +604,84 @@ reference_modes = 14
             ensure!(d <= 1e-10 * full1.g[i].norm_l2(), "{per_point} ranks per point, f = {}: ‖G − G₁‖ = {d:e}", freqs[i]);
         }
     }
+    Ok(())
+}
+
+/// Sparse products, and Craig–Bampton with the iterative constraint solver (block PCG with
+/// smoothed-aggregation multigrid, aggregates per rank) on p ranks: the same basis as the
+/// direct solver on one rank, to the CG tolerance.
+fn check_pcg(comm: &Comm) -> Check {
+    use femor_io::config::RunConfig;
+    use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+    // C = A B with uneven row maps equals the dense product
+    let (n, m, k) = (37, 29, 23);
+    let (rm, mm, km) = (uneven_map(n, comm.size()), uneven_map(m, comm.size()), uneven_map(k, comm.size()));
+    let ta = random_matrix(n, &mm, 0.2, 11, false);
+    let tb = random_matrix(m, &km, 0.25, 12, false);
+    let a = assemble(comm, &rm, &mm, &ta)?;
+    let b = assemble(comm, &mm, &km, &tb)?;
+    let c = a.matmul(comm, &b).map_err(|e| e.to_string())?;
+    let want = dense(n, m, &ta) * dense(m, k, &tb);
+    let start = rm.start(comm.rank());
+    for i in 0..c.local_nrows() {
+        let mut row = vec![0.0; k];
+        for (j, v) in c.row(i) {
+            row[j] += v;
+        }
+        for j in 0..k {
+            ensure!(
+                close(row[j], want[(start + i, j)], 1e-12),
+                "A·B entry ({}, {j}): {} vs {}",
+                start + i,
+                row[j],
+                want[(start + i, j)]
+            );
+        }
+    }
+    let spec = GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 3000);
+    let text = |solver: &str| {
+        format!(
+            r#"
+model = "bar.h5"
+[[methods]]
+kind = "craig-bampton"
+interface = "interface"
+n = 4
+constraint_solver = "{solver}"
+[cms]
+tol = 1e-10
+eigen_solve_tol = 1e-10
+max_coarse = 150
+[tfc]
+enabled = false
+reference_modes = 0
+"#
+        )
+    };
+    let direct = RunConfig::from_toml_str(&text("direct"), "direct.toml").map_err(|e| e.to_string())?;
+    let iterative = RunConfig::from_toml_str(&text("pcg-amg"), "pcg.toml").map_err(|e| e.to_string())?;
+    let single = Comm::single();
+    let m1 = generate(&single, &spec).map_err(|e| e.to_string())?;
+    let r1 = femor_mor::pipeline::run(&single, &m1, &direct, |_| {}).map_err(|e| e.to_string())?;
+    let mp = generate(comm, &spec).map_err(|e| e.to_string())?;
+    let rp = femor_mor::pipeline::run(comm, &mp, &iterative, |_| {}).map_err(|e| e.to_string())?;
+    let (fd, fi) = (&r1.methods[0].frequencies_hz, &rp.methods[0].frequencies_hz);
+    ensure!(fd.len() == fi.len(), "reduced sizes {} vs {}", fi.len(), fd.len());
+    let f7 = fd[6];
+    for j in 6..fd.len() {
+        ensure!(
+            (fd[j] - fi[j]).abs() <= 1e-8 * f7.max(fd[j]),
+            "reduced frequency {j}: {} (pcg-amg, {} ranks) vs {} (direct, 1 rank)",
+            fi[j],
+            comm.size(),
+            fd[j]
+        );
+    }
+    let it = &rp.methods[0].parameters["iterative"];
+    let levels = it["levels"].as_array().map(|l| l.len()).unwrap_or(0);
+    ensure!(levels >= 2, "the multigrid has {levels} level(s)");
+    let worst = it["true_residual"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).fold(0.0, f64::max);
+    ensure!(worst <= 1e-10, "constraint modes: true relative residual {worst:e}");
     Ok(())
 }
 
