@@ -151,6 +151,53 @@ pub fn write_outputs(
         };
         write_chart(dir, "tf-error", &chart, &mut written)?;
     }
+    // block PCG convergence per constraint mode (Craig–Bampton with cms.constraint_solver = "pcg-amg")
+    for m in &report.methods {
+        let Some(hist) = m.parameters["iterative"]["history"].as_array() else {
+            continue;
+        };
+        let cols: Vec<Vec<f64>> = hist
+            .iter()
+            .map(|h| h.as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default())
+            .collect();
+        let len = cols.iter().map(|c| c.len()).max().unwrap_or(0);
+        let mut csv = String::from("iteration");
+        for j in 0..cols.len() {
+            csv.push_str(&format!(",column_{j}"));
+        }
+        csv.push('\n');
+        for it in 0..len {
+            csv.push_str(&it.to_string());
+            for c in &cols {
+                match c.get(it) {
+                    Some(v) => csv.push_str(&format!(",{v:.6e}")),
+                    None => csv.push(','),
+                }
+            }
+            csv.push('\n');
+        }
+        let p = dir.join(format!("{}-pcg.csv", m.label));
+        write_atomic(&p, &csv)?;
+        written.push(p);
+        let series = cols
+            .iter()
+            .enumerate()
+            .map(|(j, c)| Series {
+                name: format!("column {j}"),
+                points: c.iter().enumerate().map(|(i, &r)| (i as f64, r.max(1e-17))).collect(),
+                markers: false,
+            })
+            .collect();
+        let chart = Chart {
+            title: format!("{}: block PCG-AMG, constraint modes", m.label),
+            x_label: "iteration".into(),
+            y_label: "‖b_j − K_ii ψ_j‖ / ‖b_j‖".into(),
+            log_x: false,
+            log_y: true,
+            series,
+        };
+        write_chart(dir, &format!("{}-pcg", m.label), &chart, &mut written)?;
+    }
     // eigenfrequencies: full vs each method
     let mut csv = String::from("mode,full_hz");
     for m in &report.methods {

@@ -10,6 +10,7 @@ mod export;
 mod factor;
 mod import;
 mod ooc;
+mod pcg;
 mod reduce;
 mod spmm;
 mod stability;
@@ -21,11 +22,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability"];
+pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability", "pcg"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export, stability
+    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export, stability, pcg
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -192,6 +193,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             "ooc" => ooc::drive(a.quick, reps)?,
             "export" => export::drive(a.quick, reps)?,
             "stability" => stability::drive(a.quick, reps)?,
+            "pcg" => pcg::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {
@@ -255,6 +257,8 @@ pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
         "import" => import::worker(comm, a.dofs, a.reps)?,
         "ooc-incore" => ooc::worker(comm, a.dofs, a.reps, false)?,
         "ooc-disk" => ooc::worker(comm, a.dofs, a.reps, true)?,
+        "pcg-direct" => pcg::worker(comm, a.dofs, a.reps, false)?,
+        "pcg-amg" => pcg::worker(comm, a.dofs, a.reps, true)?,
         s => bail!("unknown worker suite {s:?}"),
     };
     crate::util::print_json(comm, &v);

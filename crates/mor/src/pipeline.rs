@@ -188,7 +188,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                     "constraint_solver": match &o.constraint_solver { ConstraintSolver::Direct => "direct", ConstraintSolver::PcgAmg(_) => "pcg-amg" },
                     "iterative": cb.iterative.as_ref().map(|r| serde_json::json!({
                         "levels": r.amg.levels, "operator_complexity": r.amg.operator_complexity, "hierarchy_bytes": r.hierarchy_bytes,
-                        "iterations": r.iterations, "true_residual": r.true_residual, "block_iterations": r.block_iterations,
+                        "iterations": r.iterations, "true_residual": r.true_residual, "block_iterations": r.block_iterations, "history": r.history,
                         "setup_s": r.time_setup_s, "solve_s": r.time_solve_s, "eigen_solve_columns": r.eigen_solve_columns,
                         "eigen_block_iterations": r.eigen_block_iterations})),
                     "transformation": cb.transformation.as_ref().map(|t| (0..t.nrows()).map(|i| (0..t.ncols()).map(|j| t[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>())});
