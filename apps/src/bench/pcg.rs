@@ -99,6 +99,13 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, iterative: bool) -> Result<
     drop(model);
     let (rate_col, rate_row) = spmm_rates(comm, &cp.kii, &cp.rhs)?;
     let nnz_kii = cp.kii.global_nnz(comm);
+    // give what the model and the import freed back to the system, so that 'before' is
+    // what the solve really starts from (K_ii and the right-hand sides)
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only releases free heap pages
+    unsafe {
+        libc::malloc_trim(0);
+    }
     let rss_before = util::rss_bytes();
     let phase_peak_reset = std::fs::write("/proc/self/clear_refs", "5").is_ok();
     let mut setup = Vec::new();
@@ -240,7 +247,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             if r.is_empty() {
                 "—".to_string()
             } else {
-                format!("{:.2e}", e.iter().zip(&r).map(|(a, b)| (a - b).abs() / b).fold(0.0, f64::max))
+                format!("{:.2e}", e.iter().zip(&r).take(20).map(|(a, b)| (a - b).abs() / b).fold(0.0, f64::max))
             }
         };
         agree.push_str(&format!(
@@ -263,7 +270,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         figures.insert(format!("direct-{dofs}"), d);
         figures.insert(format!("pcg-amg-{dofs}"), it);
     }
-    md.push_str("\nThe Craig–Bampton models built with each solver (n_i fixed-interface modes; their elastic eigenfrequencies, the first six being rigid-body modes; errors against the full model's eigenfrequencies where the direct worker computed them):\n\n| model | n_i | elastic frequencies | max relative difference pcg-amg vs direct | max error vs full (direct) | max error vs full (pcg-amg) | CB time direct (s) | CB time pcg-amg (s) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    md.push_str("\nThe Craig–Bampton models built with each solver (n_i fixed-interface modes; their elastic eigenfrequencies, the first six being rigid-body modes; errors of the first 20 elastic ones against the full model's eigenfrequencies where the direct worker computed them):\n\n| model | n_i | elastic frequencies | max relative difference pcg-amg vs direct | max error vs full, modes 7–26 (direct) | same (pcg-amg) | CB time direct (s) | CB time pcg-amg (s) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
     md.push_str(&agree);
     Ok((Value::Object(figures), md))
 }

@@ -455,6 +455,56 @@ impl DistCsr {
         Ok(())
     }
 
+    /// y = Aᵀ x for row-major local blocks (`x`: local rows × k, `y`: owned columns × k)
+    /// without forming Aᵀ: each row scatters into the columns it holds, per-thread
+    /// accumulators are summed, and the ghost columns' sums travel to their owners.
+    /// Collective.
+    pub fn spmm_transpose_rows(&self, comm: &Comm, x: &[f64], k: usize, y: &mut [f64]) -> Result<(), DistError> {
+        let n_own = self.col_map.local_len(self.rank);
+        let nloc = self.local_nrows();
+        if x.len() != nloc * k || y.len() != n_own * k {
+            return Err(DistError::DimMismatch {
+                what: format!("row-major Aᵀx: x has {} values for {nloc} rows × {k}, y {} for {n_own} columns", x.len(), y.len()),
+            });
+        }
+        let m = (n_own + self.ghosts.len()) * k;
+        let chunks = nloc.div_ceil(ROW_CHUNK);
+        let threads = rayon::current_num_threads().max(1);
+        let acc = (0..chunks)
+            .into_par_iter()
+            .with_min_len(chunks.div_ceil(threads).max(1))
+            .fold(
+                || vec![0.0f64; m],
+                |mut acc, chunk| {
+                    let r0 = chunk * ROW_CHUNK;
+                    let r1 = (r0 + ROW_CHUNK).min(nloc);
+                    for i in r0..r1 {
+                        let xi = &x[i * k..(i + 1) * k];
+                        for e in self.indptr[i]..self.indptr[i + 1] {
+                            let v = self.vals[e];
+                            let dst = &mut acc[self.cols[e] as usize * k..(self.cols[e] as usize + 1) * k];
+                            for (d, s) in dst.iter_mut().zip(xi) {
+                                *d += v * s;
+                            }
+                        }
+                    }
+                    acc
+                },
+            )
+            .reduce(
+                || vec![0.0f64; m],
+                |mut a, b| {
+                    for (p, q) in a.iter_mut().zip(&b) {
+                        *p += q;
+                    }
+                    a
+                },
+            );
+        y.copy_from_slice(&acc[..n_own * k]);
+        self.plan.export_rows_add(comm, &acc[n_own * k..], k, y);
+        Ok(())
+    }
+
     /// Row-major product kernel: owned part (y = A_own x) or ghost part (y += A_ghost g).
     fn rows_kernel(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64]) {
         let nloc = self.local_nrows();
@@ -648,17 +698,58 @@ impl DistCsr {
     }
 
     /// Aᵀ, distributed with rows by `self.col_map`. Collective.
+    ///
+    /// Entries whose transposed row this rank owns are placed by a counting sort; only the
+    /// others travel (as triplets), so on one rank, and for the mostly local prolongators of
+    /// the multigrid, the transient memory stays near the size of the result.
     pub fn transpose(&self, comm: &Comm) -> Result<DistCsr, DistError> {
         let start = self.row_map.start(self.rank);
-        let mut rows = Vec::with_capacity(self.local_nnz());
-        let mut cols = Vec::with_capacity(self.local_nnz());
+        let n_own = self.col_map.local_len(self.rank);
+        let cstart = self.col_map.start(self.rank);
+        let p = comm.size();
+        // remote entries: to the owner of their column
+        let mut out: Vec<Vec<Triplet>> = vec![Vec::new(); p];
+        let mut counts = vec![0usize; n_own + 1];
         for i in 0..self.local_nrows() {
             for k in self.indptr[i]..self.indptr[i + 1] {
-                rows.push(self.global_col(self.cols[k]));
-                cols.push(start + i);
+                let l = self.cols[k] as usize;
+                if l < n_own {
+                    counts[l + 1] += 1;
+                } else {
+                    let g = self.ghosts[l - n_own];
+                    out[self.col_map.owner(g)].push(Triplet { row: g as u64, col: (start + i) as u64, val: self.vals[k] });
+                }
             }
         }
-        Ok(DistCsr::from_triplets(comm, self.col_map.clone(), self.row_map.clone(), &rows, &cols, &self.vals)?
+        let recv: Vec<Triplet> = comm.alltoallv(&out).into_iter().flatten().collect();
+        drop(out);
+        for t in &recv {
+            counts[t.row as usize - cstart + 1] += 1;
+        }
+        for r in 0..n_own {
+            counts[r + 1] += counts[r];
+        }
+        let nnz = counts[n_own];
+        let mut gcols = vec![0usize; nnz];
+        let mut vals = vec![0.0; nnz];
+        let mut fill = counts.clone();
+        for i in 0..self.local_nrows() {
+            for k in self.indptr[i]..self.indptr[i + 1] {
+                let l = self.cols[k] as usize;
+                if l < n_own {
+                    gcols[fill[l]] = start + i;
+                    vals[fill[l]] = self.vals[k];
+                    fill[l] += 1;
+                }
+            }
+        }
+        for t in recv {
+            let r = t.row as usize - cstart;
+            gcols[fill[r]] = t.col as usize;
+            vals[fill[r]] = t.val;
+            fill[r] += 1;
+        }
+        Ok(DistCsr::from_local_rows(comm, self.col_map.clone(), self.row_map.clone(), counts, gcols, vals)?
             .with_symmetric(self.symmetric))
     }
 

@@ -194,6 +194,32 @@ impl ImportPlan {
         comm.exchange(&sends, &mut recvs, HALO_TAG + 2, overlap)
     }
 
+    /// The reverse of [`ImportPlan::import_rows`]: each ghost row (row-major, k values) is
+    /// sent back to its owner and added to the owned row. Collective.
+    pub fn export_rows_add(&self, comm: &Comm, ghost: &[f64], k: usize, owned: &mut [f64]) {
+        assert_eq!(ghost.len(), self.n_ghost() * k);
+        let mut back = vec![0.0; self.send_local.len() * k];
+        {
+            let sends: Vec<(usize, &[f64])> = (0..self.recv_ranks.len())
+                .map(|q| (self.recv_ranks[q], &ghost[self.recv_offsets[q] * k..self.recv_offsets[q + 1] * k]))
+                .collect();
+            let mut recvs: Vec<(usize, &mut [f64])> = Vec::with_capacity(self.send_ranks.len());
+            let mut rest: &mut [f64] = back.as_mut_slice();
+            for q in 0..self.send_ranks.len() {
+                let (head, tail) = rest.split_at_mut((self.send_offsets[q + 1] - self.send_offsets[q]) * k);
+                recvs.push((self.send_ranks[q], head));
+                rest = tail;
+            }
+            comm.exchange(&sends, &mut recvs, HALO_TAG + 3, || ());
+        }
+        for (t, &i) in self.send_local.iter().enumerate() {
+            let i = i as usize;
+            for c in 0..k {
+                owned[i * k + c] += back[t * k + c];
+            }
+        }
+    }
+
     /// Imports one column of any plain type (e.g. new indices of columns).
     pub fn import<T: Pod>(&self, comm: &Comm, owned: &[T]) -> Vec<T> {
         let mut ghost = vec![T::zeroed(); self.n_ghost()];

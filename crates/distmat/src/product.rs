@@ -81,18 +81,86 @@ impl DistCsr {
         let n_own = self.col_map().local_len(comm.rank()) as u32;
         let ncols = b.ncols();
         let nloc = self.local_nrows();
-        // each task: its rows' (columns, values) with a dense accumulator over B's columns
-        let chunks: Vec<(Vec<usize>, Vec<usize>, Vec<f64>)> = (0..nloc.div_ceil(PRODUCT_CHUNK))
+        let nchunks = nloc.div_ceil(PRODUCT_CHUNK);
+        // the rows of B that entry k of A selects, as (columns, values)
+        let b_row = |l: u32| -> (&[u32], &[f64], bool) {
+            if l < n_own {
+                let li = l as usize;
+                let (s, e) = (b.indptr()[li], b.indptr()[li + 1]);
+                (&b.local_cols()[s..e], &b.values()[s..e], true)
+            } else {
+                (&[], &[], false)
+            }
+        };
+        // pass 1 (symbolic): the length of every row of C, so that pass 2 writes the result
+        // in place (no per-task copies to concatenate: the transient memory stays near
+        // the result's size)
+        let lens: Vec<Vec<usize>> = (0..nchunks)
             .into_par_iter()
             .map(|chunk| {
+                let r0 = chunk * PRODUCT_CHUNK;
+                let r1 = (r0 + PRODUCT_CHUNK).min(nloc);
+                let mut seen = vec![false; ncols];
+                let mut touched: Vec<usize> = Vec::new();
+                let mut lens = Vec::with_capacity(r1 - r0);
+                for i in r0..r1 {
+                    for k in self.indptr()[i]..self.indptr()[i + 1] {
+                        let l = self.local_cols()[k];
+                        let (bc, _, own) = b_row(l);
+                        let mut mark = |c: usize| {
+                            if !seen[c] {
+                                seen[c] = true;
+                                touched.push(c);
+                            }
+                        };
+                        if own {
+                            bc.iter().for_each(|&t| mark(b.global_col(t)));
+                        } else {
+                            let g = (l - n_own) as usize;
+                            remote.cols[remote.ptr[g]..remote.ptr[g + 1]].iter().for_each(|&c| mark(c));
+                        }
+                    }
+                    lens.push(touched.len());
+                    for &c in &touched {
+                        seen[c] = false;
+                    }
+                    touched.clear();
+                }
+                lens
+            })
+            .collect();
+        let mut indptr = Vec::with_capacity(nloc + 1);
+        indptr.push(0usize);
+        for l in lens.iter().flatten() {
+            indptr.push(indptr.last().unwrap() + l);
+        }
+        drop(lens);
+        let total = indptr[nloc];
+        let mut gcols = vec![0usize; total];
+        let mut vals = vec![0.0f64; total];
+        // pass 2 (numeric): each task fills its rows' disjoint range of the result
+        {
+            let mut col_parts: Vec<&mut [usize]> = Vec::with_capacity(nchunks);
+            let mut val_parts: Vec<&mut [f64]> = Vec::with_capacity(nchunks);
+            let (mut rc, mut rv) = (gcols.as_mut_slice(), vals.as_mut_slice());
+            for chunk in 0..nchunks {
+                let r0 = chunk * PRODUCT_CHUNK;
+                let r1 = (r0 + PRODUCT_CHUNK).min(nloc);
+                let len = indptr[r1] - indptr[r0];
+                let (hc, tc) = rc.split_at_mut(len);
+                let (hv, tv) = rv.split_at_mut(len);
+                col_parts.push(hc);
+                val_parts.push(hv);
+                rc = tc;
+                rv = tv;
+            }
+            col_parts.into_par_iter().zip(val_parts).enumerate().for_each(|(chunk, (oc, ov))| {
                 let r0 = chunk * PRODUCT_CHUNK;
                 let r1 = (r0 + PRODUCT_CHUNK).min(nloc);
                 let mut acc = vec![0.0; ncols];
                 let mut seen = vec![false; ncols];
                 let mut row_cols: Vec<usize> = Vec::new();
-                let mut lens = Vec::with_capacity(r1 - r0);
-                let mut out_cols = Vec::new();
-                let mut out_vals = Vec::new();
+                let mut pos = 0;
                 for i in r0..r1 {
                     row_cols.clear();
                     for k in self.indptr()[i]..self.indptr()[i + 1] {
@@ -105,10 +173,10 @@ impl DistCsr {
                             }
                             acc[c] += aik * v;
                         };
-                        if l < n_own {
-                            let li = l as usize;
-                            for t in b.indptr()[li]..b.indptr()[li + 1] {
-                                add(b.global_col(b.local_cols()[t]), b.values()[t]);
+                        let (bc, bv, own) = b_row(l);
+                        if own {
+                            for (&t, &v) in bc.iter().zip(bv) {
+                                add(b.global_col(t), v);
                             }
                         } else {
                             let g = (l - n_own) as usize;
@@ -118,28 +186,15 @@ impl DistCsr {
                         }
                     }
                     row_cols.sort_unstable();
-                    lens.push(row_cols.len());
                     for &c in &row_cols {
-                        out_cols.push(c);
-                        out_vals.push(acc[c]);
+                        oc[pos] = c;
+                        ov[pos] = acc[c];
+                        pos += 1;
                         acc[c] = 0.0;
                         seen[c] = false;
                     }
                 }
-                (lens, out_cols, out_vals)
-            })
-            .collect();
-        let mut indptr = Vec::with_capacity(nloc + 1);
-        indptr.push(0);
-        let total: usize = chunks.iter().map(|c| c.1.len()).sum();
-        let mut gcols = Vec::with_capacity(total);
-        let mut vals = Vec::with_capacity(total);
-        for (lens, c, v) in chunks {
-            for l in lens {
-                indptr.push(indptr.last().unwrap() + l);
-            }
-            gcols.extend(c);
-            vals.extend(v);
+            });
         }
         DistCsr::from_local_rows(comm, self.row_map().clone(), b.col_map().clone(), indptr, gcols, vals)
     }

@@ -253,3 +253,11 @@ pub fn spmm(comm: &Comm, a: &DistCsr, x: &RowBlock, y: &mut RowBlock, ws: &mut P
     }
     a.spmm_rows(comm, &x.data, x.k, &mut y.data, &mut ws.ghost, &mut ws.send)
 }
+
+/// y = Aᵀ x for row-major blocks, without forming Aᵀ. Collective.
+pub fn spmm_transpose(comm: &Comm, a: &DistCsr, x: &RowBlock, y: &mut RowBlock) -> Result<(), DistError> {
+    if x.map != *a.row_map() || y.map != *a.col_map() || x.k != y.k {
+        return Err(DistError::MapMismatch { what: "row-major Aᵀx: x, y not distributed like A's rows and columns".into() });
+    }
+    a.spmm_transpose_rows(comm, &x.data, x.k, &mut y.data)
+}

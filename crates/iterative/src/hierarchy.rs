@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use femor_distmat::{Comm, DistCsr, DistMultiVec, ReduceOp};
 
-use crate::block::{spmm, ProductSpace, RowBlock};
+use crate::block::{spmm, spmm_transpose, ProductSpace, RowBlock};
 use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions};
 
 use crate::aggregate::{aggregate, strong_node_graph};
@@ -80,8 +80,8 @@ struct Level {
     /// A_l (None for the finest: it is borrowed at every application)
     a: Option<DistCsr>,
     smoother: Smoother,
+    /// the prolongator; the restriction is Pᵀ, applied without storing it
     p: DistCsr,
-    r: DistCsr,
     ws: ProductSpace,
     /// buffers kept between cycles: a fine-level block, the coarse right-hand side and solution
     fine_scratch: Option<RowBlock>,
@@ -163,14 +163,14 @@ impl<'a> AmgHierarchy<'a> {
                 tent.p
             };
             let (ac, r) = galerkin(comm, am, &p)?;
+            drop(r);
             let smoother = Smoother::new(opts.smoother, am, inv_diag, lambda)?;
             level_stats.push(LevelStats { rows: n, nnz, lambda_max: lambda });
-            bytes += csr_bytes(&p) + csr_bytes(&r) + current.as_ref().map(csr_bytes).unwrap_or(0) + 8 * am.local_nrows() as u64;
+            bytes += csr_bytes(&p) + current.as_ref().map(csr_bytes).unwrap_or(0) + 8 * am.local_nrows() as u64;
             levels.push(Level {
                 a: current.take(),
                 smoother,
                 p,
-                r,
                 ws: ProductSpace::default(),
                 fine_scratch: None,
                 coarse_rhs: None,
@@ -243,10 +243,10 @@ impl<'a> AmgHierarchy<'a> {
                 c.set_ncols(k);
                 c
             }
-            None => RowBlock::zeros(comm, lev.r.row_map().clone(), k),
+            None => RowBlock::zeros(comm, lev.p.col_map().clone(), k),
         };
-        spmm(comm, &lev.r, &r, &mut bc, &mut lev.ws)?;
-        let mut xc = lev.coarse_sol.take().unwrap_or_else(|| RowBlock::zeros(comm, lev.r.row_map().clone(), k));
+        spmm_transpose(comm, &lev.p, &r, &mut bc)?;
+        let mut xc = lev.coarse_sol.take().unwrap_or_else(|| RowBlock::zeros(comm, lev.p.col_map().clone(), k));
         self.vcycle(comm, l + 1, &bc, &mut xc)?;
         let lev = &mut self.levels[l];
         // r now holds P x_c

@@ -199,8 +199,12 @@ pub fn block_pcg(
             az.mul_small_into(w.as_ref(), &mut q);
             // α = Pᵀ R; X += P α; R −= Q α
             let alpha = RowBlock::gram(comm, &p, &r);
-            p.mul_small_into(alpha.as_ref(), &mut dx);
-            x.add_to_columns(&active, &dx);
+            if active.len() == k {
+                x.add_mul_small(1.0, &p, alpha.as_ref());
+            } else {
+                p.mul_small_into(alpha.as_ref(), &mut dx);
+                x.add_to_columns(&active, &dx);
+            }
             r.add_mul_small(-1.0, &q, alpha.as_ref());
             block_iterations += 1;
             let norms = r.column_norms(comm);
@@ -222,7 +226,11 @@ pub fn block_pcg(
         }
         // the true residual of every column
         let t = Instant::now();
-        let mut res = RowBlock::zeros(comm, map.clone(), k);
+        // the true residual in the largest buffer no longer needed
+        drop((p, q, dx));
+        let mut res = az;
+        drop(z);
+        res.set_ncols(k);
         spmm(comm, a, &x, &mut res, &mut ws)?;
         t_mv += t.elapsed().as_secs_f64();
         res.rsub_from(&b);

@@ -638,6 +638,18 @@ fn check_pcg(comm: &Comm) -> Check {
             );
         }
     }
+    // Aᵀ x without forming Aᵀ (row-major, 3 columns) equals the explicit transpose's product
+    let kc = 3;
+    let xr: Vec<f64> = (0..a.local_nrows() * kc).map(|t| ((t * 7 + comm.rank() * 5) % 11) as f64 - 5.0).collect();
+    let mut y1 = vec![0.0; mm.local_len(comm.rank()) * kc];
+    a.spmm_transpose_rows(comm, &xr, kc, &mut y1).map_err(|e| e.to_string())?;
+    let at = a.transpose(comm).map_err(|e| e.to_string())?;
+    let (mut gh, mut sb) = (Vec::new(), Vec::new());
+    let mut y2 = vec![0.0; y1.len()];
+    at.spmm_rows(comm, &xr, kc, &mut y2, &mut gh, &mut sb).map_err(|e| e.to_string())?;
+    for (p, q) in y1.iter().zip(&y2) {
+        ensure!(close(*p, *q, 1e-12), "Aᵀx: {p} vs {q} through the explicit transpose");
+    }
     let spec = GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 3000);
     let text = |solver: &str| {
         format!(
