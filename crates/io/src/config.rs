@@ -286,7 +286,8 @@ impl RunConfig {
             return bad("eigen.tol must lie in (0, 1) and eigen.block_size be at least 1".into());
         }
         let c = &self.cms;
-        if !(c.tol > 0.0 && c.tol < 1.0) || !(c.eigen_solve_tol > 0.0 && c.eigen_solve_tol < 1.0) || c.max_iterations == 0 {
+        let in_unit = |t: f64| t > 0.0 && t < 1.0;
+        if !in_unit(c.tol) || !in_unit(c.eigen_solve_tol) || c.max_iterations == 0 {
             return bad("cms.tol and cms.eigen_solve_tol must lie in (0, 1), cms.max_iterations be at least 1".into());
         }
         if c.sweeps == 0
