@@ -406,6 +406,30 @@ write_v = true
     }
 
     #[test]
+    fn constraint_solver_globally_per_method_and_bad_values() {
+        let base = "model = \"m.h5\"\n[[methods]]\nkind = \"craig-bampton\"\ninterface = \"i\"\nn = 2\n";
+        let c = RunConfig::from_toml_str(
+            &format!("{base}[cms]\nconstraint_solver = \"pcg-amg\"\nsmoother = \"symmetric-gauss-seidel\"\n"),
+            "c.toml",
+        )
+        .unwrap();
+        assert_eq!(c.cms.constraint_solver, ConstraintSolverKind::PcgAmg);
+        assert_eq!(c.cms.smoother, SmootherChoice::SymmetricGaussSeidel);
+        assert_eq!(c.methods[0].constraint_solver, None);
+        let c = RunConfig::from_toml_str(&format!("{base}constraint_solver = \"direct\"\n"), "c.toml").unwrap();
+        assert_eq!(c.methods[0].constraint_solver, Some(ConstraintSolverKind::Direct));
+        let e = RunConfig::from_toml_str(&format!("{base}[cms]\ndamping = 2.5\n"), "c.toml").unwrap_err().to_string();
+        assert!(e.contains("damping"), "{e}");
+        let e = RunConfig::from_toml_str(
+            "model = \"m.h5\"\n[[methods]]\nkind = \"modal\"\nn = 4\nconstraint_solver = \"pcg-amg\"\n",
+            "c.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("constraint_solver"), "{e}");
+    }
+
+    #[test]
     fn unknown_keys_name_the_key_and_the_valid_ones() {
         let e = RunConfig::from_toml_str("model = \"m\"\n[eigen]\nnev_typo = 3\n", "b.toml").unwrap_err().to_string();
         assert!(e.contains("nev_typo") && e.contains("block_size") && e.contains("b.toml"), "{e}");

@@ -271,3 +271,72 @@ pub fn block_pcg(
         time_matvec_s: t_mv,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use femor_distmat::RowMap;
+
+    /// The 2D Laplacian on an m × m grid (SPD).
+    fn laplace2d(comm: &Comm, m: usize) -> DistCsr {
+        let n = m * m;
+        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
+        for i in 0..m {
+            for j in 0..m {
+                let p = i * m + j;
+                r.push(p);
+                c.push(p);
+                v.push(4.0);
+                for (di, dj) in [(0i64, 1i64), (1, 0), (0, -1), (-1, 0)] {
+                    let (a, b) = (i as i64 + di, j as i64 + dj);
+                    if a >= 0 && b >= 0 && (a as usize) < m && (b as usize) < m {
+                        r.push(p);
+                        c.push(a as usize * m + b as usize);
+                        v.push(-1.0);
+                    }
+                }
+            }
+        }
+        let map = RowMap::uniform(n, comm.size());
+        DistCsr::from_triplets(comm, map.clone(), map, &r, &c, &v).unwrap().with_symmetric(true)
+    }
+
+    /// Dependent right-hand sides (a repeated column, a combination of two others) and a
+    /// zero one: the search block drops the dependent directions instead of breaking down,
+    /// every column converges to its own tolerance, the zero column is solved by x = 0.
+    #[test]
+    fn dependent_and_zero_columns_neither_break_nor_stall_the_block() {
+        let comm = Comm::single();
+        let a = laplace2d(&comm, 20);
+        let map = a.row_map().clone();
+        let base = DistMultiVec::from_fn(&comm, map.clone(), 2, |i, c| ((i * (3 + c)) % 7) as f64 - 3.0);
+        let b = DistMultiVec::from_fn(&comm, map.clone(), 5, |i, c| match c {
+            0 | 1 => base.col(c)[i],
+            2 => base.col(0)[i],
+            3 => 2.0 * base.col(0)[i] - base.col(1)[i],
+            _ => 0.0,
+        });
+        let r = block_pcg(&comm, &a, &b, &mut Identity, &PcgOptions { tol: 1e-10, max_iterations: 400 }).unwrap();
+        assert!(r.all_converged(), "{:?}", r.true_residual);
+        assert!(r.dropped_directions > 0, "the dependent columns should have been dropped");
+        assert_eq!(r.iterations[4], 0);
+        assert!(r.x.col(4).iter().all(|&v| v == 0.0));
+        // each column's history starts at 1 and ends at or below the tolerance
+        for j in 0..4 {
+            assert_eq!(r.history[j][0], 1.0);
+            assert!(*r.history[j].last().unwrap() <= 1e-10);
+        }
+        // x_2 = x_0, x_3 = 2x_0 − x_1 (to the tolerance)
+        for i in 0..map.n() {
+            assert!((r.x.col(2)[i] - r.x.col(0)[i]).abs() < 1e-8);
+            assert!((r.x.col(3)[i] - 2.0 * r.x.col(0)[i] + r.x.col(1)[i]).abs() < 1e-8);
+        }
+        // an indefinite matrix is reported, not iterated on
+        let mut neg = a.clone();
+        neg.scale_rows(&vec![-1.0; map.n()]);
+        assert!(matches!(
+            block_pcg(&comm, &neg, &b, &mut Identity, &PcgOptions::default()),
+            Err(IterError::NotPositiveDefinite { .. })
+        ));
+    }
+}

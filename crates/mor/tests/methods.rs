@@ -372,3 +372,24 @@ fn craig_bampton_with_pcg_amg_equals_the_direct_one() {
         }
     }
 }
+
+/// The iterative constraint solver needs node coordinates (its rigid-body modes): a model
+/// without them gets an error that says so, not a weaker preconditioner.
+#[test]
+fn pcg_amg_without_coordinates_is_a_clear_error() {
+    use femor_mor::cms::{ConstraintSolver, PcgAmgOptions};
+    let comm = Comm::single();
+    let mut model = bar(900);
+    model.nodes = None;
+    let p = Problem::new(&comm, &model, None).unwrap();
+    let mut s = Session::new(&comm, &p);
+    let rows = iface(&model);
+    let o = CraigBamptonOptions {
+        interface: "interface".into(),
+        n_modes: 2,
+        orthonormalize: false,
+        constraint_solver: ConstraintSolver::PcgAmg(PcgAmgOptions::default()),
+    };
+    let e = craig_bampton_basis(&mut s, &rows, &o).err().expect("no coordinates").to_string();
+    assert!(e.contains("coordinates"), "{e}");
+}
