@@ -9,11 +9,11 @@
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use femor_distmat::{Comm, DistCsr, DistMultiVec, IndexSet};
+use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
 use femor_io::model::FeModel;
-use femor_iterative::{block_pcg, rigid_body_near_null_space, AmgHierarchy, AmgOptions, NodeBlocks, PcgOptions, RowBlock};
-use femor_mor::cms::{craig_bampton_basis, ConstraintSolver, CraigBamptonOptions, PcgAmgOptions};
+use femor_iterative::{block_pcg, AmgOptions, PcgOptions, RowBlock};
+use femor_mor::cms::{constraint_system, craig_bampton_basis, ConstraintSolver, CraigBamptonOptions, InnerNodes, PcgAmgOptions};
 use femor_mor::dense::{hz, reduced_eigenvalues};
 use femor_mor::project::project;
 use femor_mor::session::Session;
@@ -37,37 +37,20 @@ fn load(comm: &Comm, dofs: usize) -> Result<(String, FeModel)> {
     Ok((format!("generated tet10 crankshaft {}", g.n()), g))
 }
 
-/// K_ii, the right-hand sides K_ib (one column per interface DOF), and the inner rows'
-/// nodes, directions and coordinates.
+/// K_ii, the right-hand sides K_ib (one column per interface DOF) and the inner rows'
+/// node data, without the model.
 struct ConstraintProblem {
     kii: DistCsr,
     rhs: DistMultiVec,
-    nodes: Vec<u64>,
-    dirs: Vec<u8>,
-    coords: Vec<[f64; 3]>,
+    nodes: InnerNodes,
 }
 
 fn constraint_problem(comm: &Comm, model: &FeModel) -> Result<ConstraintProblem> {
     let p = Problem::new(comm, model, None)?;
     let iface = model.sets.get("interface").context("the model has no interface set")?;
-    let bset = IndexSet::from_global_list(comm, p.k.row_map().clone(), iface)?;
-    let iset = bset.complement(comm);
-    let kii = p.k.extract(comm, &iset, &iset, None)?.with_symmetric(true);
-    let kib = p.k.extract(comm, &iset, &bset, None)?;
-    let nb = iface.len();
-    let ident = DistMultiVec::from_fn(comm, bset.natural_map(comm), nb, |i, c| if i == c { 1.0 } else { 0.0 });
-    let mut rhs = DistMultiVec::zeros(comm, kii.row_map().clone(), nb);
-    kib.spmm(comm, &ident, &mut rhs)?;
-    let start = p.k.row_map().start(comm.rank());
-    let rows: Vec<usize> = iset.local().iter().map(|&g| g - start).collect();
-    let coords = p.coords.as_ref().context("the model has no node coordinates")?;
-    Ok(ConstraintProblem {
-        nodes: rows.iter().map(|&r| p.node[r]).collect(),
-        dirs: rows.iter().map(|&r| p.dir[r]).collect(),
-        coords: rows.iter().map(|&r| coords[r]).collect(),
-        kii,
-        rhs,
-    })
+    let cs = constraint_system(comm, &p, iface)?;
+    let nodes = InnerNodes::new(comm, &p, &cs.iset)?;
+    Ok(ConstraintProblem { kii: cs.kii, rhs: cs.kib_cols, nodes })
 }
 
 /// The SpMM rate (GFLOP/s) of K_ii times 24 columns in femor's two layouts.
@@ -114,8 +97,7 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, iterative: bool) -> Result<
     for _ in 0..reps.max(1) {
         if iterative {
             let t = Instant::now();
-            let null = rigid_body_near_null_space(comm, cp.kii.row_map(), &cp.coords, &cp.dirs)?;
-            let mut amg = AmgHierarchy::new(comm, &cp.kii, NodeBlocks::from_node_ids(&cp.nodes), null, &AmgOptions::default())?;
+            let mut amg = cp.nodes.multigrid(comm, &cp.kii, &AmgOptions::default())?;
             setup.push(util::secs(t));
             let t = Instant::now();
             let r = block_pcg(comm, &cp.kii, &cp.rhs, &mut amg, &PcgOptions { tol: TOL, max_iterations: 2000 })?;

@@ -28,6 +28,7 @@ use rayon::prelude::*;
 use crate::comm::{Comm, ReduceOp};
 use crate::error::DistError;
 use crate::halo::ImportPlan;
+use crate::kernels::SharedRows;
 use crate::multivec::DistMultiVec;
 use crate::rowmap::RowMap;
 
@@ -62,19 +63,6 @@ pub struct SpmmWorkspace {
     ghost: Vec<f64>,
     send: Vec<f64>,
     recv: Vec<f64>,
-}
-
-/// Raw pointer that rayon tasks may share when each writes disjoint rows.
-#[derive(Clone, Copy)]
-struct SyncPtr(*mut f64);
-unsafe impl Send for SyncPtr {}
-unsafe impl Sync for SyncPtr {}
-
-impl SyncPtr {
-    /// Through a method, so closures capture the whole (Sync) wrapper, not the raw field.
-    fn get(self) -> *mut f64 {
-        self.0
-    }
 }
 
 /// Rows per rayon task in the product kernels.
@@ -411,7 +399,7 @@ impl DistCsr {
         let xl = x.local_data();
         let ldx = x.local_len();
         let ldy = y.local_len();
-        let yptr = SyncPtr(y.local_data_mut().as_mut_ptr());
+        let yptr = SharedRows(y.local_data_mut().as_mut_ptr());
         let SpmmWorkspace { ghost, send, recv } = ws;
         self.plan.import_cols(comm, xl, ldx, k, ghost, send, recv, || {
             self.kernel(xl, ldx, k, yptr, ldy, false, xl, 0);
@@ -447,7 +435,7 @@ impl DistCsr {
         }
         let ng = self.ghosts.len();
         ghost.resize(ng * k, 0.0);
-        let yp = SyncPtr(y.as_mut_ptr());
+        let yp = SharedRows(y.as_mut_ptr());
         self.plan.import_rows(comm, x, k, ghost, send, || self.rows_kernel(x, k, yp, false, &[]));
         if ng > 0 {
             self.rows_kernel(x, k, yp, true, ghost);
@@ -506,7 +494,7 @@ impl DistCsr {
     }
 
     /// Row-major product kernel: owned part (y = A_own x) or ghost part (y += A_ghost g).
-    fn rows_kernel(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64]) {
+    fn rows_kernel(&self, x: &[f64], k: usize, y: SharedRows, ghost_pass: bool, g: &[f64]) {
         let nloc = self.local_nrows();
         let level = crate::kernels::simd_level();
         (0..nloc.div_ceil(ROW_CHUNK)).into_par_iter().for_each(|chunk| {
@@ -527,19 +515,19 @@ impl DistCsr {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn rows_avx512(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
+    unsafe fn rows_avx512(&self, x: &[f64], k: usize, y: SharedRows, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
         self.rows_body(x, k, y, ghost_pass, g, r0, r1)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn rows_avx2(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
+    unsafe fn rows_avx2(&self, x: &[f64], k: usize, y: SharedRows, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
         self.rows_body(x, k, y, ghost_pass, g, r0, r1)
     }
 
     /// Rows r0..r1 of the row-major product, 16, 8, 4 or 1 columns at a time.
     #[inline(always)]
-    fn rows_body(&self, x: &[f64], k: usize, y: SyncPtr, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
+    fn rows_body(&self, x: &[f64], k: usize, y: SharedRows, ghost_pass: bool, g: &[f64], r0: usize, r1: usize) {
         use crate::kernels::accumulate_rows;
         let n_own = self.col_map.local_len(self.rank);
         let (src, shift) = if ghost_pass { (g, n_own) } else { (x, 0) };
@@ -554,15 +542,7 @@ impl DistCsr {
             let (cols, vals) = (&self.cols[a..b], &self.vals[a..b]);
             let mut c0 = 0;
             while c0 < k {
-                let w = if k - c0 >= 16 {
-                    16
-                } else if k - c0 >= 8 {
-                    8
-                } else if k - c0 >= 4 {
-                    4
-                } else {
-                    1
-                };
+                let w = crate::kernels::block_width(k - c0);
                 let dst = &mut yi[c0..c0 + w];
                 macro_rules! put {
                     ($w:literal) => {{
@@ -590,7 +570,7 @@ impl DistCsr {
     /// The product kernel over row chunks. `ghost_pass == false`: y = (owned part) x;
     /// `true`: y += (ghost part) g, with g column-major of leading dimension `ldg`.
     #[allow(clippy::too_many_arguments)]
-    fn kernel(&self, x: &[f64], ldx: usize, k: usize, y: SyncPtr, ldy: usize, ghost_pass: bool, g: &[f64], ldg: usize) {
+    fn kernel(&self, x: &[f64], ldx: usize, k: usize, y: SharedRows, ldy: usize, ghost_pass: bool, g: &[f64], ldg: usize) {
         let nloc = self.local_nrows();
         let n_own = self.col_map.local_len(self.rank) as u32;
         (0..nloc.div_ceil(ROW_CHUNK)).into_par_iter().for_each(|chunk| {

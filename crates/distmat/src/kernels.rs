@@ -37,6 +37,31 @@ pub fn simd_level() -> SimdLevel {
     SimdLevel::Baseline
 }
 
+/// Raw pointer that rayon tasks may share when each writes disjoint rows of one buffer.
+#[derive(Clone, Copy)]
+pub struct SharedRows(pub *mut f64);
+unsafe impl Send for SharedRows {}
+unsafe impl Sync for SharedRows {}
+
+impl SharedRows {
+    /// Through a method, so closures capture the whole (Sync) wrapper, not the raw field.
+    #[inline]
+    pub fn get(self) -> *mut f64 {
+        self.0
+    }
+}
+
+/// The accumulator width for the `rem` columns still to do: 16, 8, 4 or 1.
+#[inline]
+pub fn block_width(rem: usize) -> usize {
+    match rem {
+        16.. => 16,
+        8.. => 8,
+        4.. => 4,
+        _ => 1,
+    }
+}
+
 /// Σₑ vals[e] · x[(cols[e] − shift)·k + c0 .. + W]: W columns of a weighted sum of rows of
 /// a row-major block with k columns. Even and odd entries go to separate accumulators
 /// (summed at the end), so two chains of dependent additions run at once.

@@ -89,16 +89,12 @@ struct Level {
     coarse_sol: Option<RowBlock>,
 }
 
-/// The coarsest level's direct solver.
-struct CoarseSolve {
-    factor: Factor,
-}
-
 /// A smoothed-aggregation multigrid preconditioner for one SPD matrix.
 pub struct AmgHierarchy<'a> {
     a0: &'a DistCsr,
     levels: Vec<Level>,
-    coarse: CoarseSolve,
+    /// the coarsest level's factorization
+    coarse: Factor,
     stats: AmgStats,
 }
 
@@ -208,7 +204,7 @@ impl<'a> AmgHierarchy<'a> {
             setup_s = stats.setup_s,
             "smoothed-aggregation multigrid set up"
         );
-        Ok(AmgHierarchy { a0: a, levels, coarse: CoarseSolve { factor }, stats })
+        Ok(AmgHierarchy { a0: a, levels, coarse: factor, stats })
     }
 
     pub fn stats(&self) -> &AmgStats {
@@ -223,7 +219,7 @@ impl<'a> AmgHierarchy<'a> {
     /// One V-cycle from level `l` for right-hand sides b, from a zero guess, into x.
     fn vcycle(&mut self, comm: &Comm, l: usize, b: &RowBlock, x: &mut RowBlock) -> Result<(), IterError> {
         if l == self.levels.len() {
-            let sol = self.coarse.factor.solve(comm, &b.to_multivec(comm)?)?;
+            let sol = self.coarse.solve(comm, &b.to_multivec(comm)?)?;
             *x = RowBlock::from_multivec(&sol);
             return Ok(());
         }

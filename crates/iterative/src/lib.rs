@@ -45,3 +45,26 @@ pub use hierarchy::{AmgHierarchy, AmgOptions, AmgStats, LevelStats};
 pub use nullspace::{rigid_body_near_null_space, NodeBlocks};
 pub use pcg::{block_pcg, Identity, PcgOptions, PcgResult, Preconditioner};
 pub use smoother::{Smoother, SmootherKind};
+
+/// Small matrices shared by the unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use femor_distmat::{Comm, DistCsr, RowMap};
+
+    /// The 1D Laplacian tridiag(−1, 2, −1) on n nodes (Dirichlet ends).
+    pub fn laplace(comm: &Comm, n: usize) -> DistCsr {
+        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
+        for i in 0..n {
+            r.push(i);
+            c.push(i);
+            v.push(2.0);
+            if i + 1 < n {
+                r.extend([i, i + 1]);
+                c.extend([i + 1, i]);
+                v.extend([-1.0, -1.0]);
+            }
+        }
+        let map = RowMap::uniform(n, comm.size());
+        DistCsr::from_triplets(comm, map.clone(), map, &r, &c, &v).unwrap().with_symmetric(true)
+    }
+}

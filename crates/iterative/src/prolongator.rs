@@ -200,23 +200,7 @@ pub fn galerkin(comm: &Comm, a: &DistCsr, p: &DistCsr) -> Result<(DistCsr, DistC
 mod tests {
     use super::*;
     use crate::aggregate::{aggregate, strong_node_graph};
-
-    /// The 1D Laplacian with Dirichlet ends on n nodes.
-    fn laplace(comm: &Comm, n: usize) -> DistCsr {
-        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
-        for i in 0..n {
-            r.push(i);
-            c.push(i);
-            v.push(2.0);
-            if i + 1 < n {
-                r.extend([i, i + 1]);
-                c.extend([i + 1, i]);
-                v.extend([-1.0, -1.0]);
-            }
-        }
-        let map = RowMap::uniform(n, comm.size());
-        DistCsr::from_triplets(comm, map.clone(), map, &r, &c, &v).unwrap().with_symmetric(true)
-    }
+    use crate::testing::laplace;
 
     #[test]
     fn tentative_prolongator_reproduces_the_near_null_space() {

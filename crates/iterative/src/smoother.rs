@@ -17,7 +17,7 @@
 
 use rayon::prelude::*;
 
-use femor_distmat::kernels::{accumulate_rows, simd_level, SimdLevel};
+use femor_distmat::kernels::{accumulate_rows, block_width, simd_level, SharedRows, SimdLevel};
 use femor_distmat::{Comm, DistCsr};
 
 use crate::block::{spmm, ProductSpace, RowBlock};
@@ -60,17 +60,6 @@ pub struct Smoother {
     ghost: Vec<f64>,
     old: Vec<f64>,
     send: Vec<f64>,
-}
-
-/// Raw pointer shared by the thread blocks of a sweep, each writing only its own rows.
-#[derive(Clone, Copy)]
-struct RowsPtr(*mut f64);
-unsafe impl Send for RowsPtr {}
-unsafe impl Sync for RowsPtr {}
-impl RowsPtr {
-    fn get(self) -> *mut f64 {
-        self.0
-    }
 }
 
 impl Smoother {
@@ -190,7 +179,7 @@ impl Smoother {
             old.clear();
             old.extend_from_slice(x.data());
         }
-        let ptr = RowsPtr(x.data_mut().as_mut_ptr());
+        let ptr = SharedRows(x.data_mut().as_mut_ptr());
         let level = simd_level();
         let this = &*self;
         (0..self.blocks.len() - 1).into_par_iter().for_each(|t| {
@@ -279,7 +268,7 @@ struct GsSweep<'s> {
     b: &'s [f64],
     old: &'s [f64],
     ghost: &'s [f64],
-    x: RowsPtr,
+    x: SharedRows,
     omega: f64,
     smoother: &'s Smoother,
     t: usize,
@@ -327,15 +316,7 @@ impl GsSweep<'_> {
         let current = unsafe { std::slice::from_raw_parts(self.x.get().add(r0 * k) as *const f64, (r1 - r0) * k) };
         let mut c0 = 0;
         while c0 < k {
-            let w = if k - c0 >= 16 {
-                16
-            } else if k - c0 >= 8 {
-                8
-            } else if k - c0 >= 4 {
-                4
-            } else {
-                1
-            };
+            let w = block_width(k - c0);
             let mut acc = [0.0f64; 16];
             macro_rules! sum {
                 ($w:literal) => {{
@@ -376,23 +357,8 @@ fn add_to(x: &mut [f64], d: &[f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use femor_distmat::{DistMultiVec, RowMap};
-
-    fn laplace(comm: &Comm, n: usize) -> DistCsr {
-        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
-        for i in 0..n {
-            r.push(i);
-            c.push(i);
-            v.push(2.0);
-            if i + 1 < n {
-                r.extend([i, i + 1]);
-                c.extend([i + 1, i]);
-                v.extend([-1.0, -1.0]);
-            }
-        }
-        let map = RowMap::uniform(n, comm.size());
-        DistCsr::from_triplets(comm, map.clone(), map, &r, &c, &v).unwrap().with_symmetric(true)
-    }
+    use crate::testing::laplace;
+    use femor_distmat::DistMultiVec;
 
     /// The smoothers reduce the A-norm of the error and are symmetric operators
     /// (yᵀ S x = xᵀ S y for x ↦ S b the smoother applied to a zero initial guess).

@@ -13,8 +13,7 @@ use std::time::Instant;
 
 use faer::linalg::solvers::DenseSolveCore;
 use faer::Mat;
-use femor_distmat::DistCsr;
-use femor_distmat::{Comm, DistMultiVec, IndexSet};
+use femor_distmat::{Comm, DistCsr, DistMultiVec, IndexSet};
 use femor_eigen::{
     krylov_schur, nearest_eigenpairs, DriverOptions, EigenError, InnerProduct, KrylovSchurOptions, LinearSolve, Orthogonalizer,
     ShiftInvert, ShiftedMatrix,
@@ -22,6 +21,7 @@ use femor_eigen::{
 use femor_iterative::{block_pcg, rigid_body_near_null_space, AmgHierarchy, AmgOptions, AmgStats, NodeBlocks, PcgOptions};
 use femor_multifrontal::{Analysis, FactorError};
 
+use crate::problem::Problem;
 use crate::session::Session;
 use crate::MorError;
 
@@ -148,16 +148,8 @@ pub fn craig_bampton_basis(
             opts.n_modes
         )));
     }
-    let bset = IndexSet::from_global_list(comm, p.k.row_map().clone(), interface)?;
-    let iset = bset.complement(comm);
-    let kii = p.k.extract(comm, &iset, &iset, None)?.with_symmetric(true);
+    let ConstraintSystem { bset, iset, kii, kib_cols } = constraint_system(comm, p, interface)?;
     let mii = p.m.extract(comm, &iset, &iset, None)?.with_symmetric(true);
-    let kib = p.k.extract(comm, &iset, &bset, None)?;
-    let bmap = bset.natural_map(comm);
-    let ident = DistMultiVec::from_fn(comm, bmap.clone(), nb, |i, c| if i == c { 1.0 } else { 0.0 });
-    let mut kib_cols = DistMultiVec::zeros(comm, kii.row_map().clone(), nb);
-    kib.spmm(comm, &ident, &mut kib_cols)?;
-    drop(kib);
     let parts = match &opts.constraint_solver {
         ConstraintSolver::Direct => direct_modes(session, &kii, &mii, &kib_cols, opts)?,
         ConstraintSolver::PcgAmg(it) => iterative_modes(session, &iset, &kii, &mii, &kib_cols, opts, it)?,
@@ -210,6 +202,61 @@ pub fn craig_bampton_basis(
         time_eigen_s,
         iterative,
     })
+}
+
+/// The constraint-mode system K_ii Ψ = −K_ib: the interface and inner row sets, K_ii, and
+/// K_ib as one dense column per interface DOF.
+pub struct ConstraintSystem {
+    pub bset: IndexSet,
+    pub iset: IndexSet,
+    pub kii: DistCsr,
+    pub kib_cols: DistMultiVec,
+}
+
+/// K_ii and the columns of K_ib for the interface at problem rows `interface`. Collective.
+pub fn constraint_system(comm: &Comm, p: &Problem, interface: &[usize]) -> Result<ConstraintSystem, MorError> {
+    let bset = IndexSet::from_global_list(comm, p.k.row_map().clone(), interface)?;
+    let iset = bset.complement(comm);
+    let kii = p.k.extract(comm, &iset, &iset, None)?.with_symmetric(true);
+    let kib = p.k.extract(comm, &iset, &bset, None)?;
+    let nb = interface.len();
+    let ident = DistMultiVec::from_fn(comm, bset.natural_map(comm), nb, |i, c| if i == c { 1.0 } else { 0.0 });
+    let mut kib_cols = DistMultiVec::zeros(comm, kii.row_map().clone(), nb);
+    kib.spmm(comm, &ident, &mut kib_cols)?;
+    Ok(ConstraintSystem { bset, iset, kii, kib_cols })
+}
+
+/// What the multigrid of K_ii needs of this rank's inner rows: their nodes, directions and
+/// coordinates (the rigid-body near-null space).
+pub struct InnerNodes {
+    pub node_ids: Vec<u64>,
+    pub dirs: Vec<u8>,
+    pub coords: Vec<[f64; 3]>,
+}
+
+impl InnerNodes {
+    /// The inner rows' node data; a model without coordinates is an error. Local.
+    pub fn new(comm: &Comm, p: &Problem, iset: &IndexSet) -> Result<InnerNodes, MorError> {
+        let coords = p.coords.as_ref().ok_or_else(|| {
+            MorError::Invalid(
+                "cms.constraint_solver = \"pcg-amg\" needs node coordinates (the rigid-body modes of the multigrid); the model has none"
+                    .into(),
+            )
+        })?;
+        let start = p.k.row_map().start(comm.rank());
+        let rows: Vec<usize> = iset.local().iter().map(|&g| g - start).collect();
+        Ok(InnerNodes {
+            node_ids: rows.iter().map(|&r| p.node[r]).collect(),
+            dirs: rows.iter().map(|&r| p.dir[r]).collect(),
+            coords: rows.iter().map(|&r| coords[r]).collect(),
+        })
+    }
+
+    /// The smoothed-aggregation multigrid of K_ii. Collective.
+    pub fn multigrid<'a>(&self, comm: &Comm, kii: &'a DistCsr, opts: &AmgOptions) -> Result<AmgHierarchy<'a>, MorError> {
+        let null = rigid_body_near_null_space(comm, kii.row_map(), &self.coords, &self.dirs).map_err(iter_err)?;
+        AmgHierarchy::new(comm, kii, NodeBlocks::from_node_ids(&self.node_ids), null, opts).map_err(iter_err)
+    }
 }
 
 /// Ψ (constraint modes), Φ and its eigenvalues (fixed-interface modes), with timings.
@@ -281,21 +328,8 @@ fn iterative_modes(
     it: &PcgAmgOptions,
 ) -> Result<ModeParts, MorError> {
     let comm: &Comm = session.comm;
-    let p = session.problem;
-    let coords = p.coords.as_ref().ok_or_else(|| {
-        MorError::Invalid(
-            "cms.constraint_solver = \"pcg-amg\" needs node coordinates (the rigid-body modes of the multigrid); the model has none"
-                .into(),
-        )
-    })?;
-    let start = p.k.row_map().start(comm.rank());
-    let rows: Vec<usize> = iset.local().iter().map(|&g| g - start).collect();
-    let node_ids: Vec<u64> = rows.iter().map(|&r| p.node[r]).collect();
-    let dirs: Vec<u8> = rows.iter().map(|&r| p.dir[r]).collect();
-    let xyz: Vec<[f64; 3]> = rows.iter().map(|&r| coords[r]).collect();
     let t = Instant::now();
-    let null = rigid_body_near_null_space(comm, kii.row_map(), &xyz, &dirs).map_err(iter_err)?;
-    let mut amg = AmgHierarchy::new(comm, kii, NodeBlocks::from_node_ids(&node_ids), null, &it.amg).map_err(iter_err)?;
+    let mut amg = InnerNodes::new(comm, session.problem, iset)?.multigrid(comm, kii, &it.amg)?;
     let time_setup_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let sol = block_pcg(comm, kii, kib_cols, &mut amg, &it.pcg).map_err(iter_err)?;
