@@ -12,6 +12,11 @@ fn factor_and_solve_on_several_ranks() {
 }
 
 #[test]
+fn distributed_factorization_with_shared_fronts_equals_one_rank() {
+    check("dist-factor");
+}
+
+#[test]
 fn matrix_market_and_hdf5_in_parallel() {
     check("io");
 }

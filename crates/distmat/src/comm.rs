@@ -515,6 +515,149 @@ impl Comm {
     }
 }
 
+/// Messages posted with [`Comm::post`] that may still be on their way: their buffers live
+/// here until MPI has delivered them. [`Comm::flush`] waits for all of them; dropping a
+/// non-empty outbox waits too, so no buffer is ever freed under MPI's feet.
+#[derive(Default)]
+pub struct Outbox {
+    #[cfg(feature = "mpi")]
+    pending: Vec<PendingSend>,
+}
+
+#[cfg(feature = "mpi")]
+struct PendingSend {
+    requests: Vec<mpi::request::Request<'static, [u8], mpi::request::StaticScope>>,
+    /// the leaked buffers behind the requests, freed once they completed
+    buffers: Vec<*mut [u64]>,
+}
+
+#[cfg(feature = "mpi")]
+impl PendingSend {
+    /// Tests the requests; true (and the buffers freed) when all completed.
+    fn test(&mut self) -> bool {
+        let mut left = Vec::new();
+        for r in self.requests.drain(..) {
+            if let Err(r) = r.test() {
+                left.push(r);
+            }
+        }
+        self.requests = left;
+        if self.requests.is_empty() {
+            self.free();
+            true
+        } else {
+            false
+        }
+    }
+    fn wait(&mut self) {
+        for r in self.requests.drain(..) {
+            r.wait();
+        }
+        self.free();
+    }
+    fn free(&mut self) {
+        for b in self.buffers.drain(..) {
+            // SAFETY: each pointer came from Box::leak in `Comm::post`, and every request
+            // reading it has completed
+            unsafe { drop(Box::from_raw(b)) };
+        }
+    }
+}
+
+impl Outbox {
+    /// Messages not yet known to be delivered.
+    pub fn len(&self) -> usize {
+        #[cfg(feature = "mpi")]
+        {
+            self.pending.len()
+        }
+        #[cfg(not(feature = "mpi"))]
+        0
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Frees the buffers of messages already delivered.
+    pub fn progress(&mut self) {
+        #[cfg(feature = "mpi")]
+        self.pending.retain_mut(|p| !p.test());
+    }
+}
+
+impl Drop for Outbox {
+    fn drop(&mut self) {
+        #[cfg(feature = "mpi")]
+        for p in &mut self.pending {
+            p.wait();
+        }
+    }
+}
+
+impl Comm {
+    /// Posts `words` to rank `dest` with `tag` and returns at once (a non-blocking send
+    /// that owns its buffer). Large messages travel in chunks behind an 8-byte length;
+    /// [`Comm::recv_words`] reassembles them. Posting never waits for the receiver, so
+    /// ranks that send to each other before receiving cannot deadlock.
+    #[cfg_attr(not(feature = "mpi"), allow(unused_variables))]
+    pub fn post(&self, outbox: &mut Outbox, dest: usize, tag: i32, words: Vec<u64>) {
+        match &self.inner {
+            Inner::Single(q) => {
+                assert_eq!(dest, 0, "post: rank {dest} does not exist in a one-process communicator");
+                q.lock().unwrap().push_back((tag, bytemuck::cast_slice(&words).to_vec()));
+            }
+            #[cfg(feature = "mpi")]
+            Inner::Mpi(c) => {
+                use mpi::request::StaticScope;
+                use mpi::traits::*;
+                let head: *mut [u64] = Box::into_raw(vec![words.len() as u64 * 8].into_boxed_slice());
+                let body: *mut [u64] = Box::into_raw(words.into_boxed_slice());
+                // SAFETY: both allocations stay alive (leaked) until `PendingSend::free`,
+                // which runs only after every request reading them has completed
+                let (head_bytes, body_bytes): (&'static [u8], &'static [u8]) =
+                    unsafe { (bytemuck::cast_slice(&*head), bytemuck::cast_slice(&*body)) };
+                let p = c.process_at_rank(dest as i32);
+                let mut requests = vec![p.immediate_send_with_tag(StaticScope, head_bytes, tag)];
+                for chunk in body_bytes.chunks(chunk_bytes()) {
+                    requests.push(p.immediate_send_with_tag(StaticScope, chunk, tag));
+                }
+                let buffers = vec![head, body];
+                outbox.pending.push(PendingSend { requests, buffers });
+                outbox.progress();
+            }
+        }
+    }
+
+    /// Waits until every message of `outbox` has been delivered.
+    pub fn flush(&self, outbox: &mut Outbox) {
+        #[cfg(feature = "mpi")]
+        for mut p in outbox.pending.drain(..) {
+            p.wait();
+        }
+    }
+
+    /// Receives one message posted with [`Comm::post`] by rank `src` with `tag`.
+    pub fn recv_words(&self, src: usize, tag: i32) -> Vec<u64> {
+        match &self.inner {
+            Inner::Single(_) => self.recv::<u64>(src, tag),
+            #[cfg(feature = "mpi")]
+            Inner::Mpi(c) => {
+                use mpi::traits::*;
+                let len: Vec<u8> = self.recv(src, tag);
+                let nbytes = u64::from_le_bytes(len[..8].try_into().expect("an 8-byte length header")) as usize;
+                let mut v = vec![0u64; nbytes / 8];
+                let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut v);
+                for chunk in bytes.chunks_mut(chunk_bytes()) {
+                    let (msg, status) = c.process_at_rank(src as i32).matched_probe_with_tag(tag);
+                    let got = status.count(u8::equivalent_datatype()) as usize;
+                    assert_eq!(got, chunk.len(), "message chunk of {got} bytes where {} were expected", chunk.len());
+                    msg.matched_receive_into(chunk);
+                }
+                v
+            }
+        }
+    }
+}
+
 #[cfg(feature = "mpi")]
 fn split_parts<T: Pod>(recv: &[u8], counts: &[i32]) -> Vec<Vec<T>> {
     let mut out = Vec::with_capacity(counts.len());
@@ -555,6 +698,17 @@ mod tests {
         c.send(0, 3, &[9u32]);
         assert_eq!(c.recv::<u32>(0, 3), vec![9]);
         assert_eq!(c.recv::<f64>(0, 7), vec![1.0, 2.0]);
+    }
+
+    #[test]
+    fn single_post_and_recv_words() {
+        let c = Comm::single();
+        let mut out = Outbox::default();
+        c.post(&mut out, 0, 5, vec![1, 2, 3]);
+        c.post(&mut out, 0, 5, vec![]);
+        c.flush(&mut out);
+        assert_eq!(c.recv_words(0, 5), vec![1, 2, 3]);
+        assert_eq!(c.recv_words(0, 5), Vec::<u64>::new());
     }
 
     #[test]

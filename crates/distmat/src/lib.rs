@@ -26,7 +26,7 @@ pub mod multivec;
 pub mod product;
 pub mod rowmap;
 
-pub use comm::{Comm, ReduceOp, Runtime};
+pub use comm::{Comm, Outbox, ReduceOp, Runtime};
 pub use csr::{CombinationPlan, DistCsr, IndexSet, SpmmWorkspace};
 pub use error::{CommError, DistError};
 pub use groups::RankGroups;

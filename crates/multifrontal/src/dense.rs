@@ -184,7 +184,19 @@ fn take_2x2(
 
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
 /// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ (lower triangle), one GEMM.
-fn trailing_update(f: &mut [f64], m: usize, p0: usize, pivots: &[Pivot], pend: usize, work: &mut Vec<f64>, par: Par) {
+/// Only columns below `cols_end` are updated (m for a whole front, nfs for a panel whose
+/// trailing block lives elsewhere).
+#[allow(clippy::too_many_arguments)]
+fn trailing_update(
+    f: &mut [f64],
+    m: usize,
+    p0: usize,
+    pivots: &[Pivot],
+    pend: usize,
+    cols_end: usize,
+    work: &mut Vec<f64>,
+    par: Par,
+) {
     let e: usize = pivots.iter().map(|p| if matches!(p, Pivot::Two(_)) { 2 } else { 1 }).sum();
     let m2 = m - pend;
     if e == 0 || m2 == 0 {
@@ -212,27 +224,58 @@ fn trailing_update(f: &mut [f64], m: usize, p0: usize, pivots: &[Pivot], pend: u
             }
         }
     }
+    let c2 = cols_end.max(pend) - pend;
+    if c2 == 0 {
+        return;
+    }
     let (head, tail) = f.split_at_mut(at(m, 0, pend));
     let l21 = MatRef::from_column_major_slice_with_stride(&head[at(m, pend, p0)..], m2, e, m);
     let w = MatRef::from_column_major_slice(&work[..], m2, e);
-    let f22 = MatMut::from_column_major_slice_with_stride_mut(&mut tail[pend..], m2, m2, m);
+    let mut f22 = MatMut::from_column_major_slice_with_stride_mut(&mut tail[pend..], m2, c2, m);
+    // the square lower block of the updated columns, then the rows below it
+    let (top, bottom) = f22.as_mut().split_at_row_mut(c2);
     tri_matmul(
-        f22,
+        top,
         BlockStructure::TriangularLower,
         Accum::Add,
-        l21,
+        l21.subrows(0, c2),
         BlockStructure::Rectangular,
-        w.transpose(),
+        w.subrows(0, c2).transpose(),
         BlockStructure::Rectangular,
         -1.0,
         par,
     );
+    if m2 > c2 {
+        faer::linalg::matmul::matmul(bottom, Accum::Add, l21.subrows(c2, m2 - c2), w.subrows(0, c2).transpose(), -1.0, par);
+    }
 }
 
 /// Partial factorization of the front (see the module docs). `perm` tracks the variables
 /// through the symmetric swaps.
 pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], params: &PivotParams, par: Par) -> PartialResult {
-    assert!(f.len() >= m * m && nfs <= m && perm.len() == m);
+    assert!(f.len() >= m * m);
+    factor_columns(f, m, nfs, m, perm, params, par)
+}
+
+/// The same partial factorization on the fully summed columns alone: `f` holds the m × nfs
+/// column-major panel (all rows of the front, only its fully summed columns); the block of
+/// the other rows and columns is not touched (another rank updates it with L₂₁ and D).
+/// The pivots, the eliminated columns and the delayed columns equal [`factor_front`]'s.
+pub fn factor_panel(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], params: &PivotParams, par: Par) -> PartialResult {
+    assert!(f.len() >= m * nfs);
+    factor_columns(f, m, nfs, nfs, perm, params, par)
+}
+
+fn factor_columns(
+    f: &mut [f64],
+    m: usize,
+    nfs: usize,
+    cols_end: usize,
+    perm: &mut [usize],
+    params: &PivotParams,
+    par: Par,
+) -> PartialResult {
+    assert!(nfs <= m && perm.len() == m);
     let u = params.u.clamp(1e-12, 0.5);
     let mut res = PartialResult::default();
     let mut work = Vec::new();
@@ -366,7 +409,7 @@ pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], par
         }
         let e_panel = j - p0;
         // rows and columns beyond the panel get the panel's pivots in one GEMM
-        trailing_update(f, m, p0, &panel_pivots, pend, &mut work, par);
+        trailing_update(f, m, p0, &panel_pivots, pend, cols_end, &mut work, par);
         // failed candidates of the panel sit at [j, pend) and are up to date; the trailing
         // part [pend, m) too: the next panel starts at j with both
         res.pivots.extend(panel_pivots);
@@ -477,6 +520,34 @@ mod tests {
         let a = sym(n, |i, j| if i == j { ((i % 5) as f64) - 2.0 } else { (((i * 7 + j * 13) % 17) as f64 - 8.0) / 40.0 });
         for block in [1, 8, 64, 200] {
             check_full(&a, n, &PivotParams { block, ..Default::default() });
+        }
+    }
+
+    #[test]
+    fn panel_factorization_equals_the_front_factorization() {
+        // an indefinite front with a zero diagonal: 2×2 pivots and delayed columns
+        let (m, nfs) = (40, 17);
+        let a = sym(m, |i, j| {
+            if i == j {
+                if i % 3 == 0 {
+                    0.0
+                } else {
+                    1.0 + i as f64 * 0.1
+                }
+            } else {
+                ((i * 7 + j * 3) % 11) as f64 * 0.05 - 0.2
+            }
+        });
+        let params = PivotParams { force: false, block: 4, ..Default::default() };
+        let mut full = a.clone();
+        let mut p1: Vec<usize> = (0..m).collect();
+        let r1 = factor_front(&mut full, m, nfs, &mut p1, &params, Par::Seq);
+        let mut panel = a[..m * nfs].to_vec();
+        let mut p2: Vec<usize> = (0..m).collect();
+        let r2 = factor_panel(&mut panel, m, nfs, &mut p2, &params, Par::Seq);
+        assert_eq!((r1.ne, &r1.pivots, &p1), (r2.ne, &r2.pivots, &p2));
+        for (x, y) in full[..m * nfs].iter().zip(&panel) {
+            assert!((x - y).abs() <= 1e-13 * (1.0 + x.abs()), "{x} vs {y}");
         }
     }
 

@@ -21,10 +21,14 @@
 //! (the numeric factorization for one set of values, e.g. one shift σ of K − σM, with
 //! solves, iterative refinement and the inertia). The API is distributed: it takes a
 //! [`DistCsr`] and a [`Comm`] and solves for [`DistMultiVec`]s in their row distribution.
-//! On more than one rank this version gathers the matrix to rank 0, factors and solves
-//! there, and scatters the solution back (logged); faer provides dense kernels only.
+//! On more than one rank the analysis (ordering, tree) runs on rank 0 on the gathered
+//! pattern, and the factorization and solves are distributed over the ranks by
+//! [`dist`]: subtrees on single ranks, the fronts above them shared, A's values and the
+//! right-hand sides moved straight from their row distribution to the ranks that need
+//! them. faer provides dense kernels only.
 
 pub mod dense;
+pub mod dist;
 pub mod error;
 pub mod numeric;
 pub mod ordering;
@@ -71,9 +75,12 @@ fn check_square(a: &DistCsr) -> Result<(), FactorError> {
     Ok(())
 }
 
-/// The symbolic analysis, held on rank 0; the prediction is known on every rank.
+/// The symbolic analysis, held on rank 0 (one rank) or as each rank's [`dist::DistPlan`];
+/// the prediction is known on every rank.
 pub struct Analysis {
     sym: Option<Arc<Symbolic>>,
+    /// more than one rank: this rank's part of the tree and the placement of every front
+    dist: Option<Arc<dist::DistPlan>>,
     /// the lower pattern A's values arrive in (rank 0), for the scaling
     pattern: Option<Arc<symbolic::LowerPattern>>,
     prediction: Prediction,
@@ -92,8 +99,10 @@ impl Analysis {
         let all_counts = comm.gatherv(&counts, 0);
         let all_rows = comm.gatherv(&rows, 0);
         if comm.size() > 1 && comm.is_root() {
-            tracing::info!("multifrontal: gathering the matrix to rank 0 for analysis and factorization");
+            tracing::info!("multifrontal: gathering the pattern to rank 0 for the ordering and the assembly tree");
         }
+        let lower_counts: Vec<u64> =
+            all_counts.as_ref().map(|c| c.iter().map(|r| r.iter().sum::<u64>()).collect()).unwrap_or_default();
         let mut result: Result<Option<Symbolic>, FactorError> = Ok(None);
         let mut pattern = None;
         if let (Some(c), Some(r)) = (all_counts, all_rows) {
@@ -117,7 +126,36 @@ impl Analysis {
         let mut bytes = sym.as_ref().map(|s| serde_json::to_vec(&s.prediction).expect("serializable")).unwrap_or_default();
         comm.broadcast_vec(&mut bytes, 0);
         let prediction: Prediction = serde_json::from_slice(&bytes).map_err(|e| FactorError::Store(e.to_string()))?;
-        Ok(Analysis { sym: sym.map(Arc::new), pattern, prediction, n: a.nrows(), local_nnz, time_s: t.elapsed().as_secs_f64() })
+        if comm.size() > 1 {
+            // every rank keeps its part of the tree; rank 0 lets go of the whole
+            let plan = dist::DistPlan::scatter(
+                comm,
+                sym.as_ref(),
+                &lower_counts,
+                prediction.clone(),
+                opts.min_shared_flops,
+                opts.split_cols,
+            );
+            drop(sym);
+            return Ok(Analysis {
+                sym: None,
+                dist: Some(Arc::new(plan)),
+                pattern: None,
+                prediction,
+                n: a.nrows(),
+                local_nnz,
+                time_s: t.elapsed().as_secs_f64(),
+            });
+        }
+        Ok(Analysis {
+            sym: sym.map(Arc::new),
+            dist: None,
+            pattern,
+            prediction,
+            n: a.nrows(),
+            local_nnz,
+            time_s: t.elapsed().as_secs_f64(),
+        })
     }
 
     /// What the numeric phase will cost (without delayed pivots).
@@ -133,9 +171,16 @@ impl Analysis {
         self.time_s
     }
 
-    /// The symbolic structure (rank 0 only).
+    /// The symbolic structure: the whole tree on one rank; on several ranks this rank's
+    /// part (every front's columns and parent, the structure of the fronts it works on,
+    /// and the whole permutation).
     pub fn symbolic(&self) -> Option<&Symbolic> {
-        self.sym.as_deref()
+        self.sym.as_deref().or(self.dist.as_deref().map(|d| &d.sym))
+    }
+
+    /// Where each front is factored (several ranks only).
+    pub fn placement(&self) -> Option<&[dist::Placement]> {
+        self.dist.as_deref().map(|d| &d.place[..])
     }
 }
 
@@ -143,6 +188,8 @@ impl Analysis {
 pub struct Factor {
     sym: Option<Arc<Symbolic>>,
     num: Option<NumericFactor>,
+    /// several ranks: this rank's part of the factor
+    dist: Option<dist::DistFactor>,
     /// symmetric scaling S (rank 0; empty: none): the factor is of S A S
     scale: Vec<f64>,
     stats: FactorStats,
@@ -181,6 +228,24 @@ impl Factor {
         let (_, rows, vals) = local_lower(a, comm.rank());
         if a.nrows() != analysis.n || !comm.all_ok(rows.len() == analysis.local_nnz) {
             return Err(FactorError::PatternMismatch("the matrix does not have the analysed pattern".into()));
+        }
+        if let Some(plan) = &analysis.dist {
+            drop((rows, vals));
+            let store: Result<Box<dyn store::FactorStore>, FactorError> = match &opts.ooc {
+                None => Ok(Box::new(store::InCoreStore::new(plan.sym.fronts.len()))),
+                Some(o) => numeric::check_disk_space(o, plan.sym.prediction.factor_bytes / comm.size() as u64)
+                    .and_then(|_| store::OutOfCoreStore::create(o, plan.sym.fronts.len()))
+                    .map(|s| Box::new(s) as Box<dyn store::FactorStore>),
+            };
+            // every rank stops when one cannot open its store
+            let ok = comm.all_ok(store.is_ok());
+            let store = match (store, ok) {
+                (Ok(s), true) => s,
+                (Err(e), _) => return Err(e),
+                (Ok(_), false) => return Err(FactorError::Store("another rank cannot open its out-of-core store".into())),
+            };
+            let (df, stats) = dist::factor(comm, Arc::clone(plan), a, opts, store)?;
+            return Ok(Factor { sym: None, num: None, dist: Some(df), scale: Vec::new(), stats, n: a.nrows() });
         }
         let all_vals = comm.gatherv(&vals, 0);
         let mut outcome: Result<Option<NumericFactor>, FactorError> = Ok(None);
@@ -227,7 +292,7 @@ impl Factor {
                 let stats: Option<FactorStats> =
                     serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
                 let stats = stats.unwrap_or_default();
-                Ok(Factor { sym: analysis.sym.clone(), num: outcome?, scale, stats, n: a.nrows() })
+                Ok(Factor { sym: analysis.sym.clone(), num: outcome?, dist: None, scale, stats, n: a.nrows() })
             }
             1 => {
                 let s: Option<FactorStats> = serde_json::from_slice(&payload).map_err(|e| FactorError::Store(e.to_string()))?;
@@ -260,6 +325,9 @@ impl Factor {
     pub fn solve(&self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, FactorError> {
         if b.nrows() != self.n {
             return Err(FactorError::DimMismatch(format!("right-hand side has {} rows, the matrix {}", b.nrows(), self.n)));
+        }
+        if let Some(d) = &self.dist {
+            return d.solve(comm, b);
         }
         let k = b.ncols();
         let full = b.gather(comm, 0);

@@ -109,6 +109,9 @@ pub struct FactorStats {
     pub time_dense_s: f64,
     pub time_copy_s: f64,
     pub gflops: f64,
+    /// several ranks: each rank's factor bytes, peak active memory, flops and time
+    #[serde(default)]
+    pub per_rank: Vec<crate::dist::RankStats>,
 }
 
 /// The factor of one matrix: panels in a store plus the figures.
@@ -121,53 +124,99 @@ pub struct NumericFactor {
 
 /// A front's Schur complement waiting for its parent: index list (final positions,
 /// delayed variables first) and the lower triangle, column-major k × k.
-struct ContributionBlock {
-    index: Vec<usize>,
-    delayed: usize,
-    data: Vec<f64>,
+pub(crate) struct ContributionBlock {
+    pub(crate) index: Vec<usize>,
+    pub(crate) delayed: usize,
+    pub(crate) data: Vec<f64>,
 }
 
 /// Shared state of one factorization.
-struct Ctx<'a> {
-    sym: &'a Symbolic,
-    values: &'a [f64],
-    opts: &'a FactorOptions,
-    params_inner: PivotParams,
-    params_root: PivotParams,
-    store: &'a dyn FactorStore,
-    subtree_flops: Vec<f64>,
-    active: AtomicU64,
-    peak: AtomicU64,
+pub(crate) struct Ctx<'a> {
+    pub(crate) sym: &'a Symbolic,
+    pub(crate) values: &'a [f64],
+    pub(crate) opts: &'a FactorOptions,
+    pub(crate) params_inner: PivotParams,
+    pub(crate) params_root: PivotParams,
+    pub(crate) store: &'a dyn FactorStore,
+    pub(crate) subtree_flops: Vec<f64>,
+    pub(crate) active: AtomicU64,
+    pub(crate) peak: AtomicU64,
     /// nanoseconds in assembly, dense factorization, and copying panels and blocks out
-    t_assemble: AtomicU64,
-    t_dense: AtomicU64,
-    t_copy: AtomicU64,
+    pub(crate) t_assemble: AtomicU64,
+    pub(crate) t_dense: AtomicU64,
+    pub(crate) t_copy: AtomicU64,
+    /// several ranks: delayed variables that arrived from another rank's child
+    pub(crate) delayed_remote: AtomicU64,
+}
+
+impl<'a> Ctx<'a> {
+    /// The state of one factorization of `values`, whose largest magnitude (over all
+    /// ranks) is `amax`: the pivot tests are relative to it.
+    pub(crate) fn new(
+        sym: &'a Symbolic,
+        values: &'a [f64],
+        opts: &'a FactorOptions,
+        store: &'a dyn FactorStore,
+        amax: f64,
+    ) -> Ctx<'a> {
+        let base = PivotParams {
+            u: opts.threshold,
+            null_tol: opts.null_pivot_tol * amax,
+            static_pivot: opts.static_pivoting.then(|| f64::EPSILON.sqrt() * amax),
+            force: false,
+            defer_tol: opts.root_defer_tol * amax,
+            block: opts.block,
+        };
+        let mut subtree_flops = vec![0.0; sym.fronts.len()];
+        for (s, f) in sym.fronts.iter().enumerate() {
+            subtree_flops[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
+            if let Some(p) = f.parent {
+                let v = subtree_flops[s];
+                subtree_flops[p] += v;
+            }
+        }
+        Ctx {
+            sym,
+            values,
+            opts,
+            params_inner: base.clone(),
+            params_root: PivotParams { force: true, ..base },
+            store,
+            subtree_flops,
+            active: AtomicU64::new(0),
+            peak: AtomicU64::new(0),
+            t_assemble: AtomicU64::new(0),
+            t_dense: AtomicU64::new(0),
+            t_copy: AtomicU64::new(0),
+            delayed_remote: AtomicU64::new(0),
+        }
+    }
 }
 
 impl Ctx<'_> {
-    fn alloc(&self, bytes: u64) {
+    pub(crate) fn alloc(&self, bytes: u64) {
         let now = self.active.fetch_add(bytes, AtomicOrdering::Relaxed) + bytes;
         self.peak.fetch_max(now, AtomicOrdering::Relaxed);
     }
-    fn free(&self, bytes: u64) {
+    pub(crate) fn free(&self, bytes: u64) {
         self.active.fetch_sub(bytes, AtomicOrdering::Relaxed);
     }
 }
 
 /// Per-front outcome folded into the statistics.
 #[derive(Default)]
-struct FrontOutcome {
-    entries: u64,
-    flops: f64,
-    delayed: usize,
-    n2x2: usize,
-    n_static: usize,
-    nulls: Vec<usize>,
-    max_front: usize,
+pub(crate) struct FrontOutcome {
+    pub(crate) entries: u64,
+    pub(crate) flops: f64,
+    pub(crate) delayed: usize,
+    pub(crate) n2x2: usize,
+    pub(crate) n_static: usize,
+    pub(crate) nulls: Vec<usize>,
+    pub(crate) max_front: usize,
 }
 
 impl FrontOutcome {
-    fn merge(mut self, o: FrontOutcome) -> FrontOutcome {
+    pub(crate) fn merge(mut self, o: FrontOutcome) -> FrontOutcome {
         self.entries += o.entries;
         self.flops += o.flops;
         self.delayed += o.delayed;
@@ -181,7 +230,7 @@ impl FrontOutcome {
 
 /// A vector of `len` copies of nothing yet, with transparent huge pages requested for
 /// large sizes: first-touch page faults on 4 KiB pages cost more than copying a panel.
-fn alloc_large(len: usize) -> Vec<f64> {
+pub(crate) fn alloc_large(len: usize) -> Vec<f64> {
     let v: Vec<f64> = Vec::with_capacity(len);
     const HUGE: usize = 2 << 20;
     let bytes = len * 8;
@@ -235,7 +284,7 @@ const PARALLEL_SUBTREE_FLOPS: f64 = 2e7;
 /// Fronts of at least this order use parallel dense kernels.
 const PARALLEL_FRONT: usize = 384;
 
-fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontOutcome), FactorError> {
+pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontOutcome), FactorError> {
     let f = &ctx.sym.fronts[s];
     let kids: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> =
         if ctx.opts.parallel && ctx.subtree_flops[s] > PARALLEL_SUBTREE_FLOPS && f.children.len() > 1 {
@@ -365,7 +414,7 @@ fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlock>, FrontO
 }
 
 /// Inertia of D.
-fn inertia_of(pivots: &[Pivot], out: &mut Inertia) {
+pub(crate) fn inertia_of(pivots: &[Pivot], out: &mut Inertia) {
     for p in pivots {
         match *p {
             Pivot::One(d) => {
@@ -406,7 +455,7 @@ pub fn factor_values(sym: &Symbolic, values: &[f64], opts: &FactorOptions) -> Re
 
 /// Refuses to start when the directory cannot hold what the budget leaves for the disk
 /// (the predicted factor bytes plus a quarter for delayed pivots and encoding).
-fn check_disk_space(o: &OocOptions, factor_bytes: u64) -> Result<(), FactorError> {
+pub(crate) fn check_disk_space(o: &OocOptions, factor_bytes: u64) -> Result<(), FactorError> {
     let need = (factor_bytes.saturating_sub(o.budget_bytes) as f64 * 1.25) as u64;
     let c = std::ffi::CString::new(o.dir.as_os_str().as_encoded_bytes())
         .map_err(|_| FactorError::Store(format!("out-of-core directory {}: invalid path", o.dir.display())))?;
@@ -442,38 +491,7 @@ pub fn factor_values_into(
     }
     let t = Instant::now();
     let amax = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let null_tol = opts.null_pivot_tol * amax;
-    let static_pivot = opts.static_pivoting.then(|| f64::EPSILON.sqrt() * amax);
-    let base = PivotParams {
-        u: opts.threshold,
-        null_tol,
-        static_pivot,
-        force: false,
-        defer_tol: opts.root_defer_tol * amax,
-        block: opts.block,
-    };
-    let mut subtree_flops = vec![0.0; sym.fronts.len()];
-    for (s, f) in sym.fronts.iter().enumerate() {
-        subtree_flops[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
-        if let Some(p) = f.parent {
-            let v = subtree_flops[s];
-            subtree_flops[p] += v;
-        }
-    }
-    let ctx = Ctx {
-        sym,
-        values,
-        opts,
-        params_inner: base.clone(),
-        params_root: PivotParams { force: true, ..base },
-        store: store.as_ref(),
-        subtree_flops,
-        active: AtomicU64::new(0),
-        peak: AtomicU64::new(0),
-        t_assemble: AtomicU64::new(0),
-        t_dense: AtomicU64::new(0),
-        t_copy: AtomicU64::new(0),
-    };
+    let ctx = Ctx::new(sym, values, opts, store.as_ref(), amax);
     let roots: Vec<usize> = (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none()).collect();
     let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> = if opts.parallel {
         roots.par_iter().map(|&r| process(&ctx, r)).collect()
@@ -517,6 +535,7 @@ pub fn factor_values_into(
         time_dense_s,
         time_copy_s,
         gflops: total.flops / time_s.max(1e-9) / 1e9,
+        per_rank: Vec::new(),
     };
     if stats.null_pivots > 0 && !opts.allow_singular {
         return Err(FactorError::Singular {

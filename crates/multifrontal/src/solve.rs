@@ -234,6 +234,18 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
     x.scatter(&p.index[..ne], buf, m);
 }
 
+/// Forward step of one front on the whole permuted row-major block `xp` (n × k).
+pub(crate) fn forward_on(p: &FrontFactor, xp: &mut [f64], k: usize, buf: &mut Vec<f64>) {
+    let n = xp.len() / k.max(1);
+    forward_front(p, &mut Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] }, buf);
+}
+
+/// Backward step of one front on the whole permuted row-major block `xp` (n × k).
+pub(crate) fn backward_on(p: &FrontFactor, xp: &mut [f64], k: usize, buf: &mut Vec<f64>) {
+    let n = xp.len() / k.max(1);
+    backward_front(p, &mut Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] }, buf);
+}
+
 /// The subtrees' own row ranges of the row-major block as disjoint slices, in row order.
 fn own_slices<'a>(subtrees: &[(usize, usize, usize, usize)], xp: &'a mut [f64], k: usize) -> Vec<&'a mut [f64]> {
     let mut out = Vec::with_capacity(subtrees.len());

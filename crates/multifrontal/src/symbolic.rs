@@ -6,7 +6,7 @@
 //! // tridiagonal 4 × 4: lower triangle by columns
 //! let p = LowerPattern { n: 4, colptr: vec![0, 2, 4, 6, 7], rowidx: vec![0, 1, 1, 2, 2, 3, 3] };
 //! let none = Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] };
-//! let opts = AnalysisOptions { ordering: Ordering::Natural, amalgamation: none };
+//! let opts = AnalysisOptions { ordering: Ordering::Natural, amalgamation: none, ..Default::default() };
 //! let s = analyze_pattern(&p, &opts).unwrap();
 //! assert_eq!(s.prediction.factor_entries, 7);
 //! ```
@@ -53,10 +53,27 @@ impl Default for Amalgamation {
 }
 
 /// Options of the analysis.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct AnalysisOptions {
     pub ordering: Ordering,
     pub amalgamation: Amalgamation,
+    /// several ranks: subtrees with fewer flops stay on one rank instead of being shared
+    /// (sharing a small front costs more in messages than it saves)
+    pub min_shared_flops: f64,
+    /// several ranks: shared fronts with more fully summed columns are split into a chain
+    /// of pieces factored by different masters
+    pub split_cols: usize,
+}
+
+impl Default for AnalysisOptions {
+    fn default() -> Self {
+        AnalysisOptions {
+            ordering: Ordering::default(),
+            amalgamation: Amalgamation::default(),
+            min_shared_flops: 5e7,
+            split_cols: 512,
+        }
+    }
 }
 
 /// One front of the assembly tree.
@@ -618,6 +635,7 @@ mod tests {
                 let opts = AnalysisOptions {
                     ordering: ord.clone(),
                     amalgamation: Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] },
+                    ..Default::default()
                 };
                 let s = analyze_pattern(&p, &opts).unwrap();
                 assert_eq!(s.prediction.factor_entries, dense_fill(&a, &s.perm), "n = {n}, {ord:?}");
@@ -639,8 +657,11 @@ mod tests {
         let n: usize = 60;
         let a: Vec<Vec<bool>> = (0..n).map(|i| (0..n).map(|j| i.abs_diff(j) <= 2 || (i + j) % 17 == 0).collect()).collect();
         let p = lower_of_dense(&a);
-        let none =
-            AnalysisOptions { ordering: Ordering::Amd, amalgamation: Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] } };
+        let none = AnalysisOptions {
+            ordering: Ordering::Amd,
+            amalgamation: Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] },
+            ..Default::default()
+        };
         let s0 = analyze_pattern(&p, &none).unwrap();
         let s1 = analyze_pattern(&p, &AnalysisOptions { ordering: Ordering::Amd, ..Default::default() }).unwrap();
         assert!(s1.fronts.len() < s0.fronts.len());

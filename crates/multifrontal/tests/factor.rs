@@ -114,7 +114,9 @@ fn predictions_match_the_numeric_phase_without_delays() {
     for amalg in [Amalgamation::default(), Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] }] {
         let comm = Comm::single();
         let d = to_dist(&comm, &a);
-        let an = Analysis::new(&comm, &d, &AnalysisOptions { ordering: Ordering::Metis, amalgamation: amalg }).unwrap();
+        let an =
+            Analysis::new(&comm, &d, &AnalysisOptions { ordering: Ordering::Metis, amalgamation: amalg, ..Default::default() })
+                .unwrap();
         let f = Factor::new(&comm, &an, &d, &FactorOptions::default()).unwrap();
         let (p, s) = (an.prediction(), f.stats());
         assert_eq!(s.delayed_pivots, 0);

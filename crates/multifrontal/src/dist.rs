@@ -1,0 +1,1302 @@
+//! The multifrontal factorization and solve on several ranks, without gathering.
+//!
+//! ```
+//! use femor_multifrontal::dist::{proportional_mapping, Placement};
+//! use femor_multifrontal::symbolic::{analyze_pattern, AnalysisOptions, LowerPattern};
+//! // a 6 × 6 tridiagonal matrix on two ranks: both halves of the tree on their own
+//! // rank, the top fronts shared
+//! let n = 6;
+//! let (mut colptr, mut rowidx) = (vec![0], vec![]);
+//! for j in 0..n {
+//!     rowidx.push(j);
+//!     if j + 1 < n { rowidx.push(j + 1); }
+//!     colptr.push(rowidx.len());
+//! }
+//! let sym = analyze_pattern(&LowerPattern { n, colptr, rowidx }, &AnalysisOptions::default()).unwrap();
+//! let place = proportional_mapping(&sym, 2, 0.0);
+//! let root = sym.fronts.len() - 1;
+//! assert_eq!((place[root].lo, place[root].hi), (0, 2));
+//! assert!(place.iter().all(|p| p.hi - p.lo == 1 || p.hi - p.lo == 2));
+//! ```
+//!
+//! The steps, as a reader follows them:
+//! 1. [`proportional_mapping`]: the assembly tree is mapped to ranks by recursive bisection
+//!    of the subtree flops. Whole subtrees go to single ranks; a front above them is
+//!    *shared* by the ranks of its subtrees: its **master** holds the fully summed columns
+//!    (all m rows × nfs columns, so the threshold pivot test sees whole columns) and its
+//!    **row owners** hold blocks of rows of the contribution block F₂₂.
+//! 2. [`DistPlan`] (built at analysis time on rank 0, scattered): every rank receives only
+//!    the fronts it works on and the lists of its A entries that other ranks' fronts need.
+//! 3. Factorization: each rank factors its subtrees with the one-rank code (threads inside),
+//!    then walks the shared fronts. A master assembles A's entries and the fully summed
+//!    part of the children's contribution blocks, factors its panel
+//!    ([`crate::dense::factor_panel`]), keeps it in its own [`FactorStore`] and sends L₂₁
+//!    and D to the row owners, which update their rows F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ with GEMMs.
+//!    Contribution blocks travel from the ranks holding them straight to the parent's
+//!    master and row owners (point to point, never through one rank); delayed variables
+//!    go from the child's master to the parent's master, so they cross rank boundaries
+//!    like any other row.
+//! 4. Solve: the right-hand sides move from their row distribution to the ranks that
+//!    eliminate each variable; forward updates go up the tree as messages to the parent's
+//!    master, the backward values come down; the solution returns to the row distribution.
+//!
+//! All messages are posted without waiting ([`femor_distmat::Outbox`]), so two ranks that
+//! send to each other before receiving never deadlock; a rank that fails (a full disk)
+//! keeps answering with messages marked failed, so that every rank reaches the final
+//! agreement and reports the error instead of hanging.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
+use faer::{Accum, MatMut, MatRef, Par};
+use femor_distmat::{Comm, DistCsr, DistMultiVec, Outbox, ReduceOp};
+
+use crate::dense::{factor_panel, Pivot};
+use crate::error::FactorError;
+use crate::numeric::{alloc_large, inertia_of, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia};
+use crate::store::{FactorStore, FrontFactor};
+use crate::symbolic::{front_flops, trapezoid_entries, Front, Prediction, Symbolic};
+
+/// Where one front is factored.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Placement {
+    /// the ranks lo..hi work on this front (one rank: the front lies in its subtree)
+    pub lo: u32,
+    pub hi: u32,
+    /// holds the fully summed columns, factors them, keeps the panel
+    pub master: u32,
+    /// (rank, first, last + 1) blocks of the rows below the fully summed block (shared
+    /// fronts only; empty blocks omitted)
+    pub owners: Vec<(u32, u32, u32)>,
+}
+
+impl Placement {
+    pub fn shared(&self) -> bool {
+        self.hi - self.lo > 1
+    }
+    pub fn contains(&self, rank: usize) -> bool {
+        (self.lo as usize..self.hi as usize).contains(&rank)
+    }
+}
+
+/// Subtree flops: the front's own elimination plus all its descendants'.
+fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
+    let mut w = vec![0.0; sym.fronts.len()];
+    for (s, f) in sym.fronts.iter().enumerate() {
+        w[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
+        if let Some(p) = f.parent {
+            let v = w[s];
+            w[p] += v;
+        }
+    }
+    w
+}
+
+/// Proportional mapping of the assembly tree to `nranks` ranks: each set of sibling
+/// subtrees is split in two of balanced flops with the ranks divided in proportion, until
+/// one rank or one subtree remains; a subtree (or set) under `min_shared_flops` stays on
+/// one rank. Masters of shared fronts are chosen by the least factor bytes so far, and
+/// the contribution rows are split so that master and owners hold similar bytes
+/// ([`place_fronts`]).
+pub fn proportional_mapping(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<Placement> {
+    place_fronts(sym, &map_groups(sym, nranks, min_shared_flops), nranks)
+}
+
+/// The rank range lo..hi of every front (see [`proportional_mapping`]).
+pub fn map_groups(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<(u32, u32)> {
+    let nf = sym.fronts.len();
+    let work = subtree_flops(sym);
+    let mut group: Vec<(u32, u32)> = vec![(u32::MAX, 0); nf];
+    let roots: Vec<usize> = (0..nf).filter(|&s| sym.fronts[s].parent.is_none()).collect();
+    let mut stack: Vec<(Vec<usize>, usize, usize)> = vec![(roots, 0, nranks.max(1))];
+    let mut single: Vec<(usize, usize)> = Vec::new();
+    while let Some((mut set, lo, hi)) = stack.pop() {
+        if set.is_empty() {
+            continue;
+        }
+        let total: f64 = set.iter().map(|&s| work[s]).sum();
+        if hi - lo == 1 || total < min_shared_flops {
+            single.extend(set.into_iter().map(|s| (s, lo)));
+            continue;
+        }
+        if set.len() == 1 {
+            let s = set[0];
+            group[s] = (lo as u32, hi as u32);
+            stack.push((sym.fronts[s].children.clone(), lo, hi));
+            continue;
+        }
+        // heaviest first into the lighter half
+        set.sort_by(|a, b| work[*b].total_cmp(&work[*a]));
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let (mut wa, mut wb) = (0.0, 0.0);
+        for s in set {
+            if wa <= wb {
+                wa += work[s];
+                a.push(s);
+            } else {
+                wb += work[s];
+                b.push(s);
+            }
+        }
+        let g = hi - lo;
+        let k = ((g as f64 * wa / (wa + wb).max(f64::MIN_POSITIVE)).round() as usize).clamp(1, g - 1);
+        stack.push((a, lo, lo + k));
+        stack.push((b, lo + k, hi));
+    }
+    // whole subtrees on one rank: in postorder a subtree is the range first..=root
+    let mut first: Vec<usize> = (0..nf).collect();
+    for s in 0..nf {
+        if let Some(p) = sym.fronts[s].parent {
+            first[p] = first[p].min(first[s]);
+        }
+    }
+    for (s, r) in single {
+        for t in first[s]..=s {
+            group[t] = (r as u32, r as u32 + 1);
+        }
+    }
+    group
+}
+
+/// Masters and row owners of the fronts whose rank ranges are `group`, in postorder: a
+/// shared front's master is the rank of its range with the fewest factor bytes so far;
+/// the rows below its fully summed block go to master and owners so that each holds
+/// about the same bytes (the master's panel counted).
+pub fn place_fronts(sym: &Symbolic, group: &[(u32, u32)], nranks: usize) -> Vec<Placement> {
+    let nf = sym.fronts.len();
+    let mut load = vec![0.0f64; nranks.max(1)];
+    let mut place = Vec::with_capacity(nf);
+    for (s, f) in sym.fronts.iter().enumerate() {
+        let (lo, hi) = group[s];
+        let (c, r) = (f.ncols(), f.rows.len());
+        let panel = ((c + r) * c) as f64;
+        if hi - lo == 1 {
+            load[lo as usize] += panel;
+            place.push(Placement { lo, hi, master: lo, owners: vec![] });
+            continue;
+        }
+        let master = (lo..hi).min_by(|&x, &y| load[x as usize].total_cmp(&load[y as usize])).expect("a non-empty group");
+        load[master as usize] += panel;
+        // rows of the lower triangle have 1, 2, …, r entries: split the area so that the
+        // master's share plus its panel equals the others' shares
+        let g = (hi - lo) as f64;
+        let area = (r * (r + 1) / 2) as f64;
+        let target = (area + panel) / g;
+        let master_area = (target - panel).max(0.0);
+        let other_area = (area - master_area) / (g - 1.0);
+        let mut ranks = vec![master];
+        ranks.extend((lo..hi).filter(|&q| q != master));
+        let mut owners = Vec::new();
+        let mut row = 0usize;
+        for (t, &q) in ranks.iter().enumerate() {
+            let share = if t == 0 { master_area } else { other_area };
+            let start = row;
+            let mut acc = 0.0;
+            if t + 1 == ranks.len() {
+                row = r;
+            } else {
+                while row < r && acc + (row + 1) as f64 * 0.5 <= share {
+                    acc += (row + 1) as f64;
+                    row += 1;
+                }
+            }
+            if row > start {
+                owners.push((q, start as u32, row as u32));
+            }
+        }
+        place.push(Placement { lo, hi, master, owners });
+    }
+    place
+}
+
+/// Splits every shared front with more than `max_cols` fully summed columns into a chain
+/// of at most 8 pieces (each the parent of the one before, the last one in the front's
+/// place), so that the fully summed columns of a large front near the root — its
+/// panel and its part of the work — are spread over several masters. Returns the new
+/// tree and the rank ranges of its fronts. Pivots are then chosen piece by piece (a
+/// column that fails in one piece is delayed to the next).
+pub fn split_shared_fronts(sym: &Symbolic, group: &[(u32, u32)], max_cols: usize) -> (Symbolic, Vec<(u32, u32)>) {
+    let nf = sym.fronts.len();
+    let pieces: Vec<Vec<(usize, usize)>> = sym
+        .fronts
+        .iter()
+        .enumerate()
+        .map(|(s, f)| {
+            let c = f.ncols();
+            if group[s].1 - group[s].0 < 2 || c <= max_cols.max(1) {
+                return vec![(f.col_start, f.col_end)];
+            }
+            let k = c.div_ceil(max_cols.max(1)).min(8);
+            (0..k).map(|i| (f.col_start + c * i / k, f.col_start + c * (i + 1) / k)).collect()
+        })
+        .collect();
+    let mut first_new = vec![0usize; nf];
+    let mut next = 0usize;
+    for s in 0..nf {
+        first_new[s] = next;
+        next += pieces[s].len();
+    }
+    let mut fronts: Vec<Front> = Vec::with_capacity(next);
+    let mut groups = Vec::with_capacity(next);
+    for (s, f) in sym.fronts.iter().enumerate() {
+        let k = pieces[s].len();
+        for (i, &(a, b)) in pieces[s].iter().enumerate() {
+            let off = a - f.col_start;
+            let last = i + 1 == k;
+            let mut rows: Vec<usize> = (b..f.col_end).collect();
+            rows.extend_from_slice(&f.rows);
+            let parent = if last { f.parent.map(|p| first_new[p]) } else { Some(first_new[s] + i + 1) };
+            let parent_map = if last { f.parent_map.clone() } else { (0..rows.len() as u32).collect() };
+            let a_entries = f
+                .a_entries
+                .iter()
+                .filter(|e| (a..b).contains(&(f.col_start + e.1 as usize)))
+                .map(|&(r, c, src)| (r - off as u32, c - off as u32, src))
+                .collect();
+            fronts.push(Front { col_start: a, col_end: b, rows, parent, children: vec![], parent_map, a_entries });
+            groups.push(group[s]);
+        }
+    }
+    for t in 0..fronts.len() {
+        if let Some(p) = fronts[t].parent {
+            fronts[p].children.push(t);
+        }
+    }
+    let out = Symbolic {
+        n: sym.n,
+        perm: sym.perm.clone(),
+        iperm: sym.iperm.clone(),
+        fronts,
+        a_nnz: sym.a_nnz,
+        prediction: sym.prediction.clone(),
+    };
+    (out, groups)
+}
+
+/// What one rank keeps of the analysis: its part of the tree, the placement of every
+/// front, and where its A entries go.
+pub struct DistPlan {
+    /// the fronts this rank works on (others keep their columns and parent only)
+    pub sym: Symbolic,
+    pub place: Vec<Placement>,
+    /// for each rank t: offsets into this rank's lower entries that t's fronts need
+    pub send_lists: Vec<Vec<u32>>,
+    /// fronts whose panels this rank holds, in postorder
+    pub order: Vec<usize>,
+    /// the rank that eliminates each variable, by final position (delayed pivots aside)
+    pub home: Vec<u32>,
+}
+
+fn relevant(sym: &Symbolic, place: &[Placement], s: usize, t: usize) -> bool {
+    place[s].contains(t) || sym.fronts[s].parent.is_some_and(|p| place[p].contains(t))
+}
+
+/// Rank 0: the plan of every rank, encoded, and the send lists of every rank (encoded
+/// per source rank). `lower_offsets[q]`: the first global lower entry of rank q.
+fn encode_plans(sym: &Symbolic, place: &[Placement], nranks: usize, lower_offsets: &[usize]) -> (Vec<Vec<u64>>, Vec<Vec<u64>>) {
+    let nf = sym.fronts.len();
+    // new value positions: rank t receives its entries grouped by source rank
+    let mut new_src: Vec<Vec<u32>> = vec![Vec::new(); nf];
+    let mut sends: Vec<Vec<Vec<u32>>> = vec![vec![Vec::new(); nranks]; nranks]; // [q][t]
+    for t in 0..nranks {
+        let mut counts = vec![0usize; nranks];
+        let owner = |src: usize| lower_offsets.partition_point(|&o| o <= src) - 1;
+        for s in (0..nf).filter(|&s| place[s].master as usize == t) {
+            for &(_, _, src) in &sym.fronts[s].a_entries {
+                counts[owner(src as usize)] += 1;
+            }
+        }
+        let mut base = vec![0usize; nranks];
+        for q in 1..nranks {
+            base[q] = base[q - 1] + counts[q - 1];
+        }
+        for s in (0..nf).filter(|&s| place[s].master as usize == t) {
+            new_src[s] = sym.fronts[s]
+                .a_entries
+                .iter()
+                .map(|&(_, _, src)| {
+                    let q = owner(src as usize);
+                    sends[q][t].push((src as usize - lower_offsets[q]) as u32);
+                    let v = base[q] as u32;
+                    base[q] += 1;
+                    v
+                })
+                .collect();
+        }
+    }
+    let mut plans = Vec::with_capacity(nranks);
+    for t in 0..nranks {
+        let mut w: Vec<u64> = vec![sym.n as u64, nf as u64, sym.a_nnz as u64];
+        w.extend(sym.perm.iter().map(|&x| x as u64));
+        for (s, f) in sym.fronts.iter().enumerate() {
+            let p = &place[s];
+            w.extend([f.col_start as u64, f.col_end as u64, f.parent.map_or(u64::MAX, |x| x as u64)]);
+            w.extend([p.lo as u64, p.hi as u64, p.master as u64, p.owners.len() as u64]);
+            for &(q, a, b) in &p.owners {
+                w.extend([q as u64, a as u64, b as u64]);
+            }
+            if relevant(sym, place, s, t) {
+                w.push(f.rows.len() as u64);
+                w.extend(f.rows.iter().map(|&x| x as u64));
+                w.extend(f.parent_map.iter().map(|&x| x as u64));
+                if p.master as usize == t {
+                    w.push(f.a_entries.len() as u64);
+                    for (&(r, c, _), &src) in f.a_entries.iter().zip(&new_src[s]) {
+                        w.push(((r as u64) << 32) | c as u64);
+                        w.push(src as u64);
+                    }
+                } else {
+                    w.push(0);
+                }
+            } else {
+                w.push(u64::MAX);
+            }
+        }
+        plans.push(w);
+    }
+    let send_words = sends
+        .into_iter()
+        .map(|per_t| {
+            let mut w = Vec::new();
+            for list in per_t {
+                w.push(list.len() as u64);
+                w.extend(list.into_iter().map(|x| x as u64));
+            }
+            w
+        })
+        .collect();
+    (plans, send_words)
+}
+
+/// Reads what [`encode_plans`] wrote for this rank.
+fn decode_plan(w: &[u64], sends: &[u64], me: usize, nranks: usize, prediction: Prediction) -> DistPlan {
+    let mut at = 0usize;
+    let mut next = || {
+        let v = w[at];
+        at += 1;
+        v
+    };
+    let (n, nf, _a_nnz) = (next() as usize, next() as usize, next() as usize);
+    let perm: Vec<usize> = (0..n).map(|_| next() as usize).collect();
+    let mut fronts = Vec::with_capacity(nf);
+    let mut place = Vec::with_capacity(nf);
+    let mut local_values = 0usize;
+    for _ in 0..nf {
+        let (c0, c1, par) = (next() as usize, next() as usize, next());
+        let (lo, hi, master, no) = (next() as u32, next() as u32, next() as u32, next() as usize);
+        let owners = (0..no).map(|_| (next() as u32, next() as u32, next() as u32)).collect();
+        place.push(Placement { lo, hi, master, owners });
+        let nr = next();
+        let mut f = Front {
+            col_start: c0,
+            col_end: c1,
+            rows: vec![],
+            parent: (par != u64::MAX).then_some(par as usize),
+            children: vec![],
+            parent_map: vec![],
+            a_entries: vec![],
+        };
+        if nr != u64::MAX {
+            let nr = nr as usize;
+            f.rows = (0..nr).map(|_| next() as usize).collect();
+            f.parent_map = if f.parent.is_some() { (0..nr).map(|_| next() as u32).collect() } else { vec![] };
+            let na = next() as usize;
+            f.a_entries = (0..na)
+                .map(|_| {
+                    let rc = next();
+                    let src = next() as u32;
+                    ((rc >> 32) as u32, rc as u32, src)
+                })
+                .collect();
+            local_values += na;
+        }
+        fronts.push(f);
+    }
+    for s in 0..nf {
+        if let Some(p) = fronts[s].parent {
+            fronts[p].children.push(s);
+        }
+    }
+    let mut iperm = vec![0usize; n];
+    for (k, &o) in perm.iter().enumerate() {
+        iperm[o] = k;
+    }
+    let mut home = vec![0u32; n];
+    for (s, f) in fronts.iter().enumerate() {
+        home[f.col_start..f.col_end].iter_mut().for_each(|h| *h = place[s].master);
+    }
+    let order: Vec<usize> = (0..nf).filter(|&s| place[s].master as usize == me).collect();
+    let mut send_lists = Vec::with_capacity(nranks);
+    let mut at = 0usize;
+    for _ in 0..nranks {
+        let len = sends[at] as usize;
+        send_lists.push(sends[at + 1..at + 1 + len].iter().map(|&x| x as u32).collect());
+        at += 1 + len;
+    }
+    let sym = Symbolic { n, perm, iperm, fronts, a_nnz: local_values, prediction };
+    DistPlan { sym, place, send_lists, order, home }
+}
+
+impl DistPlan {
+    /// Rank 0 passes the whole analysis; every rank gets its plan. Collective.
+    pub fn scatter(
+        comm: &Comm,
+        full: Option<&Symbolic>,
+        lower_counts: &[u64],
+        prediction: Prediction,
+        min_shared_flops: f64,
+        split_cols: usize,
+    ) -> DistPlan {
+        let p = comm.size();
+        let parts = full.map(|sym| {
+            let groups = map_groups(sym, p, min_shared_flops);
+            let (split, groups) = split_shared_fronts(sym, &groups, split_cols);
+            let sym = &split;
+            let place = place_fronts(sym, &groups, p);
+            let mut offsets = vec![0usize; p + 1];
+            for q in 0..p {
+                offsets[q + 1] = offsets[q] + lower_counts[q] as usize;
+            }
+            encode_plans(sym, &place, p, &offsets[..p])
+        });
+        let (plans, sends) = match parts {
+            Some((a, b)) => (Some(a), Some(b)),
+            None => (None, None),
+        };
+        let mine = comm.scatterv(plans.as_deref(), 0);
+        drop(plans);
+        let my_sends = comm.scatterv(sends.as_deref(), 0);
+        decode_plan(&mine, &my_sends, comm.rank(), p, prediction)
+    }
+
+    fn holders(&self, c: usize) -> Vec<(usize, usize, usize)> {
+        let p = &self.place[c];
+        if p.shared() {
+            p.owners.iter().map(|&(q, a, b)| (q as usize, a as usize, b as usize)).collect()
+        } else {
+            vec![(p.lo as usize, 0, self.sym.fronts[c].rows.len())]
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// messages
+
+const FRONT_TAG: i32 = 0x6d00;
+const K_DELAYED: u64 = 1;
+const K_CB_MASTER: u64 = 2;
+const K_CB_ROWS: u64 = 3;
+const K_PANEL: u64 = 4;
+const K_FWD: u64 = 5;
+const K_BWD: u64 = 6;
+/// header words: kind, front, epoch, ok
+const HEAD: usize = 4;
+
+type Key = (usize, u64, u64, u64);
+
+/// Messages of one rank: posted sends and the ones received before they were wanted.
+struct Mailbox<'a> {
+    comm: &'a Comm,
+    me: usize,
+    epoch: u64,
+    out: Outbox,
+    stash: &'a mut HashMap<Key, Vec<u64>>,
+}
+
+fn head(ok: bool) -> Vec<u64> {
+    vec![0, 0, 0, ok as u64]
+}
+
+impl Mailbox<'_> {
+    fn send(&mut self, dest: usize, kind: u64, front: usize, mut w: Vec<u64>) {
+        w[0] = kind;
+        w[1] = front as u64;
+        w[2] = self.epoch;
+        if dest == self.me {
+            self.stash.insert((dest, self.epoch, kind, front as u64), w);
+        } else {
+            self.comm.post(&mut self.out, dest, FRONT_TAG, w);
+        }
+    }
+
+    /// The message (`kind`, `front`) of this epoch from `src`; others met on the way wait
+    /// in the stash (MPI keeps each sender's messages in order, so this never skips one).
+    fn recv(&mut self, src: usize, kind: u64, front: usize) -> Vec<u64> {
+        let key = (src, self.epoch, kind, front as u64);
+        if let Some(w) = self.stash.remove(&key) {
+            return w;
+        }
+        loop {
+            let w = self.comm.recv_words(src, FRONT_TAG);
+            let k = (src, w[2], w[0], w[1]);
+            if k == key {
+                self.out.progress();
+                return w;
+            }
+            self.stash.insert(k, w);
+        }
+    }
+
+    fn finish(mut self) {
+        self.comm.flush(&mut self.out);
+    }
+}
+
+#[inline]
+fn f(w: u64) -> f64 {
+    f64::from_bits(w)
+}
+
+fn encode_pivots(p: &[Pivot], w: &mut Vec<u64>) {
+    w.push(p.len() as u64);
+    for piv in p {
+        match *piv {
+            Pivot::One(d) => w.extend([0, d.to_bits()]),
+            Pivot::Two([a, b, c]) => w.extend([1, a.to_bits(), b.to_bits(), c.to_bits()]),
+        }
+    }
+}
+
+fn decode_pivots(w: &[u64], at: &mut usize) -> Vec<Pivot> {
+    let n = w[*at] as usize;
+    *at += 1;
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        if w[*at] == 0 {
+            out.push(Pivot::One(f(w[*at + 1])));
+            *at += 2;
+        } else {
+            out.push(Pivot::Two([f(w[*at + 1]), f(w[*at + 2]), f(w[*at + 3])]));
+            *at += 4;
+        }
+    }
+    out
+}
+
+/// Sends the rows `rows` of front `c`'s contribution block (rows below its fully summed
+/// block, `get(i, j)` for j ≤ i) to the parent's master (entries in the parent's fully
+/// summed columns) and row owners (the rest, by row).
+fn send_cb_rows(
+    mb: &mut Mailbox<'_>,
+    plan: &DistPlan,
+    c: usize,
+    rows: std::ops::Range<usize>,
+    ok: bool,
+    get: impl Fn(usize, usize) -> f64,
+) {
+    let p = plan.sym.fronts[c].parent.expect("a contribution block has a parent");
+    let ncol_p = plan.sym.fronts[p].ncols();
+    let pm = &plan.sym.fronts[c].parent_map;
+    let j0 = pm.partition_point(|&x| (x as usize) < ncol_p);
+    let mut w = head(ok);
+    w.extend([rows.start as u64, rows.end as u64]);
+    if ok {
+        for i in rows.clone() {
+            w.extend((0..j0.min(i + 1)).map(|j| get(i, j).to_bits()));
+        }
+    }
+    mb.send(plan.place[p].master as usize, K_CB_MASTER, c, w);
+    for &(d, dlo, dhi) in &plan.place[p].owners {
+        let ia = pm.partition_point(|&x| (x as usize) < ncol_p + dlo as usize).clamp(rows.start, rows.end);
+        let ib = pm.partition_point(|&x| (x as usize) < ncol_p + dhi as usize).clamp(ia, rows.end);
+        let mut w = head(ok);
+        w.extend([ia as u64, ib as u64]);
+        if ok {
+            for i in ia..ib {
+                w.extend((j0..=i).map(|j| get(i, j).to_bits()));
+            }
+        }
+        mb.send(d as usize, K_CB_ROWS, c, w);
+    }
+}
+
+/// Sends front `c`'s delayed variables (`index`) and their columns to the parent's master:
+/// `get(u, t)` for delayed t ≤ u < nd, then `below(i, t)` for the rows below.
+fn send_delayed(
+    mb: &mut Mailbox<'_>,
+    plan: &DistPlan,
+    c: usize,
+    index: &[usize],
+    ok: bool,
+    get: impl Fn(usize, usize) -> f64,
+    below: impl Fn(usize, usize) -> f64,
+) {
+    let p = plan.sym.fronts[c].parent.expect("delayed variables go to a parent");
+    let r = plan.sym.fronts[c].rows.len();
+    let nd = if ok { index.len() } else { 0 };
+    let mut w = head(ok);
+    w.push(nd as u64);
+    w.extend(index[..nd].iter().map(|&x| x as u64));
+    for t in 0..nd {
+        w.extend((t..nd).map(|u| get(u, t).to_bits()));
+        w.extend((0..r).map(|i| below(i, t).to_bits()));
+    }
+    mb.send(plan.place[p].master as usize, K_DELAYED, c, w);
+}
+
+// ---------------------------------------------------------------------------------------
+// factorization
+
+/// This rank's part of a distributed factorization.
+pub struct DistFactor {
+    /// a private communicator: the factor's messages never meet anyone else's
+    comm: Comm,
+    pub(crate) store: Box<dyn FactorStore>,
+    plan: Arc<DistPlan>,
+    /// symmetric scaling of this rank's rows (empty: none)
+    scale: Vec<f64>,
+    stash: Mutex<HashMap<Key, Vec<u64>>>,
+    epoch: AtomicU64,
+    /// per front: the rows a remote child sent in the forward pass (the backward pass
+    /// answers with their values)
+    child_rows: Mutex<HashMap<usize, Vec<usize>>>,
+}
+
+/// Per-rank figures gathered on every rank.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RankStats {
+    pub factor_bytes: u64,
+    pub factor_bytes_on_disk: u64,
+    pub peak_active_bytes: u64,
+    pub flops: f64,
+    pub fronts: usize,
+    pub time_s: f64,
+    /// delayed variables this rank's shared fronts received from children on other ranks
+    pub delayed_from_other_ranks: usize,
+}
+
+/// Largest |aᵢⱼ s_i s_j| by Ruiz's iteration on the distributed rows, exactly as
+/// [`crate::scaling::equilibrate`] computes it on one rank (same passes, same powers of
+/// two): the scaling of this rank's rows.
+pub fn distributed_equilibration(comm: &Comm, a: &DistCsr) -> Vec<f64> {
+    let nl = a.local_nrows();
+    let n_own = a.n_owned_cols();
+    let start = a.row_map().start(comm.rank());
+    let plan = a.import_plan();
+    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+    let mut s = vec![1.0f64; nl];
+    for _ in 0..20 {
+        let sg = plan.import(comm, &s);
+        let mut rmax = vec![0.0f64; nl];
+        let mut gmax = vec![0.0f64; sg.len()];
+        for i in 0..nl {
+            for k in indptr[i]..indptr[i + 1] {
+                let l = cols[k] as usize;
+                if a.global_col(cols[k]) < start + i {
+                    continue;
+                }
+                let sj = if l < n_own { s[l] } else { sg[l - n_own] };
+                let w = vals[k].abs() * s[i] * sj;
+                rmax[i] = rmax[i].max(w);
+                if l < n_own {
+                    rmax[l] = rmax[l].max(w);
+                } else {
+                    gmax[l - n_own] = gmax[l - n_own].max(w);
+                }
+            }
+        }
+        plan.export_combine(comm, &gmax, &mut rmax, |o, v| *o = o.max(v));
+        let mut done = true;
+        for i in 0..nl {
+            if rmax[i] > 0.0 && rmax[i].is_finite() {
+                let fct = 2f64.powi(-(rmax[i].log2() / 2.0).round() as i32);
+                if fct != 1.0 {
+                    done = false;
+                    s[i] *= fct;
+                }
+            }
+        }
+        if comm.all_ok(done) {
+            break;
+        }
+    }
+    s
+}
+
+/// This rank's lower entries (row i, columns j ≥ i, in storage order) scaled by s_i s_j.
+fn local_lower_values(comm: &Comm, a: &DistCsr, scale: &[f64]) -> Vec<f64> {
+    let nl = a.local_nrows();
+    let n_own = a.n_owned_cols();
+    let start = a.row_map().start(comm.rank());
+    let sg = if scale.is_empty() { Vec::new() } else { a.import_plan().import(comm, scale) };
+    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+    let mut out = Vec::new();
+    for i in 0..nl {
+        for k in indptr[i]..indptr[i + 1] {
+            if a.global_col(cols[k]) >= start + i {
+                let l = cols[k] as usize;
+                let v = if scale.is_empty() {
+                    vals[k]
+                } else {
+                    vals[k] * scale[i] * if l < n_own { scale[l] } else { sg[l - n_own] }
+                };
+                out.push(v);
+            }
+        }
+    }
+    out
+}
+
+/// Distributed numeric factorization of `a` with the plan of its analysis. Collective.
+pub fn factor(
+    comm: &Comm,
+    plan: Arc<DistPlan>,
+    a: &DistCsr,
+    opts: &FactorOptions,
+    store: Box<dyn FactorStore>,
+) -> Result<(DistFactor, FactorStats), FactorError> {
+    let t0 = Instant::now();
+    let me = comm.rank();
+    let scale = if opts.scaling { distributed_equilibration(comm, a) } else { Vec::new() };
+    let lower = local_lower_values(comm, a, &scale);
+    let sends: Vec<Vec<f64>> = plan.send_lists.iter().map(|l| l.iter().map(|&k| lower[k as usize]).collect()).collect();
+    drop(lower);
+    let values: Vec<f64> = comm.alltoallv(&sends).into_iter().flatten().collect();
+    drop(sends);
+    if values.len() != plan.sym.a_nnz {
+        return Err(FactorError::PatternMismatch(format!(
+            "{} values arrived for {} analysed entries",
+            values.len(),
+            plan.sym.a_nnz
+        )));
+    }
+    let amax = comm.allreduce(values.iter().fold(0.0f64, |m, v| m.max(v.abs())), ReduceOp::Max);
+    let private = comm.split(0, me as i32);
+    let ctx = Ctx::new(&plan.sym, &values, opts, store.as_ref(), amax);
+    let mut stash = HashMap::new();
+    let mut mb = Mailbox { comm: &private, me, epoch: 0, out: Outbox::default(), stash: &mut stash };
+    let mut outcome = FrontOutcome::default();
+    let mut failure: Option<FactorError> = None;
+    let sym = &plan.sym;
+    let nf = sym.fronts.len();
+    // 1. this rank's subtrees
+    for s in 0..nf {
+        let p = &plan.place[s];
+        let top_of_subtree = !p.shared() && p.lo as usize == me && sym.fronts[s].parent.is_none_or(|q| plan.place[q].shared());
+        if !top_of_subtree {
+            continue;
+        }
+        let result = if failure.is_none() { process(&ctx, s) } else { Err(FactorError::Store("skipped".into())) };
+        let (cb, o) = match result {
+            Ok(x) => (x.0, x.1),
+            Err(e) => {
+                failure.get_or_insert(e);
+                (None, FrontOutcome::default())
+            }
+        };
+        outcome = outcome.merge(o);
+        if sym.fronts[s].parent.is_some() {
+            let r = sym.fronts[s].rows.len();
+            match cb {
+                Some(cb) => {
+                    let (nd, k) = (cb.delayed, cb.index.len());
+                    let d = &cb.data;
+                    send_delayed(&mut mb, &plan, s, &cb.index[..nd], true, |u, t| d[u + t * k], |i, t| d[(nd + i) + t * k]);
+                    send_cb_rows(&mut mb, &plan, s, 0..r, true, |i, j| d[(nd + i) + (nd + j) * k]);
+                    ctx.free((8 * k * k) as u64);
+                }
+                None => {
+                    send_delayed(&mut mb, &plan, s, &[], false, |_, _| 0.0, |_, _| 0.0);
+                    send_cb_rows(&mut mb, &plan, s, 0..r, false, |_, _| 0.0);
+                }
+            }
+        }
+    }
+    // 2. the shared fronts, in postorder
+    for s in 0..nf {
+        let p = &plan.place[s];
+        if !p.shared() || !p.contains(me) {
+            continue;
+        }
+        if p.master as usize == me {
+            let ok = failure.is_none();
+            match master_front(&ctx, &mut mb, &plan, s, ok) {
+                Ok(o) => outcome = outcome.merge(o),
+                Err(e) => {
+                    failure.get_or_insert(e);
+                }
+            }
+        }
+        if let Some(&(_, lo, hi)) = p.owners.iter().find(|o| o.0 as usize == me) {
+            owner_front(&ctx, &mut mb, &plan, s, lo as usize, hi as usize);
+        }
+    }
+    mb.finish();
+    // 3. agree on the outcome: the lowest failing rank's message for everyone
+    let code = if failure.is_some() { me as u64 } else { u64::MAX };
+    let first_fail = comm.allreduce(code, ReduceOp::Min);
+    if first_fail != u64::MAX {
+        let mut msg =
+            if me as u64 == first_fail { failure.map(|e| e.to_string()).unwrap_or_default().into_bytes() } else { Vec::new() };
+        comm.broadcast_vec(&mut msg, first_fail as usize);
+        return Err(FactorError::Store(format!("rank {first_fail}: {}", String::from_utf8_lossy(&msg))));
+    }
+    let mut inertia = Inertia::default();
+    let tiny_abs = opts.tiny_pivot_tol * amax;
+    let mut tiny = 0usize;
+    for &s in &plan.order {
+        let panel = store.get(s)?;
+        inertia_of(&panel.pivots, &mut inertia);
+        tiny += panel.pivots.iter().filter(|piv| matches!(piv, Pivot::One(d) if *d != 0.0 && d.abs() <= tiny_abs)).count();
+    }
+    let mut sums = [
+        inertia.positive as f64,
+        inertia.negative as f64,
+        inertia.zero as f64,
+        tiny as f64,
+        outcome.entries as f64,
+        outcome.flops,
+        outcome.delayed as f64,
+        outcome.n2x2 as f64,
+        outcome.n_static as f64,
+    ];
+    comm.allreduce_slice(&mut sums, ReduceOp::Sum);
+    let mut nulls: Vec<usize> = comm
+        .allgatherv(&outcome.nulls.iter().map(|&x| x as u64).collect::<Vec<_>>())
+        .into_iter()
+        .flatten()
+        .map(|x| x as usize)
+        .collect();
+    nulls.sort_unstable();
+    let time_s = t0.elapsed().as_secs_f64();
+    let mine = RankStats {
+        factor_bytes: store.bytes_in_core(),
+        factor_bytes_on_disk: store.bytes_on_disk(),
+        peak_active_bytes: ctx.peak.load(AtomicOrdering::Relaxed),
+        flops: outcome.flops,
+        fronts: plan.order.len(),
+        time_s,
+        delayed_from_other_ranks: ctx.delayed_remote.load(AtomicOrdering::Relaxed) as usize,
+    };
+    let all: Vec<RankStats> = comm
+        .allgatherv(&serde_json::to_vec(&mine).expect("serializable"))
+        .into_iter()
+        .map(|b| serde_json::from_slice(&b).expect("written by this code"))
+        .collect();
+    let max_front = comm.allreduce(outcome.max_front as u64, ReduceOp::Max) as usize;
+    let ns = |x: &AtomicU64| x.load(AtomicOrdering::Relaxed) as f64 * 1e-9;
+    let inertia = Inertia { positive: sums[0] as usize, negative: sums[1] as usize, zero: sums[2] as usize };
+    let stats = FactorStats {
+        factor_entries: sums[4] as u64,
+        factor_bytes: all.iter().map(|r| r.factor_bytes).sum(),
+        factor_bytes_on_disk: all.iter().map(|r| r.factor_bytes_on_disk).sum(),
+        flops: sums[5],
+        delayed_pivots: sums[6] as usize,
+        two_by_two_pivots: sums[7] as usize,
+        static_pivots: sums[8] as usize,
+        null_pivots: nulls.len(),
+        null_pivot_dofs: nulls.iter().take(100).copied().collect(),
+        tiny_pivots: sums[3] as usize,
+        inertia,
+        peak_active_bytes: all.iter().map(|r| r.peak_active_bytes).max().unwrap_or(0),
+        max_front,
+        time_s,
+        time_assembly_s: ns(&ctx.t_assemble),
+        time_dense_s: ns(&ctx.t_dense),
+        time_copy_s: ns(&ctx.t_copy),
+        gflops: sums[5] / time_s.max(1e-9) / 1e9,
+        per_rank: all,
+    };
+    drop(ctx);
+    if stats.null_pivots > 0 && !opts.allow_singular {
+        return Err(FactorError::Singular {
+            count: stats.null_pivots,
+            dofs: stats.null_pivot_dofs.clone(),
+            tiny: stats.tiny_pivots,
+            positive: inertia.positive,
+            negative: inertia.negative,
+        });
+    }
+    let df = DistFactor {
+        comm: private,
+        store,
+        plan,
+        scale,
+        stash: Mutex::new(stash),
+        epoch: AtomicU64::new(1),
+        child_rows: Mutex::new(HashMap::new()),
+    };
+    Ok((df, stats))
+}
+
+/// The master's part of shared front `s`: assemble, factor the panel, send L₂₁ and D to
+/// the row owners and the delayed columns to the parent, keep the panel.
+fn master_front(
+    ctx: &Ctx<'_>,
+    mb: &mut Mailbox<'_>,
+    plan: &DistPlan,
+    s: usize,
+    mut ok: bool,
+) -> Result<FrontOutcome, FactorError> {
+    let sym = &plan.sym;
+    let fr = &sym.fronts[s];
+    let (ncol, r) = (fr.ncols(), fr.rows.len());
+    // delayed variables of the children, in child order
+    let mut delayed_msgs = Vec::with_capacity(fr.children.len());
+    for &c in &fr.children {
+        let w = mb.recv(plan.place[c].master as usize, K_DELAYED, c);
+        ok &= w[3] == 1;
+        delayed_msgs.push(w);
+    }
+    let ndel: usize = if ok { delayed_msgs.iter().map(|w| w[HEAD] as usize).sum() } else { 0 };
+    if ok {
+        let remote: usize = fr
+            .children
+            .iter()
+            .zip(&delayed_msgs)
+            .filter(|(&c, _)| plan.place[c].master as usize != mb.me)
+            .map(|(_, w)| w[HEAD] as usize)
+            .sum();
+        ctx.delayed_remote.fetch_add(remote as u64, AtomicOrdering::Relaxed);
+    }
+    let nfs = ncol + ndel;
+    let m = nfs + r;
+    let t_start = Instant::now();
+    let mut index = Vec::with_capacity(m);
+    index.extend(fr.col_start..fr.col_end);
+    if ok {
+        for w in &delayed_msgs {
+            let nd = w[HEAD] as usize;
+            index.extend(w[HEAD + 1..HEAD + 1 + nd].iter().map(|&x| x as usize));
+        }
+    }
+    index.extend_from_slice(&fr.rows);
+    let shift = |nominal: usize| if nominal < ncol { nominal } else { nominal + ndel };
+    let bytes = (8 * m * nfs) as u64;
+    ctx.alloc(bytes);
+    let mut panel = alloc_large(m * nfs);
+    panel.resize(m * nfs, 0.0);
+    if ok {
+        for &(lr, lc, src) in &fr.a_entries {
+            panel[shift(lr as usize) + lc as usize * m] += ctx.values[src as usize];
+        }
+        let mut off = ncol;
+        for (ci, w) in delayed_msgs.iter().enumerate() {
+            let child = &sym.fronts[fr.children[ci]];
+            let nd = w[HEAD] as usize;
+            let mut at = HEAD + 1 + nd;
+            for t in 0..nd {
+                let col = off + t;
+                for u in t..nd {
+                    panel[(off + u) + col * m] += f(w[at]);
+                    at += 1;
+                }
+                for i in 0..child.rows.len() {
+                    let rp = shift(child.parent_map[i] as usize);
+                    let (rr, cc) = if rp >= col { (rp, col) } else { (col, rp) };
+                    panel[rr + cc * m] += f(w[at]);
+                    at += 1;
+                }
+            }
+            off += nd;
+        }
+    }
+    drop(delayed_msgs);
+    for &c in &fr.children {
+        let child = &sym.fronts[c];
+        let pm = &child.parent_map;
+        let j0 = pm.partition_point(|&x| (x as usize) < ncol);
+        for (h, _, _) in plan.holders(c) {
+            let w = mb.recv(h, K_CB_MASTER, c);
+            ok &= w[3] == 1;
+            if !ok {
+                continue;
+            }
+            let (a, b) = (w[HEAD] as usize, w[HEAD + 1] as usize);
+            let mut at = HEAD + 2;
+            for i in a..b {
+                let row = shift(pm[i] as usize);
+                for j in 0..j0.min(i + 1) {
+                    panel[row + pm[j] as usize * m] += f(w[at]);
+                    at += 1;
+                }
+            }
+        }
+    }
+    let mut out = FrontOutcome::default();
+    let root = fr.parent.is_none();
+    let mut perm: Vec<usize> = (0..m).collect();
+    let t_dense = Instant::now();
+    ctx.t_assemble.fetch_add((t_dense - t_start).as_nanos() as u64, AtomicOrdering::Relaxed);
+    let res = if ok {
+        let params = if root { &ctx.params_root } else { &ctx.params_inner };
+        let par = if ctx.opts.parallel && m >= 384 { Par::rayon(0) } else { Par::Seq };
+        Some(factor_panel(&mut panel, m, nfs, &mut perm, params, par))
+    } else {
+        None
+    };
+    ctx.t_dense.fetch_add(t_dense.elapsed().as_nanos() as u64, AtomicOrdering::Relaxed);
+    let ne = res.as_ref().map_or(0, |x| x.ne);
+    let findex: Vec<usize> = perm.iter().map(|&p| index[p]).collect();
+    // L₂₁ and D to the row owners (each needs the rows up to its last)
+    for &(d, _, dhi) in &plan.place[s].owners {
+        let mut w = head(ok);
+        if let Some(res) = &res {
+            w.push(ne as u64);
+            encode_pivots(&res.pivots, &mut w);
+            let dhi = dhi as usize;
+            w.reserve(dhi * ne);
+            for c in 0..ne {
+                w.extend(panel[c * m + nfs..c * m + nfs + dhi].iter().map(|x| x.to_bits()));
+            }
+        }
+        mb.send(d as usize, K_PANEL, s, w);
+    }
+    if fr.parent.is_some() {
+        let p = &panel;
+        send_delayed(mb, plan, s, &findex[ne..nfs], ok, |u, t| p[(ne + u) + (ne + t) * m], |i, t| p[(nfs + i) + (ne + t) * m]);
+    }
+    let Some(res) = res else {
+        ctx.free(bytes);
+        return Ok(out);
+    };
+    out.entries += trapezoid_entries(m, ne);
+    out.flops += front_flops(m, ne);
+    out.delayed += nfs - ne;
+    out.n2x2 += res.n2x2;
+    out.n_static += res.n_static;
+    out.nulls.extend(res.nulls.iter().map(|&q| sym.perm[findex[q]]));
+    out.max_front = m;
+    panel.truncate(m * ne);
+    panel.shrink_to_fit();
+    ctx.free(bytes);
+    ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: res.pivots })?;
+    Ok(out)
+}
+
+/// A row owner's part of shared front `s` (rows lo..hi below the fully summed block):
+/// assemble its rows of the children's contribution blocks, apply the master's L₂₁ D L₂₁ᵀ,
+/// pass the result to the parent.
+fn owner_front(ctx: &Ctx<'_>, mb: &mut Mailbox<'_>, plan: &DistPlan, s: usize, lo: usize, hi: usize) {
+    let sym = &plan.sym;
+    let fr = &sym.fronts[s];
+    let ncol = fr.ncols();
+    let ld = hi - lo;
+    let bytes = (8 * ld * hi) as u64;
+    ctx.alloc(bytes);
+    let t_start = Instant::now();
+    let mut blk = alloc_large(ld * hi);
+    blk.resize(ld * hi, 0.0);
+    let mut ok = true;
+    for &c in &fr.children {
+        let pm = &sym.fronts[c].parent_map;
+        let j0 = pm.partition_point(|&x| (x as usize) < ncol);
+        for (h, _, _) in plan.holders(c) {
+            let w = mb.recv(h, K_CB_ROWS, c);
+            ok &= w[3] == 1;
+            if !ok {
+                continue;
+            }
+            let (ia, ib) = (w[HEAD] as usize, w[HEAD + 1] as usize);
+            let mut at = HEAD + 2;
+            for i in ia..ib {
+                let pi = pm[i] as usize - ncol - lo;
+                for j in j0..=i {
+                    let pj = pm[j] as usize - ncol;
+                    blk[pi + pj * ld] += f(w[at]);
+                    at += 1;
+                }
+            }
+        }
+    }
+    let w = mb.recv(plan.place[s].master as usize, K_PANEL, s);
+    ok &= w[3] == 1;
+    let t_dense = Instant::now();
+    ctx.t_assemble.fetch_add((t_dense - t_start).as_nanos() as u64, AtomicOrdering::Relaxed);
+    if ok {
+        let ne = w[HEAD] as usize;
+        let mut at = HEAD + 1;
+        let pivots = decode_pivots(&w, &mut at);
+        let l: &[f64] = bytemuck::cast_slice(&w[at..at + hi * ne]);
+        let l21 = MatRef::from_column_major_slice(l, hi, ne);
+        // W = L₂₁[lo..hi] D
+        let mut wd = vec![0.0; ld * ne];
+        let mut c = 0;
+        for p in &pivots {
+            match *p {
+                Pivot::One(d) => {
+                    for i in 0..ld {
+                        wd[i + c * ld] = l21[(lo + i, c)] * d;
+                    }
+                    c += 1;
+                }
+                Pivot::Two([a, b, d]) => {
+                    for i in 0..ld {
+                        let (x, y) = (l21[(lo + i, c)], l21[(lo + i, c + 1)]);
+                        wd[i + c * ld] = x * a + y * b;
+                        wd[i + (c + 1) * ld] = x * b + y * d;
+                    }
+                    c += 2;
+                }
+            }
+        }
+        if ne > 0 {
+            let wm = MatRef::from_column_major_slice(&wd, ld, ne);
+            let par = if ctx.opts.parallel && ld * hi >= 384 * 384 { Par::rayon(0) } else { Par::Seq };
+            let mut bm = MatMut::from_column_major_slice_mut(&mut blk, ld, hi);
+            let (left, diag) = bm.as_mut().split_at_col_mut(lo);
+            if lo > 0 {
+                faer::linalg::matmul::matmul(left, Accum::Add, wm, l21.subrows(0, lo).transpose(), -1.0, par);
+            }
+            tri_matmul(
+                diag,
+                BlockStructure::TriangularLower,
+                Accum::Add,
+                l21.subrows(lo, ld),
+                BlockStructure::Rectangular,
+                wm.transpose(),
+                BlockStructure::Rectangular,
+                -1.0,
+                par,
+            );
+        }
+    }
+    drop(w);
+    ctx.t_dense.fetch_add(t_dense.elapsed().as_nanos() as u64, AtomicOrdering::Relaxed);
+    if fr.parent.is_some() {
+        let b = &blk;
+        send_cb_rows(mb, plan, s, lo..hi, ok, |i, j| b[(i - lo) + j * ld]);
+    }
+    drop(blk);
+    ctx.free(bytes);
+}
+
+// ---------------------------------------------------------------------------------------
+// solve
+
+impl DistFactor {
+    /// X = (S A S)⁻¹-based A⁻¹ B for right-hand sides in their row distribution. Collective.
+    pub fn solve(&self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, FactorError> {
+        let plan = &self.plan;
+        let sym = &plan.sym;
+        let (n, k, me, np) = (sym.n, b.ncols(), comm.rank(), comm.size());
+        let epoch = self.epoch.fetch_add(1, AtomicOrdering::Relaxed);
+        let start = b.local_start();
+        let nl = b.local_len();
+        let bl = b.local();
+        // 1. right-hand sides to the ranks that eliminate their variables (row-major)
+        let mut sends: Vec<Vec<u64>> = vec![Vec::new(); np];
+        for i in 0..nl {
+            let new = sym.iperm[start + i];
+            let dest = plan.home[new] as usize;
+            let si = if self.scale.is_empty() { 1.0 } else { self.scale[i] };
+            sends[dest].push(new as u64);
+            sends[dest].extend((0..k).map(|c| (bl[(i, c)] * si).to_bits()));
+        }
+        let mut xp = vec![0.0f64; n * k];
+        for part in comm.alltoallv(&sends) {
+            for row in part.chunks_exact(k + 1) {
+                let new = row[0] as usize;
+                for c in 0..k {
+                    xp[new * k + c] = f(row[1 + c]);
+                }
+            }
+        }
+        drop(sends);
+        let mut stash = self.stash.lock().unwrap_or_else(|e| e.into_inner());
+        let mut child_rows = self.child_rows.lock().unwrap_or_else(|e| e.into_inner());
+        let mut mb = Mailbox { comm: &self.comm, me, epoch, out: Outbox::default(), stash: &mut stash };
+        let mut buf = Vec::new();
+        let master = |s: usize| plan.place[s].master as usize;
+        let mut failure = None;
+        // 2. forward, up the tree
+        for (&s, p) in plan.order.iter().zip(self.store.stream(plan.order.clone())) {
+            for &c in &sym.fronts[s].children {
+                if master(c) != me {
+                    let w = mb.recv(master(c), K_FWD, c);
+                    let cnt = w[HEAD] as usize;
+                    let rows: Vec<usize> = w[HEAD + 1..HEAD + 1 + cnt].iter().map(|&x| x as usize).collect();
+                    let vals = &w[HEAD + 1 + cnt..];
+                    for (t, &r) in rows.iter().enumerate() {
+                        for c in 0..k {
+                            xp[r * k + c] += f(vals[t * k + c]);
+                        }
+                    }
+                    child_rows.insert(c, rows);
+                }
+            }
+            let p = match p {
+                Ok(p) => p,
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    continue;
+                }
+            };
+            crate::solve::forward_on(&p, &mut xp, k, &mut buf);
+            if let Some(q) = sym.fronts[s].parent.filter(|&q| master(q) != me) {
+                let rows = &p.index[p.ne..];
+                let mut w = head(true);
+                w.push(rows.len() as u64);
+                w.extend(rows.iter().map(|&r| r as u64));
+                for &r in rows {
+                    w.extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
+                    xp[r * k..(r + 1) * k].fill(0.0);
+                }
+                mb.send(master(q), K_FWD, s, w);
+            }
+        }
+        // 3. backward, down the tree
+        let rev: Vec<usize> = plan.order.iter().rev().copied().collect();
+        for (&s, p) in rev.iter().zip(self.store.stream(rev.clone())) {
+            let p = match p {
+                Ok(p) => p,
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    continue;
+                }
+            };
+            if let Some(q) = sym.fronts[s].parent.filter(|&q| master(q) != me) {
+                let w = mb.recv(master(q), K_BWD, s);
+                for (t, &r) in p.index[p.ne..].iter().enumerate() {
+                    for c in 0..k {
+                        xp[r * k + c] = f(w[HEAD + t * k + c]);
+                    }
+                }
+            }
+            crate::solve::backward_on(&p, &mut xp, k, &mut buf);
+            for &c in &sym.fronts[s].children {
+                if master(c) != me {
+                    let rows = child_rows.remove(&c).unwrap_or_default();
+                    let mut w = head(true);
+                    for &r in &rows {
+                        w.extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
+                    }
+                    mb.send(master(c), K_BWD, c, w);
+                }
+            }
+        }
+        mb.finish();
+        drop(stash);
+        drop(child_rows);
+        if !comm.all_ok(failure.is_none()) {
+            return Err(failure.unwrap_or_else(|| FactorError::Store("the solve failed on another rank".into())));
+        }
+        // 4. the solution back to the row distribution
+        let map = b.map();
+        let mut back: Vec<Vec<u64>> = vec![Vec::new(); np];
+        for &s in &plan.order {
+            let p = self.store.get(s)?;
+            for &r in &p.index[..p.ne] {
+                let old = sym.perm[r];
+                let dest = map.owner(old);
+                back[dest].push(old as u64);
+                back[dest].extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
+            }
+        }
+        drop(xp);
+        let mut data = vec![0.0; nl * k];
+        for part in comm.alltoallv(&back) {
+            for row in part.chunks_exact(k + 1) {
+                let i = row[0] as usize - start;
+                let si = if self.scale.is_empty() { 1.0 } else { self.scale[i] };
+                for c in 0..k {
+                    data[i + c * nl] = f(row[1 + c]) * si;
+                }
+            }
+        }
+        Ok(DistMultiVec::from_local(comm, map.clone(), k, data)?)
+    }
+}
