@@ -55,6 +55,9 @@ pub struct Args {
     /// Print one JSON object on stdout
     #[arg(long)]
     json: bool,
+    /// Write every rank's resident memory over time (20 ms samples, phase marks) as JSON
+    #[arg(long, value_name = "FILE")]
+    rss_trace: Option<PathBuf>,
 }
 
 /// "512M", "2G", "1000": bytes.
@@ -88,13 +91,17 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         (None, None) => 0.0,
         _ => unreachable!(),
     };
+    let mut trace = util::RssTrace::start();
+    trace.mark("read");
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let mat = shifted(comm, &model.k, &model.m, lambda)?;
     let pb = util::spinner(comm, "analysis");
+    trace.mark("analysis");
     let t = Instant::now();
     let analysis = Analysis::new(comm, &mat, &AnalysisOptions { ordering: a.ordering.clone(), ..Default::default() })?;
     let t_an = util::secs(t);
     pb.set_message("numeric factorization");
+    trace.mark("factor");
     let fopts = FactorOptions {
         threshold: a.threshold,
         static_pivoting: a.static_pivoting,
@@ -107,6 +114,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         Factor::new(comm, &analysis, &mat, &fopts).map_err(|e| anyhow::anyhow!("factorization of K − {lambda:.6e}·M: {e}"))?;
     let t_fac = util::secs(t);
     pb.set_message("solve");
+    trace.mark("solve");
     let b = DistMultiVec::from_fn(comm, mat.row_map().clone(), a.nrhs, |i, c| {
         // deterministic pseudo-random right-hand sides
         let x = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (c as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
@@ -119,6 +127,12 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let (_, rep) = factor.solve_refined(comm, &mat, &b, &RefineOptions { max_steps: a.refine, ..Default::default() })?;
     let t_refined = util::secs(t);
     pb.finish_and_clear();
+    trace.mark("end");
+    let traces = util::gather_traces(comm, trace.finish());
+    if let (Some(path), Some(t)) = (&a.rss_trace, traces) {
+        let v = json!({"ranks": comm.size(), "threads": rayon::current_num_threads(), "ooc": a.ooc.is_some(), "traces": t});
+        util::write_atomic(path, serde_json::to_string(&v)?.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    }
     let s = factor.stats();
     let p = analysis.prediction();
     let worst = rep.backward_error.iter().copied().fold(0.0, f64::max);
@@ -138,6 +152,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "gflops_factor": s.flops / t_fac / 1e9, "max_front": s.max_front, "n_fronts": p.n_fronts,
         "peak_active_bytes": s.peak_active_bytes, "predicted_peak_active_bytes": p.peak_active_bytes,
         "peak_rss_bytes": util::peak_rss_per_rank(comm),
+        "per_rank": s.per_rank,
     });
     if a.json {
         util::print_json(comm, &v);

@@ -94,3 +94,62 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> 
     std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
+
+/// Resident memory over time, sampled on a background thread (every 20 ms) from
+/// /proc/self/statm, with named marks at phase boundaries: the data of the
+/// memory-over-time plots.
+pub struct RssTrace {
+    start: Instant,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    samples: std::sync::Arc<std::sync::Mutex<Vec<(f64, u64)>>>,
+    marks: Vec<(f64, String)>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Resident bytes from /proc/self/statm (cheaper than status), 0 where unknown.
+fn statm_rss() -> u64 {
+    std::fs::read_to_string("/proc/self/statm")
+        .ok()
+        .and_then(|s| s.split_whitespace().nth(1).and_then(|v| v.parse::<u64>().ok()))
+        .map(|pages| pages * 4096)
+        .unwrap_or(0)
+}
+
+impl RssTrace {
+    pub fn start() -> RssTrace {
+        let start = Instant::now();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let samples = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let (st, sm) = (stop.clone(), samples.clone());
+        let thread = std::thread::spawn(move || {
+            while !st.load(std::sync::atomic::Ordering::Relaxed) {
+                let v = (start.elapsed().as_secs_f64(), statm_rss());
+                sm.lock().unwrap_or_else(|e| e.into_inner()).push(v);
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+        });
+        RssTrace { start, stop, samples, marks: Vec::new(), thread: Some(thread) }
+    }
+
+    /// Marks the start of a phase.
+    pub fn mark(&mut self, name: &str) {
+        self.marks.push((self.start.elapsed().as_secs_f64(), name.to_string()));
+    }
+
+    /// Stops sampling; the trace as JSON ({"samples": [[s, bytes]…], "marks": [[s, name]…]}).
+    pub fn finish(mut self) -> serde_json::Value {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        let mut samples = std::mem::take(&mut *self.samples.lock().unwrap_or_else(|e| e.into_inner()));
+        samples.push((self.start.elapsed().as_secs_f64(), statm_rss()));
+        serde_json::json!({"samples": samples, "marks": self.marks})
+    }
+}
+
+/// Every rank's trace, gathered on rank 0 (`None` elsewhere). Collective.
+pub fn gather_traces(comm: &Comm, trace: serde_json::Value) -> Option<Vec<serde_json::Value>> {
+    let bytes = serde_json::to_vec(&trace).expect("JSON values always serialize");
+    comm.gatherv(&bytes, 0).map(|parts| parts.iter().map(|b| serde_json::from_slice(b).expect("written above")).collect())
+}

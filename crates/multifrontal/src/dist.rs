@@ -82,6 +82,20 @@ impl Placement {
     }
 }
 
+/// Deals subtrees to `g` bins, heaviest first into the lightest bin (LPT).
+fn deal(set: &[usize], work: &[f64], g: usize) -> Vec<Vec<usize>> {
+    let mut order = set.to_vec();
+    order.sort_by(|a, b| work[*b].total_cmp(&work[*a]));
+    let mut bins: Vec<Vec<usize>> = vec![Vec::new(); g];
+    let mut load = vec![0.0f64; g];
+    for s in order {
+        let b = (0..g).min_by(|&x, &y| load[x].total_cmp(&load[y])).expect("g ≥ 1");
+        load[b] += work[s];
+        bins[b].push(s);
+    }
+    bins
+}
+
 /// Subtree flops: the front's own elimination plus all its descendants'.
 fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
     let mut w = vec![0.0; sym.fronts.len()];
@@ -95,10 +109,10 @@ fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
     w
 }
 
-/// Proportional mapping of the assembly tree to `nranks` ranks: each set of sibling
-/// subtrees is split in two of balanced flops with the ranks divided in proportion, until
-/// one rank or one subtree remains; a subtree (or set) under `min_shared_flops` stays on
-/// one rank. Masters of shared fronts are chosen by the least factor bytes so far, and
+/// Subtree-to-rank mapping (Geist and Ng): the heaviest subtree is opened into its
+/// children until the subtrees can be dealt to the ranks with balanced flops; each subtree
+/// is then factored by one rank, the opened fronts above them are shared by all ranks
+/// (below `min_shared_flops` of work, everything stays on rank 0). Masters of shared fronts are chosen by the least factor bytes so far, and
 /// the contribution rows are split so that master and owners hold similar bytes
 /// ([`place_fronts`]).
 pub fn proportional_mapping(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<Placement> {
@@ -111,40 +125,31 @@ pub fn map_groups(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<(
     let work = subtree_flops(sym);
     let mut group: Vec<(u32, u32)> = vec![(u32::MAX, 0); nf];
     let roots: Vec<usize> = (0..nf).filter(|&s| sym.fronts[s].parent.is_none()).collect();
-    let mut stack: Vec<(Vec<usize>, usize, usize)> = vec![(roots, 0, nranks.max(1))];
+    let g = nranks.max(1);
     let mut single: Vec<(usize, usize)> = Vec::new();
-    while let Some((mut set, lo, hi)) = stack.pop() {
-        if set.is_empty() {
-            continue;
-        }
-        let total: f64 = set.iter().map(|&s| work[s]).sum();
-        if hi - lo == 1 || total < min_shared_flops {
-            single.extend(set.into_iter().map(|s| (s, lo)));
-            continue;
-        }
-        if set.len() == 1 {
-            let s = set[0];
-            group[s] = (lo as u32, hi as u32);
-            stack.push((sym.fronts[s].children.clone(), lo, hi));
-            continue;
-        }
-        // heaviest first into the lighter half
-        set.sort_by(|a, b| work[*b].total_cmp(&work[*a]));
-        let (mut a, mut b) = (Vec::new(), Vec::new());
-        let (mut wa, mut wb) = (0.0, 0.0);
-        for s in set {
-            if wa <= wb {
-                wa += work[s];
-                a.push(s);
-            } else {
-                wb += work[s];
-                b.push(s);
+    let total: f64 = roots.iter().map(|&s| work[s]).sum();
+    if g == 1 || total < min_shared_flops {
+        single.extend(roots.iter().map(|&s| (s, 0)));
+    } else {
+        // Geist–Ng: open the heaviest subtree (its root becomes shared by all ranks) until
+        // the subtrees can be dealt to the ranks with loads within 10 % of the mean
+        let mut set = roots;
+        let bins = loop {
+            let bins = deal(&set, &work, g);
+            let max = bins.iter().map(|b| b.iter().map(|&s| work[s]).sum::<f64>()).fold(0.0, f64::max);
+            let mean: f64 = set.iter().map(|&s| work[s]).sum::<f64>() / g as f64;
+            let (i, &heaviest) =
+                set.iter().enumerate().max_by(|a, b| work[*a.1].total_cmp(&work[*b.1])).expect("a non-empty set");
+            if max <= 1.1 * mean || sym.fronts[heaviest].children.is_empty() || work[heaviest] < min_shared_flops {
+                break bins;
             }
+            set.swap_remove(i);
+            group[heaviest] = (0, g as u32);
+            set.extend(sym.fronts[heaviest].children.iter().copied());
+        };
+        for (r, b) in bins.into_iter().enumerate() {
+            single.extend(b.into_iter().map(|s| (s, r)));
         }
-        let g = hi - lo;
-        let k = ((g as f64 * wa / (wa + wb).max(f64::MIN_POSITIVE)).round() as usize).clamp(1, g - 1);
-        stack.push((a, lo, lo + k));
-        stack.push((b, lo + k, hi));
     }
     // whole subtrees on one rank: in postorder a subtree is the range first..=root
     let mut first: Vec<usize> = (0..nf).collect();

@@ -137,6 +137,13 @@ impl Analysis {
                 opts.split_cols,
             );
             drop(sym);
+            drop(pattern);
+            // the gathered pattern and the whole tree are gone: give their pages back, so
+            // that rank 0's peak is its share of the factorization, not the analysis plus it
+            // SAFETY: malloc_trim only releases free heap pages to the system
+            unsafe {
+                libc::malloc_trim(0);
+            }
             return Ok(Analysis {
                 sym: None,
                 dist: Some(Arc::new(plan)),
