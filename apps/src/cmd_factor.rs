@@ -61,7 +61,7 @@ pub struct Args {
 }
 
 /// "512M", "2G", "1000": bytes.
-fn parse_bytes(s: &str) -> Result<u64, String> {
+pub fn parse_bytes(s: &str) -> Result<u64, String> {
     let t = s.trim();
     let (num, mult) = match t.chars().last() {
         Some('K' | 'k') => (&t[..t.len() - 1], 1u64 << 10),
@@ -95,11 +95,13 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     trace.mark("read");
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let mat = shifted(comm, &model.k, &model.m, lambda)?;
+    util::release_free_memory();
     let pb = util::spinner(comm, "analysis");
     trace.mark("analysis");
     let t = Instant::now();
     let analysis = Analysis::new(comm, &mat, &AnalysisOptions { ordering: a.ordering.clone(), ..Default::default() })?;
     let t_an = util::secs(t);
+    util::release_free_memory();
     pb.set_message("numeric factorization");
     trace.mark("factor");
     let fopts = FactorOptions {

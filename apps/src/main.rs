@@ -12,6 +12,7 @@ mod cmd_factor;
 mod cmd_generate;
 mod cmd_import;
 mod cmd_info;
+mod cmd_plan;
 mod cmd_reduce;
 mod cmd_tfc;
 mod reduce_out;
@@ -39,6 +40,8 @@ enum Command {
     Import(cmd_import::Args),
     /// Factor A = K − λM, solve random right-hand sides, refine, report the figures.
     Factor(cmd_factor::Args),
+    /// Predict factor size, flops and peak memory per rank for several rank counts.
+    Plan(cmd_plan::Args),
     /// Lowest (or nearest-σ) eigenpairs with true residuals and the inertia completeness check.
     Eigen(cmd_eigen::Args),
     /// Reduce a model as configured (modal, Craig–Bampton, moment matching) with transfer-function errors.
@@ -77,6 +80,7 @@ fn main() {
         Command::Generate(a) => cmd_generate::run(&comm, a),
         Command::Import(a) => cmd_import::run(&comm, a),
         Command::Factor(a) => cmd_factor::run(&comm, a),
+        Command::Plan(a) => cmd_plan::run(&comm, a),
         Command::Eigen(a) => cmd_eigen::run(&comm, a),
         Command::Reduce(a) => cmd_reduce::run(&comm, a),
         Command::Tfc(a) => cmd_tfc::run(&comm, a),

@@ -9,6 +9,15 @@ pub fn peak_rss_bytes() -> u64 {
     status_bytes("VmHWM:")
 }
 
+/// Returns freed heap pages to the system (glibc keeps them otherwise): called between
+/// phases so that a phase's transient buffers do not raise the next phase's resident set.
+pub fn release_free_memory() {
+    // SAFETY: malloc_trim only releases free heap pages
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 /// Resident set size of this process now in bytes (VmRSS), 0 where unknown.
 pub fn rss_bytes() -> u64 {
     status_bytes("VmRSS:")

@@ -830,6 +830,7 @@ pub fn factor(
         }
     }
     mb.finish();
+    crate::numeric::release_thread_buffers();
     // 3. agree on the outcome: the lowest failing rank's message for everyone
     let code = if failure.is_some() { me as u64 } else { u64::MAX };
     let first_fail = comm.allreduce(code, ReduceOp::Min);
@@ -1304,4 +1305,93 @@ impl DistFactor {
         }
         Ok(DistMultiVec::from_local(comm, map.clone(), k, data)?)
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// prediction
+
+/// What one rank of a distributed factorization will hold, from the analysis alone
+/// (no delayed pivots): the data `femor plan` turns into per-rank memory.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct RankPrediction {
+    /// panels this rank keeps (its subtrees' and the shared fronts it is master of)
+    pub factor_bytes: u64,
+    /// frontal matrices and contribution blocks at the busiest moment, with the
+    /// contribution blocks of its subtrees waiting to be received
+    pub active_bytes: u64,
+    pub flops: f64,
+    /// fronts it is master of
+    pub fronts: usize,
+}
+
+/// Peak bytes of fronts plus stacked contribution blocks of the sequential postorder
+/// traversal of the subtree rooted at `root` (first..=root in postorder).
+fn subtree_active_peak(sym: &Symbolic, first: usize, root: usize) -> u64 {
+    let mut stack: Vec<u64> = Vec::new();
+    let (mut on_stack, mut peak) = (0u64, 0u64);
+    for f in &sym.fronts[first..=root] {
+        let (c, r) = (f.ncols(), f.rows.len());
+        let m = c + r;
+        let front = (8 * m * m) as u64;
+        peak = peak.max(on_stack + front);
+        for _ in &f.children {
+            on_stack -= stack.pop().unwrap_or(0);
+        }
+        let cb = (8 * r * r) as u64;
+        peak = peak.max(on_stack + front.max(cb));
+        stack.push(cb);
+        on_stack += cb;
+    }
+    peak
+}
+
+/// The per-rank prediction of the factorization of `sym` (the whole analysis) on
+/// `nranks` ranks with the same mapping the factorization uses.
+pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split_cols: usize) -> Vec<RankPrediction> {
+    let g = nranks.max(1);
+    let mut out = vec![RankPrediction::default(); g];
+    let groups = map_groups(sym, g, min_shared_flops);
+    let (split, groups) = if g > 1 { split_shared_fronts(sym, &groups, split_cols) } else { (sym.clone(), groups) };
+    let sym = &split;
+    let place = place_fronts(sym, &groups, g);
+    let mut first: Vec<usize> = (0..sym.fronts.len()).collect();
+    for s in 0..sym.fronts.len() {
+        if let Some(p) = sym.fronts[s].parent {
+            first[p] = first[p].min(first[s]);
+        }
+    }
+    let mut peak_front = vec![0u64; g];
+    let mut pending = vec![0u64; g];
+    for (s, f) in sym.fronts.iter().enumerate() {
+        let p = &place[s];
+        let (c, r) = (f.ncols(), f.rows.len());
+        let m = c + r;
+        let q = p.master as usize;
+        out[q].factor_bytes += (8 * m * c + 8 * m) as u64;
+        out[q].fronts += 1;
+        if !p.shared() {
+            out[q].flops += front_flops(m, c);
+            let top = f.parent.is_none_or(|t| place[t].shared());
+            if top {
+                peak_front[q] = peak_front[q].max(subtree_active_peak(sym, first[s], s));
+                if f.parent.is_some() {
+                    pending[q] += (8 * r * (r + 1) / 2) as u64;
+                }
+            }
+            continue;
+        }
+        let trailing = (r * r * c) as f64;
+        out[q].flops += front_flops(m, c) - trailing;
+        peak_front[q] = peak_front[q].max((8 * m * c) as u64);
+        for &(d, lo, hi) in &p.owners {
+            let (lo, hi) = (lo as usize, hi as usize);
+            let d = d as usize;
+            out[d].flops += ((hi * hi - lo * lo) * c) as f64;
+            peak_front[d] = peak_front[d].max((8 * (hi - lo) * hi) as u64);
+        }
+    }
+    for q in 0..g {
+        out[q].active_bytes = peak_front[q] + pending[q];
+    }
+    out
 }

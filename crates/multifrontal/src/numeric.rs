@@ -273,10 +273,25 @@ fn take_cb_buffer(len: usize) -> Vec<f64> {
 fn give_cb_buffer(v: Vec<f64>) {
     CB_POOL.with(|p| {
         let mut p = p.borrow_mut();
-        if p.len() < 32 {
+        let held: usize = p.iter().map(|b| b.capacity()).sum();
+        if p.len() < 32 && (held + v.capacity()) * 8 <= POOL_BYTES {
             p.push(v);
         }
     });
+}
+
+/// Bytes of contribution-block buffers one thread keeps for reuse.
+const POOL_BYTES: usize = 64 << 20;
+
+/// Frees every thread's front buffer and block pool (after a factorization: the solves and
+/// everything after them should not carry the largest front of each thread).
+pub(crate) fn release_thread_buffers() {
+    let clear = || {
+        FRONT_BUFFER.with(|b| drop(std::mem::take(&mut *b.borrow_mut())));
+        CB_POOL.with(|p| p.borrow_mut().clear());
+    };
+    rayon::broadcast(|_| clear());
+    clear();
 }
 
 /// Subtrees with less work than this are factored sequentially.
@@ -502,6 +517,7 @@ pub fn factor_values_into(
     for r in results {
         total = total.merge(r?.1);
     }
+    release_thread_buffers();
     let mut inertia = Inertia::default();
     let tiny_abs = opts.tiny_pivot_tol * amax;
     let mut tiny = 0usize;
