@@ -56,9 +56,11 @@ pub struct ModelSize {
     pub nnz_a: u64,
 }
 
-/// Process baseline: code, MPI and HDF5 buffers, thread stacks, heap left over by the
-/// reader (measured on `femor factor` of generated and shared models).
-const BASE: f64 = 150e6;
+/// Process baseline: code, MPI and HDF5 buffers, thread stacks (measured on `femor
+/// factor` of generated and shared models) …
+const BASE: f64 = 60e6;
+/// … and the heap the reader leaves behind, per byte of the rank's K and M.
+const READ_LEFTOVER: f64 = 0.12;
 /// Peak while reading, per byte of the rank's K and M (lower triangles expanded to both).
 const READ_PEAK: f64 = 1.4;
 /// Rank 0's extra memory during the analysis, bytes per stored lower entry of A: the
@@ -108,7 +110,7 @@ pub fn predict_rank(
     let model = 12.0 * (size.nnz_k + size.nnz_m) as f64 * share + 16.0 * n * share;
     let a = 12.0 * size.nnz_a as f64 * share + 8.0 * n * share;
     let read = BASE + READ_PEAK * model + a;
-    let resident = BASE + model + a;
+    let resident = BASE + (1.0 + READ_LEFTOVER) * model + a;
     let keep = if p == 1 { ANALYSIS_KEEP_ONE * lower } else { ANALYSIS_KEEP_SHARE * lower * share };
     let analysis = match (q, p) {
         (0, 1) => resident + ANALYSIS_PEAK_ONE * lower,

@@ -12,6 +12,7 @@ mod import;
 mod ooc;
 mod pcg;
 mod reduce;
+mod scaling;
 mod spmm;
 mod stability;
 
@@ -22,11 +23,11 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
 
-pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability", "pcg"];
+pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability", "pcg", "scaling"];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export, stability, pcg
+    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export, stability, pcg, scaling
     suites: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
@@ -194,12 +195,26 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             "export" => export::drive(a.quick, reps)?,
             "stability" => stability::drive(a.quick, reps)?,
             "pcg" => pcg::drive(a.quick, reps)?,
+            "scaling" => scaling::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {
             std::fs::create_dir_all(&a.out)?;
             write_atomic(&a.out.join("reduce-pareto.svg"), svg.as_bytes())?;
             write_atomic(&a.out.join("reduce-pareto.png"), &femor_mor::plot::svg_to_png(svg, 2.0)?)?;
+        }
+        for (key, file) in [("memory_svg", "scaling-memory"), ("strong_svg", "scaling-strong")] {
+            if let (Some(svg), false) = (figures[key].as_str(), a.quick || a.discard) {
+                std::fs::create_dir_all(&a.out)?;
+                write_atomic(&a.out.join(format!("{file}.svg")), svg.as_bytes())?;
+                write_atomic(&a.out.join(format!("{file}.png")), &femor_mor::plot::svg_to_png(svg, 2.0)?)?;
+            }
+        }
+        let mut figures = figures;
+        if let Some(o) = figures.as_object_mut() {
+            // the plots are files beside the report, not part of its JSON
+            o.remove("memory_svg");
+            o.remove("strong_svg");
         }
         let result = json!({
             "suite": suite, "mode": mode, "machine": machine(), "commit": commit(),
