@@ -79,6 +79,9 @@ const VALUES_SHARE: f64 = 16.0;
 /// One rank factors independent subtrees on several threads at once: more fronts and
 /// contribution blocks are alive than in the sequential traversal the analysis counts.
 const THREADED_ACTIVE: f64 = 1.25;
+/// Out of core: panels on their way to the file and heap left by them, as a fraction of
+/// the rank's factor.
+const OOC_TRANSIT: f64 = 0.1;
 
 /// Predicted peak resident bytes of one rank and its phases.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -126,7 +129,8 @@ pub fn predict_rank(
     } else {
         (r.active_bytes as f64, VALUES_SHARE * lower * share)
     };
-    let factor = resident + keep + in_core as f64 + active + values;
+    let transit = if ooc_budget.is_some() { OOC_TRANSIT * r.factor_bytes as f64 } else { 0.0 };
+    let factor = resident + keep + in_core as f64 + active + values + transit;
     let k = nrhs as f64;
     let rhs = if p == 1 { 16.0 * n * k } else { 8.0 * n * k } + 48.0 * n * share * k;
     let solve = resident + keep + in_core as f64 + rhs;

@@ -64,6 +64,14 @@ enum Command {
 }
 
 fn main() {
+    // Blocks of 4 MiB and more (panels, contribution blocks, messages) get their own
+    // mappings, returned to the system when freed: glibc's adaptive threshold would
+    // otherwise move them into the heap after the first free, where a factorization's
+    // freed panels stay resident (out of core, that is most of its memory).
+    // SAFETY: mallopt only changes allocator parameters, before any thread starts
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 4 << 20);
+    }
     let cli = Cli::parse();
     let filter =
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));

@@ -1,22 +1,23 @@
 //! The multifrontal factorization and solve on several ranks, without gathering.
 //!
 //! ```
-//! use femor_multifrontal::dist::{proportional_mapping, Placement};
+//! use femor_multifrontal::dist::proportional_mapping;
 //! use femor_multifrontal::symbolic::{analyze_pattern, AnalysisOptions, LowerPattern};
-//! // a 6 × 6 tridiagonal matrix on two ranks: both halves of the tree on their own
-//! // rank, the top fronts shared
-//! let n = 6;
+//! // the 5-point Laplacian of a 40 × 40 grid, lower triangle by columns
+//! let k = 40;
 //! let (mut colptr, mut rowidx) = (vec![0], vec![]);
-//! for j in 0..n {
+//! for j in 0..k * k {
 //!     rowidx.push(j);
-//!     if j + 1 < n { rowidx.push(j + 1); }
+//!     if j % k + 1 < k { rowidx.push(j + 1); }
+//!     if j + k < k * k { rowidx.push(j + k); }
 //!     colptr.push(rowidx.len());
 //! }
-//! let sym = analyze_pattern(&LowerPattern { n, colptr, rowidx }, &AnalysisOptions::default()).unwrap();
+//! let sym = analyze_pattern(&LowerPattern { n: k * k, colptr, rowidx }, &AnalysisOptions::default()).unwrap();
+//! // two ranks: each gets whole subtrees, the top separators are shared by both
 //! let place = proportional_mapping(&sym, 2, 0.0);
 //! let root = sym.fronts.len() - 1;
-//! assert_eq!((place[root].lo, place[root].hi), (0, 2));
-//! assert!(place.iter().all(|p| p.hi - p.lo == 1 || p.hi - p.lo == 2));
+//! assert!(place[root].shared() && place[root].contains(0) && place[root].contains(1));
+//! assert!(place.iter().any(|p| !p.shared() && p.lo == 0) && place.iter().any(|p| !p.shared() && p.lo == 1));
 //! ```
 //!
 //! The steps, as a reader follows them:
@@ -56,7 +57,7 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec, Outbox, ReduceOp};
 
 use crate::dense::{factor_panel, Pivot};
 use crate::error::FactorError;
-use crate::numeric::{alloc_large, inertia_of, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia};
+use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia};
 use crate::store::{FactorStore, FrontFactor};
 use crate::symbolic::{front_flops, trapezoid_entries, Front, Prediction, Symbolic};
 
@@ -840,14 +841,7 @@ pub fn factor(
         comm.broadcast_vec(&mut msg, first_fail as usize);
         return Err(FactorError::Store(format!("rank {first_fail}: {}", String::from_utf8_lossy(&msg))));
     }
-    let mut inertia = Inertia::default();
-    let tiny_abs = opts.tiny_pivot_tol * amax;
-    let mut tiny = 0usize;
-    for &s in &plan.order {
-        let panel = store.get(s)?;
-        inertia_of(&panel.pivots, &mut inertia);
-        tiny += panel.pivots.iter().filter(|piv| matches!(piv, Pivot::One(d) if *d != 0.0 && d.abs() <= tiny_abs)).count();
-    }
+    let (inertia, tiny) = (outcome.inertia, outcome.tiny);
     let mut sums = [
         inertia.positive as f64,
         inertia.negative as f64,
@@ -1066,6 +1060,7 @@ fn master_front(
     out.n_static += res.n_static;
     out.nulls.extend(res.nulls.iter().map(|&q| sym.perm[findex[q]]));
     out.max_front = m;
+    out.count_pivots(&res.pivots, ctx.tiny_abs);
     panel.truncate(m * ne);
     panel.shrink_to_fit();
     ctx.free(bytes);
@@ -1245,6 +1240,8 @@ impl DistFactor {
             }
         }
         // 3. backward, down the tree
+        let map = b.map();
+        let mut back: Vec<Vec<u64>> = vec![Vec::new(); np];
         let rev: Vec<usize> = plan.order.iter().rev().copied().collect();
         for (&s, p) in rev.iter().zip(self.store.stream(rev.clone())) {
             let p = match p {
@@ -1263,6 +1260,13 @@ impl DistFactor {
                 }
             }
             crate::solve::backward_on(&p, &mut xp, k, &mut buf);
+            // this front's variables are final: their values go home with step 4
+            for &r in &p.index[..p.ne] {
+                let old = sym.perm[r];
+                let dest = map.owner(old);
+                back[dest].push(old as u64);
+                back[dest].extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
+            }
             for &c in &sym.fronts[s].children {
                 if master(c) != me {
                     let rows = child_rows.remove(&c).unwrap_or_default();
@@ -1281,17 +1285,6 @@ impl DistFactor {
             return Err(failure.unwrap_or_else(|| FactorError::Store("the solve failed on another rank".into())));
         }
         // 4. the solution back to the row distribution
-        let map = b.map();
-        let mut back: Vec<Vec<u64>> = vec![Vec::new(); np];
-        for &s in &plan.order {
-            let p = self.store.get(s)?;
-            for &r in &p.index[..p.ne] {
-                let old = sym.perm[r];
-                let dest = map.owner(old);
-                back[dest].push(old as u64);
-                back[dest].extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
-            }
-        }
         drop(xp);
         let mut data = vec![0.0; nl * k];
         for part in comm.alltoallv(&back) {

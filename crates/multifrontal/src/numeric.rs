@@ -147,6 +147,8 @@ pub(crate) struct Ctx<'a> {
     pub(crate) t_copy: AtomicU64,
     /// several ranks: delayed variables that arrived from another rank's child
     pub(crate) delayed_remote: AtomicU64,
+    /// pivots at most this large (and nonzero) are counted as tiny
+    pub(crate) tiny_abs: f64,
 }
 
 impl<'a> Ctx<'a> {
@@ -189,6 +191,7 @@ impl<'a> Ctx<'a> {
             t_dense: AtomicU64::new(0),
             t_copy: AtomicU64::new(0),
             delayed_remote: AtomicU64::new(0),
+            tiny_abs: opts.tiny_pivot_tol * amax,
         }
     }
 }
@@ -213,6 +216,10 @@ pub(crate) struct FrontOutcome {
     pub(crate) n_static: usize,
     pub(crate) nulls: Vec<usize>,
     pub(crate) max_front: usize,
+    /// Sylvester inertia of the pivots and the count of tiny ones, counted as the panels
+    /// leave (an out-of-core store would otherwise read the whole factor back)
+    pub(crate) inertia: Inertia,
+    pub(crate) tiny: usize,
 }
 
 impl FrontOutcome {
@@ -224,7 +231,17 @@ impl FrontOutcome {
         self.n_static += o.n_static;
         self.nulls.extend(o.nulls);
         self.max_front = self.max_front.max(o.max_front);
+        self.inertia.positive += o.inertia.positive;
+        self.inertia.negative += o.inertia.negative;
+        self.inertia.zero += o.inertia.zero;
+        self.tiny += o.tiny;
         self
+    }
+
+    /// Counts the pivots of one finished front.
+    pub(crate) fn count_pivots(&mut self, pivots: &[Pivot], tiny_abs: f64) {
+        inertia_of(pivots, &mut self.inertia);
+        self.tiny += pivots.iter().filter(|p| matches!(p, Pivot::One(d) if *d != 0.0 && d.abs() <= tiny_abs)).count();
     }
 }
 
@@ -405,6 +422,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     outcome.n_static += r.n_static;
     outcome.nulls.extend(r.nulls.iter().map(|&p| ctx.sym.perm[findex[p]]));
     outcome.max_front = outcome.max_front.max(m);
+    outcome.count_pivots(&r.pivots, ctx.tiny_abs);
     // contribution block: rows and columns ne..m
     let k = m - ne;
     let cb = if root {
@@ -518,14 +536,7 @@ pub fn factor_values_into(
         total = total.merge(r?.1);
     }
     release_thread_buffers();
-    let mut inertia = Inertia::default();
-    let tiny_abs = opts.tiny_pivot_tol * amax;
-    let mut tiny = 0usize;
-    for s in 0..sym.fronts.len() {
-        let p = store.get(s)?;
-        inertia_of(&p.pivots, &mut inertia);
-        tiny += p.pivots.iter().filter(|piv| matches!(piv, Pivot::One(d) if *d != 0.0 && d.abs() <= tiny_abs)).count();
-    }
+    let (inertia, tiny) = (total.inertia, total.tiny);
     let time_s = t.elapsed().as_secs_f64();
     let ns = |a: &AtomicU64| a.load(AtomicOrdering::Relaxed) as f64 * 1e-9;
     let (time_assembly_s, time_dense_s, time_copy_s) = (ns(&ctx.t_assemble), ns(&ctx.t_dense), ns(&ctx.t_copy));
