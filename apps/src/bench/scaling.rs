@@ -235,7 +235,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         figures.push(json!({"model": name, "runs": runs_small, "plan": plan_small}));
         if figures.len() == 1 {
             let chart = memory_chart(
-                &format!("{name}: resident memory during femor factor (read, analysis, factorization, 24-RHS solves)"),
+                &format!("femor factor, n = {}: RSS per rank over time", base["n"]),
                 &[&runs[0], &runs[1], &runs[4], &runs[5]],
             );
             let mut strong = Vec::new();
@@ -248,7 +248,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
                 strong.push(Series { name: format!("{phase} (in core)"), points, markers: true });
             }
             let strong = Chart {
-                title: format!("{name}: strong scaling, 1 thread per rank (4 ranks oversubscribed on 2 cores)"),
+                title: format!("n = {}: 1 thread per rank (4 ranks on 2 cores)", base["n"]),
                 x_label: "ranks".into(),
                 y_label: "time (s)".into(),
                 log_x: true,
