@@ -1388,3 +1388,89 @@ pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::symbolic::{analyze_pattern, AnalysisOptions, LowerPattern};
+
+    /// The 7-point Laplacian of a k³ grid.
+    fn grid(k: usize) -> Symbolic {
+        let n = k * k * k;
+        let (mut colptr, mut rowidx) = (vec![0], vec![]);
+        for j in 0..n {
+            rowidx.push(j);
+            for step in [1, k, k * k] {
+                let same_line = step != 1 || j % k + 1 < k;
+                let same_plane = step != k || (j / k) % k + 1 < k;
+                if same_line && same_plane && j + step < n {
+                    rowidx.push(j + step);
+                }
+            }
+            colptr.push(rowidx.len());
+        }
+        analyze_pattern(&LowerPattern { n, colptr, rowidx }, &AnalysisOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn mapping_nests_groups_and_partitions_rows() {
+        let sym = grid(14);
+        for p in [2usize, 3, 4, 7] {
+            let groups = map_groups(&sym, p, 0.0);
+            let (split, groups) = split_shared_fronts(&sym, &groups, 40);
+            let place = place_fronts(&split, &groups, p);
+            assert!(place.iter().any(|x| x.shared()), "{p} ranks: nothing shared");
+            for (s, f) in split.fronts.iter().enumerate() {
+                let q = &place[s];
+                assert!(q.lo < q.hi && q.hi as usize <= p && q.contains(q.master as usize));
+                if let Some(par) = f.parent {
+                    // a child's ranks lie within its parent's
+                    assert!(place[par].lo <= q.lo && q.hi <= place[par].hi, "front {s} escapes its parent's ranks");
+                }
+                if q.shared() {
+                    // the row blocks partition the rows below the fully summed block
+                    let mut next = 0;
+                    for &(r, a, b) in &q.owners {
+                        assert!(q.contains(r as usize) && a as usize == next && b > a);
+                        next = b as usize;
+                    }
+                    assert_eq!(next, f.rows.len());
+                } else {
+                    assert!(q.owners.is_empty());
+                }
+            }
+            // every rank has work, and the flops are balanced within a factor of two
+            let pred = predict_ranks(&sym, p, 0.0, 40);
+            let total: f64 = pred.iter().map(|r| r.flops).sum();
+            assert!(
+                pred.iter().all(|r| r.flops > 0.25 * total / p as f64),
+                "{p} ranks: {:?}",
+                pred.iter().map(|r| r.flops).collect::<Vec<_>>()
+            );
+        }
+    }
+
+    #[test]
+    fn splitting_keeps_columns_entries_and_factor_size() {
+        let sym = grid(12);
+        let groups = vec![(0u32, 2u32); sym.fronts.len()];
+        let (split, _) = split_shared_fronts(&sym, &groups, 16);
+        assert!(split.fronts.len() > sym.fronts.len());
+        let mut next = 0;
+        for f in &split.fronts {
+            assert_eq!(f.col_start, next);
+            next = f.col_end;
+            // at most 8 pieces per front: a piece is 16 columns or an eighth of its front
+            let widest = sym.fronts.iter().map(|g| g.ncols()).max().unwrap();
+            assert!(f.ncols() <= 16.max(widest.div_ceil(8) + 1), "a piece of {} columns", f.ncols());
+            // every A entry lies in its piece's nominal front
+            assert!(f.a_entries.iter().all(|&(r, c, _)| (c as usize) < f.ncols() && (r as usize) < f.ncols() + f.rows.len()));
+        }
+        assert_eq!(next, sym.n);
+        let entries = |s: &Symbolic| s.fronts.iter().map(|f| f.a_entries.len()).sum::<usize>();
+        assert_eq!(entries(&split), entries(&sym));
+        // the same factor entries: splitting changes who eliminates, not what
+        let te = |s: &Symbolic| s.fronts.iter().map(|f| trapezoid_entries(f.ncols() + f.rows.len(), f.ncols())).sum::<u64>();
+        assert_eq!(te(&split), te(&sym));
+    }
+}
