@@ -93,8 +93,9 @@ impl Layout {
     }
 }
 
-/// Runs the worker for `suite` in `layout` and returns the JSON it printed.
-pub fn run_worker(layout: Layout, suite: &str, extra: &[String]) -> Result<Value> {
+/// This femor binary in `layout`: under the launcher with `-n ranks` when there are
+/// several, `--log warn`, and `RAYON_NUM_THREADS` set to the layout's threads.
+pub fn femor_command(layout: Layout) -> Result<Command> {
     let exe = std::env::current_exe().context("locating the femor binary")?;
     let mut cmd = if layout.ranks > 1 {
         let (prog, flags) = launcher();
@@ -104,7 +105,14 @@ pub fn run_worker(layout: Layout, suite: &str, extra: &[String]) -> Result<Value
     } else {
         Command::new(&exe)
     };
-    cmd.arg("--log").arg("warn").arg("bench-worker").arg(suite).args(extra).env("RAYON_NUM_THREADS", layout.threads.to_string());
+    cmd.arg("--log").arg("warn").env("RAYON_NUM_THREADS", layout.threads.to_string());
+    Ok(cmd)
+}
+
+/// Runs the worker for `suite` in `layout` and returns the JSON it printed.
+pub fn run_worker(layout: Layout, suite: &str, extra: &[String]) -> Result<Value> {
+    let mut cmd = femor_command(layout)?;
+    cmd.arg("bench-worker").arg(suite).args(extra);
     let out = cmd.output().with_context(|| format!("starting the {suite} worker"))?;
     if !out.status.success() {
         bail!("{suite} worker ({}) failed: {}\n{}", layout.label(), out.status, String::from_utf8_lossy(&out.stderr));

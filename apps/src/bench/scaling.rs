@@ -7,28 +7,17 @@
 //! ranks per core), which the tables say.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 use femor_mor::plot::{Chart, Series};
 use serde_json::{json, Value};
 
-use super::{launcher, Layout};
+use super::Layout;
 use crate::util::{fmt_bytes, median_spread};
 
 /// Runs `femor args…` in `layout` and parses the JSON object it prints.
 fn run_femor(layout: Layout, args: &[String]) -> Result<Value> {
-    let exe = std::env::current_exe().context("locating the femor binary")?;
-    let mut cmd = if layout.ranks > 1 {
-        let (prog, flags) = launcher();
-        let mut c = Command::new(prog);
-        c.args(flags).arg("-n").arg(layout.ranks.to_string()).arg(&exe);
-        c
-    } else {
-        Command::new(&exe)
-    };
-    cmd.arg("--log").arg("warn").args(args).env("RAYON_NUM_THREADS", layout.threads.to_string());
-    let out = cmd.output().with_context(|| format!("starting femor {}", args.join(" ")))?;
+    let out = super::femor_command(layout)?.args(args).output().with_context(|| format!("starting femor {}", args.join(" ")))?;
     if !out.status.success() {
         bail!("femor {} ({}) failed: {}\n{}", args.join(" "), layout.label(), out.status, String::from_utf8_lossy(&out.stderr));
     }

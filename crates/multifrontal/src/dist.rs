@@ -98,7 +98,7 @@ fn deal(set: &[usize], work: &[f64], g: usize) -> Vec<Vec<usize>> {
 }
 
 /// Subtree flops: the front's own elimination plus all its descendants'.
-fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
+pub(crate) fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
     let mut w = vec![0.0; sym.fronts.len()];
     for (s, f) in sym.fronts.iter().enumerate() {
         w[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
@@ -705,16 +705,7 @@ pub fn distributed_equilibration(comm: &Comm, a: &DistCsr) -> Vec<f64> {
             }
         }
         plan.export_combine(comm, &gmax, &mut rmax, |o, v| *o = o.max(v));
-        let mut done = true;
-        for i in 0..nl {
-            if rmax[i] > 0.0 && rmax[i].is_finite() {
-                let fct = 2f64.powi(-(rmax[i].log2() / 2.0).round() as i32);
-                if fct != 1.0 {
-                    done = false;
-                    s[i] *= fct;
-                }
-            }
-        }
+        let done = crate::scaling::ruiz_step(&mut s, &rmax);
         if comm.all_ok(done) {
             break;
         }

@@ -169,14 +169,7 @@ impl<'a> Ctx<'a> {
             defer_tol: opts.root_defer_tol * amax,
             block: opts.block,
         };
-        let mut subtree_flops = vec![0.0; sym.fronts.len()];
-        for (s, f) in sym.fronts.iter().enumerate() {
-            subtree_flops[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
-            if let Some(p) = f.parent {
-                let v = subtree_flops[s];
-                subtree_flops[p] += v;
-            }
-        }
+        let subtree_flops = crate::dist::subtree_flops(sym);
         Ctx {
             sym,
             values,

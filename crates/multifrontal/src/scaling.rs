@@ -38,22 +38,27 @@ pub fn equilibrate(p: &LowerPattern, values: &[f64]) -> Vec<f64> {
                 rmax[r] = rmax[r].max(w);
             }
         }
-        let mut done = true;
-        for i in 0..n {
-            if rmax[i] > 0.0 && rmax[i].is_finite() {
-                // powers of two: the scaled values are exact
-                let f = 2f64.powi(-(rmax[i].log2() / 2.0).round() as i32);
-                if f != 1.0 {
-                    done = false;
-                    s[i] *= f;
-                }
-            }
-        }
-        if done {
+        if ruiz_step(&mut s, &rmax) {
             break;
         }
     }
     s
+}
+
+/// One pass of Ruiz's iteration: sᵢ ← sᵢ / √(row max), rounded to a power of two so that
+/// the scaled values are exact. True when no entry changed (converged).
+pub(crate) fn ruiz_step(s: &mut [f64], rmax: &[f64]) -> bool {
+    let mut done = true;
+    for (si, &r) in s.iter_mut().zip(rmax) {
+        if r > 0.0 && r.is_finite() {
+            let f = 2f64.powi(-(r.log2() / 2.0).round() as i32);
+            if f != 1.0 {
+                done = false;
+                *si *= f;
+            }
+        }
+    }
+    done
 }
 
 /// Scales the stored lower triangle in place: aᵢⱼ ← sᵢ aᵢⱼ sⱼ.
