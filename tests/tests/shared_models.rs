@@ -238,3 +238,18 @@ fn far_modes_are_finished_by_slicing() {
     assert!(r.solution.eigenvalues.windows(2).all(|w| w[0] <= w[1]));
     eprintln!("slices {}, rounds {}, n_sol {}", r.slices, r.rounds, r.solution.stats.n_solves);
 }
+
+/// The stability suite's case on the shared model: factor, refined solve, inertia against
+/// CalculiX's eigenvalue count, 20 modes against CalculiX's frequencies, femor's mass check
+/// against an independent null(M) basis, M-orthonormal and purified eigenvectors, and the
+/// reductions.
+#[test]
+fn calculix_singular_mass_case_meets_the_stability_bar() {
+    use femor_mor::stability::{calculix_case, run_case, SuiteOptions};
+    let comm = Comm::single();
+    let case = calculix_case(&comm, &model_dir()).unwrap();
+    let r = run_case(&comm, &case, &SuiteOptions::default());
+    eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    assert!(r.passed(), "{}", r.verdict);
+    assert_eq!(r.mass_null_femor, Some(3));
+}

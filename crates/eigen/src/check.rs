@@ -53,6 +53,52 @@ pub struct RayleighResiduals {
     pub xmx: Vec<f64>,
 }
 
+/// The eigenpairs after a Rayleigh–Ritz step on span X.
+pub struct RitzPolish {
+    /// X U: XᵀMX = I to round-off
+    pub vectors: DistMultiVec,
+    /// the Ritz values, ascending
+    pub lambda: Vec<f64>,
+    pub residuals: Vec<f64>,
+}
+
+/// The Rayleigh–Ritz step on span X: the dense pencil (XᵀKX, XᵀMX) = (H, G) gives
+/// X U with (XU)ᵀ M (XU) = I to round-off, λ the Ritz values and their true residuals.
+/// Pairs purified one restart at a time, or merged from several shifts, are M-orthogonal
+/// only to the accuracy of their residuals (1e-9 where eigenvalues cluster); in the span
+/// of good eigenvectors the step keeps them as good and makes the basis M-orthonormal.
+/// Returns the products' figures of X as it was, and the step's result unless G is not
+/// positive definite (dependent columns). One product with K and one with M. Collective.
+pub fn rayleigh_ritz(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    k_norm1: f64,
+    x: &DistMultiVec,
+) -> Result<(RayleighResiduals, Option<RitzPolish>), EigenError> {
+    let c = x.ncols();
+    let mut kx = DistMultiVec::zeros(comm, x.map().clone(), c);
+    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), c);
+    k.spmm(comm, x, &mut kx)?;
+    m.spmm(comm, x, &mut mx)?;
+    let h = DistMultiVec::gram(comm, x, &kx)?;
+    let g = DistMultiVec::gram(comm, x, &mx)?;
+    let xmx: Vec<f64> = (0..c).map(|j| g[(j, j)]).collect();
+    let lambda: Vec<f64> = (0..c).map(|j| if xmx[j] != 0.0 { h[(j, j)] / xmx[j] } else { f64::INFINITY }).collect();
+    let residuals = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
+    let before = RayleighResiduals { lambda, residuals, xmx };
+    let sym = |a: &faer::Mat<f64>| faer::Mat::from_fn(c, c, |i, j| 0.5 * (a[(i, j)] + a[(j, i)]));
+    let Some(u) = crate::dense::generalized_symmetric(&sym(&h), &sym(&g)) else {
+        return Ok((before, None));
+    };
+    let (mu, u) = u;
+    let vectors = x.mul_small(u.as_ref())?;
+    let kxu = kx.mul_small(u.as_ref())?;
+    let mxu = mx.mul_small(u.as_ref())?;
+    let residuals = residuals_from_products(comm, k_norm1, &vectors, &kxu, &mxu, &mu)?;
+    Ok((before, Some(RitzPolish { vectors, lambda: mu, residuals })))
+}
+
 /// The relative residuals of [`true_residuals`] from the products KX, MX and eigenvalues.
 pub fn residuals_from_products(
     comm: &Comm,

@@ -169,6 +169,9 @@ fn lowest_by_windows(
     let found_total = sol.eigenvalues.len();
     truncate(&mut sol, keep)?;
     sol.unconverged.clear();
+    if windows > 1 {
+        polish(comm, k, m, &mut sol)?;
+    }
     if complete {
         message = format!(
             "no eigenvalue missed: {keep} eigenvalue(s) in ({:e}, {hi:e}), as the inertia counts over {windows} window(s) say ({found_total} computed)",
@@ -245,6 +248,9 @@ fn nearest_direct(
         }
     } else {
         truncate(&mut sol, nev)?;
+    }
+    if slices > 0 || rounds > 1 {
+        polish(comm, k, m, &mut sol)?;
     }
     Ok(DriverResult { solution: sol, completeness, rounds, slices, time_check_s: time_check })
 }
@@ -406,6 +412,20 @@ pub const SLICE_WIDTH: usize = 24;
 /// Slices at most.
 pub const MAX_SLICES: usize = 16;
 
+/// Pairs merged from several Krylov–Schur runs (slices, deflated rounds, windows) are
+/// M-orthogonal across runs only to their residuals: one Rayleigh–Ritz step on the merged
+/// set makes them M-orthonormal, kept only where no residual gets worse. Collective.
+fn polish(comm: &Comm, k: &DistCsr, m: &DistCsr, sol: &mut EigenSolution) -> Result<(), EigenError> {
+    let (rr, p) = crate::check::rayleigh_ritz(comm, k, m, k.norm_one(comm), &sol.vectors)?;
+    let worst = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
+    if let Some(p) = p.filter(|p| worst(&p.residuals) <= worst(&rr.residuals).max(worst(&sol.residuals))) {
+        sol.eigenvalues = p.lambda;
+        sol.residuals = p.residuals;
+        sol.vectors = p.vectors;
+    }
+    Ok(())
+}
+
 fn truncate(sol: &mut EigenSolution, keep: usize) -> Result<(), EigenError> {
     if keep < sol.eigenvalues.len() {
         sol.next_estimate = Some(sol.eigenvalues[keep]);
@@ -501,6 +521,9 @@ fn window_counted(
         let stats_before = sol.stats.clone();
         sol = search_deflated(comm, k, m, &factor, sigma, &known, &known_l, expected - found, rounds, opts)?;
         sol.stats.absorb(&stats_before);
+    }
+    if rounds > 1 {
+        polish(comm, k, m, &mut sol)?;
     }
     let t = Instant::now();
     // the counts at both ends are known; this only compares

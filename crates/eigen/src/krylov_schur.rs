@@ -16,7 +16,7 @@ use faer::Mat;
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 
 use crate::basis::{random_block, InnerProduct, Orthogonalizer};
-use crate::check::{rayleigh_and_residuals, true_residuals, RayleighResiduals};
+use crate::check::{rayleigh_and_residuals, rayleigh_ritz, true_residuals};
 use crate::dense::{residual_estimates, ritz_pairs};
 use crate::st::{Operator, ShiftInvert};
 use crate::EigenError;
@@ -206,13 +206,12 @@ pub fn krylov_schur(
                 let rr = rayleigh_and_residuals(comm, k, m, k_norm1, &x)?;
                 t_res += tr.elapsed().as_secs_f64();
                 if rr.residuals.iter().all(|&r| r <= opts.tol) || exhausted {
-                    let known = Some((out_x.ncols(), rr));
                     out_x.append(&x)?;
                     out_theta.extend_from_slice(&rp.theta[..take]);
                     stats.time_dense_s = t_dense;
                     stats.time_residual_s = t_res;
                     let next = rp.theta.get(take).map(|&t| op.back_transform(t));
-                    return finish(comm, k, m, k_norm1, out_x, known, next, vec![], &orth, op, stats, t_total);
+                    return finish(comm, k, m, k_norm1, out_x, next, vec![], &orth, op, stats, t_total);
                 }
                 // the estimates lie for some pairs: expand a few more blocks before asking again
                 recheck_in = 4;
@@ -270,7 +269,7 @@ pub fn krylov_schur(
             stats.time_dense_s = t_dense;
             stats.time_residual_s = t_res;
             let next = None;
-            return finish(comm, k, m, k_norm1, out_x, None, next, rest, &orth, op, stats, t_total);
+            return finish(comm, k, m, k_norm1, out_x, next, rest, &orth, op, stats, t_total);
         }
         stats.n_restarts += 1;
         // order the kept columns: newly locked first
@@ -300,7 +299,7 @@ pub fn krylov_schur(
             stats.time_dense_s = t_dense;
             stats.time_residual_s = t_res;
             let next = (0..keep).find(|&j| !passing[j]).map(|j| op.back_transform(rp.theta[j]));
-            return finish(comm, k, m, k_norm1, out_x, None, next, vec![], &orth, op, stats, t_total);
+            return finish(comm, k, m, k_norm1, out_x, next, vec![], &orth, op, stats, t_total);
         }
     }
 }
@@ -390,7 +389,9 @@ fn purified(
     Ok(x)
 }
 
-/// M-normalizes, computes Rayleigh quotients and true residuals, sorts by eigenvalue.
+/// The Rayleigh–Ritz step on the accepted vectors (an M-orthonormal basis, see
+/// [`rayleigh_ritz`]) or, where it would raise the worst residual, the vectors
+/// M-normalized with their Rayleigh quotients; true residuals; sorted by eigenvalue.
 #[allow(clippy::too_many_arguments)]
 fn finish(
     comm: &Comm,
@@ -398,7 +399,6 @@ fn finish(
     m: &DistCsr,
     k_norm1: f64,
     x: DistMultiVec,
-    known: Option<(usize, RayleighResiduals)>,
     next: Option<f64>,
     unconverged: Vec<f64>,
     orth: &Orthogonalizer<'_>,
@@ -407,21 +407,17 @@ fn finish(
     t_total: Instant,
 ) -> Result<EigenSolution, EigenError> {
     let tr = Instant::now();
-    // `known`: the figures of the columns from an offset on, computed when they were accepted
-    let rr = match known {
-        Some((offset, tail)) if offset + tail.lambda.len() == x.ncols() => {
-            let mut head = rayleigh_and_residuals(comm, k, m, k_norm1, &x.columns(0, offset))?;
-            head.lambda.extend(tail.lambda);
-            head.residuals.extend(tail.residuals);
-            head.xmx.extend(tail.xmx);
-            head
+    let (rr, polish) = rayleigh_ritz(comm, k, m, k_norm1, &x)?;
+    let worst = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
+    let (lambda, res, x) = match polish {
+        Some(p) if worst(&p.residuals) <= worst(&rr.residuals) => (p.lambda, p.residuals, p.vectors),
+        _ => {
+            let nrm: Vec<f64> = rr.xmx.iter().map(|&d| 1.0 / d.max(1e-300).sqrt()).collect();
+            let mut x = x;
+            x.scale_columns(&nrm);
+            (rr.lambda, rr.residuals, x)
         }
-        _ => rayleigh_and_residuals(comm, k, m, k_norm1, &x)?,
     };
-    let (lambda, res) = (rr.lambda, rr.residuals);
-    let nrm: Vec<f64> = rr.xmx.into_iter().map(|d| 1.0 / d.max(1e-300).sqrt()).collect();
-    let mut x = x;
-    x.scale_columns(&nrm);
     let mut order: Vec<usize> = (0..lambda.len()).collect();
     order.sort_by(|&a, &b| lambda[a].total_cmp(&lambda[b]));
     let vectors = x.select_columns(&order);

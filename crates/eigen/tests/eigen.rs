@@ -276,6 +276,14 @@ fn singular_mass_is_reported_and_does_not_pollute() {
         );
     }
     assert!(sol.residuals.iter().all(|&r| r < 1e-10), "{:?}", sol.residuals);
+    // the returned basis is M-orthonormal (final Rayleigh–Ritz step) although M is singular
+    let g = DistMultiVec::gram_a(&comm, &sol.vectors, &m, &sol.vectors).unwrap();
+    for i in 0..g.nrows() {
+        for j in 0..g.ncols() {
+            let id = if i == j { 1.0 } else { 0.0 };
+            assert!((g[(i, j)] - id).abs() < 1e-13, "ΦᵀMΦ[{i},{j}] = {}", g[(i, j)]);
+        }
+    }
 }
 
 #[test]

@@ -53,6 +53,8 @@ pub enum ShiftChoice {
     Near(usize, f64),
     /// σ exactly at reference eigenvalue k
     At(usize),
+    /// σ exactly at eigenvalue k as femor's own eigensolver computed it (default settings)
+    AtComputed(usize),
     /// this σ
     Value(f64),
 }
@@ -88,6 +90,23 @@ pub struct HardCase {
     /// rows of a dense constraint matrix C (Lagrange multipliers are the last `multipliers` DOF):
     /// the reference eigenvalues are those of the constrained problem on null(C)
     pub multipliers: usize,
+    /// where the reference values come from
+    pub reference: CaseReference,
+    /// M is singular: compare femor's null-space dimension with the reference's and measure
+    /// the returned eigenvectors' components along null(M) (the infinite eigenvalues)
+    pub singular_mass: bool,
+}
+
+/// Where a case's reference values come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CaseReference {
+    /// dense shift-invert eigenvalues of the pencil, a dense LU solve, a dense eigen-
+    /// decomposition of M for its null space (cases of a few thousand DOF)
+    Dense,
+    /// the lowest eigenvalues as an independent FE code computed them (ascending; the
+    /// inertia check needs σ below the last), faer's sparse LU for the solve and block
+    /// inverse iteration with faer's sparse Cholesky for null(M) (cases too large for dense)
+    Given { eigenvalues: Vec<f64>, source: String },
 }
 
 /// Options of a suite run.
@@ -109,6 +128,10 @@ impl Default for SuiteOptions {
     }
 }
 
+/// The bar on max |ΦᵀMΦ − I| of returned eigenvectors: the Gram–Schmidt/SVQB basis is
+/// M-orthonormal to a few hundred ε even where M is singular.
+pub const M_ORTHONORMALITY_TOL: f64 = 1e-12;
+
 /// What one case gave.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct CaseResult {
@@ -129,10 +152,22 @@ pub struct CaseResult {
     pub eigen_pairs: usize,
     pub eigen_max_residual: f64,
     pub eigen_max_frequency_error: f64,
+    /// max |ΦᵀMΦ − I| of the returned eigenvectors (the M-orthogonalization did not break down)
+    pub m_orthonormality_error: f64,
+    /// singular M: null(M)'s dimension by femor's mass check and by the reference
+    pub mass_null_femor: Option<usize>,
+    pub mass_null_reference: Option<usize>,
+    /// singular M: max over the returned eigenvectors φ of ‖c‖/‖φ‖, φ = φ_finite + Z c the
+    /// split along null(M) = span Z (the infinite-eigenvalue directions): 0 for a purified vector
+    pub infinite_component: Option<f64>,
     /// (method, median TF error, max TF error)
     pub reductions: Vec<(String, f64, f64)>,
     /// what femor said (errors, in order)
     pub diagnostics: Vec<String>,
+    /// what femor reported without stopping (a singular M, replaced pivots)
+    pub notes: Vec<String>,
+    /// where the references came from
+    pub reference: String,
     pub verdict: String,
     pub ok: bool,
 }
@@ -423,6 +458,8 @@ pub fn hard_cases(comm: &Comm, size: CaseSize) -> Result<Vec<HardCase>, String> 
         interface: Some("interface".into()),
         nev,
         multipliers: 0,
+        reference: CaseReference::Dense,
+        singular_mass: false,
     };
     let mut cases = vec![];
     // 1. stiffness contrast
@@ -469,6 +506,13 @@ pub fn hard_cases(comm: &Comm, size: CaseSize) -> Result<Vec<HardCase>, String> 
     }
     let mut c = case("shift-at", "shift", "σ exactly at the reference λ₁₀", base.clone());
     c.shift = ShiftChoice::At(9);
+    c.expect = Expect::MeetsOrDiagnostic(vec!["singular", "eigenvalue"]);
+    c.eigen = None;
+    cases.push(c);
+    // the shift a user copies from femor's own output: its λ₁₀ agrees with the true one to
+    // about ε·κ, so K − σM is as singular as it gets in floating point
+    let mut c = case("shift-at-computed", "shift", "σ exactly at femor's computed λ₁₀", base.clone());
+    c.shift = ShiftChoice::AtComputed(9);
     c.expect = Expect::MeetsOrDiagnostic(vec!["singular", "eigenvalue"]);
     c.eigen = None;
     cases.push(c);
@@ -566,12 +610,16 @@ pub fn hard_cases(comm: &Comm, size: CaseSize) -> Result<Vec<HardCase>, String> 
     let mut c =
         case("massless-nodes", "singular mass", "lumped M, every other node layer massless", massless_nodes(comm, &base)?);
     c.interface = None;
+    c.singular_mass = true;
     cases.push(c);
     Ok(cases)
 }
 
 // ---------------------------------------------------------------------------------------
 // dense references
+
+/// Lowest reference eigenvalues refined by Rayleigh quotients.
+const REFINED: usize = 80;
 
 fn dense(a: &DistCsr) -> Mat<f64> {
     let n = a.nrows();
@@ -596,7 +644,8 @@ fn sym_eigen(a: &Mat<f64>) -> Result<(Vec<f64>, Mat<f64>), String> {
 /// the infinite eigenvalues of a singular M). This keeps the low end of the spectrum
 /// accurate to round-off relative to itself, where M⁻¹-based reductions lose digits to M's
 /// conditioning. With `multipliers` > 0 the last rows are a constraint C u = 0 and the
-/// problem is solved on null(C).
+/// problem is solved on null(C). The lowest [`REFINED`] are Rayleigh quotients of their
+/// dense eigenvectors.
 pub fn reference_eigenvalues(k: &Mat<f64>, m: &Mat<f64>, multipliers: usize) -> Result<Vec<f64>, String> {
     let n = k.nrows() - multipliers;
     let (k, m) = if multipliers > 0 {
@@ -627,11 +676,155 @@ pub fn reference_eigenvalues(k: &Mat<f64>, m: &Mat<f64>, multipliers: usize) -> 
     faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, x.as_mut(), faer::Par::Seq);
     let mut xt = x.transpose().to_owned();
     faer::linalg::triangular_solve::solve_lower_triangular_in_place(lf, xt.as_mut(), faer::Par::Seq);
-    let (theta, _) = sym_eigen(&xt)?;
+    let (theta, w) = sym_eigen(&xt)?;
     let tmax = theta.iter().fold(0.0f64, |a, &b| a.max(b));
-    let mut lam: Vec<f64> = theta.iter().filter(|&&t| t > 1e-13 * tmax).map(|&t| sigma0 + 1.0 / t).collect();
+    // λ = σ₀ + 1/θ cancels digits near 0 (rigid-body modes) and where K − σ₀M is badly
+    // conditioned (penalty ties): the lowest REFINED pairs take the Rayleigh quotient
+    // xᵀKx / xᵀMx of their eigenvector x = L⁻ᵀw instead, whose error is the square of the
+    // vector's (an absolute ε‖K‖/‖M‖ at λ ≈ 0)
+    let mut order: Vec<usize> = (0..theta.len()).filter(|&j| theta[j] > 1e-13 * tmax).collect();
+    order.sort_by(|&a, &b| theta[b].total_cmp(&theta[a]));
+    let refined = order.len().min(REFINED);
+    let mut x = Mat::from_fn(w.nrows(), refined, |i, j| w[(i, order[j])]);
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(lf.transpose(), x.as_mut(), faer::Par::Seq);
+    let (kx, mx) = (&k * &x, &m * &x);
+    let mut lam: Vec<f64> = (0..refined)
+        .map(|j| {
+            let (xkx, xmx) = (x.col(j).transpose() * kx.col(j), x.col(j).transpose() * mx.col(j));
+            xkx / xmx
+        })
+        .collect();
+    lam.extend(order[refined..].iter().map(|&j| sigma0 + 1.0 / theta[j]));
     lam.sort_by(f64::total_cmp);
     Ok(lam)
+}
+
+/// The lower triangle of A (plus `shift` on the diagonal) as faer triplets.
+fn lower_triplets(a: &DistCsr, shift: f64) -> Vec<faer::sparse::Triplet<usize, usize, f64>> {
+    let mut t = Vec::with_capacity(a.local_nnz() / 2 + a.nrows());
+    for i in 0..a.local_nrows() {
+        t.push(faer::sparse::Triplet::new(i, i, shift));
+        for (j, v) in a.row(i) {
+            if j <= i {
+                t.push(faer::sparse::Triplet::new(i, j, v));
+            }
+        }
+    }
+    t
+}
+
+/// X = A⁻¹B with faer's sparse LU (partial pivoting, its own COLAMD ordering): a solve that
+/// shares nothing with femor's multifrontal code, for cases too large for a dense LU.
+fn sparse_lu_solve(a: &DistCsr, b: &Mat<f64>) -> Result<Mat<f64>, String> {
+    let n = a.nrows();
+    let mut t = Vec::with_capacity(a.local_nnz());
+    for i in 0..a.local_nrows() {
+        for (j, v) in a.row(i) {
+            t.push(faer::sparse::Triplet::new(i, j, v));
+        }
+    }
+    let s = faer::sparse::SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &t).map_err(|e| format!("faer: {e:?}"))?;
+    let lu = s.sp_lu().map_err(|e| format!("faer sparse LU: {e:?}"))?;
+    Ok(lu.solve(b))
+}
+
+/// An orthonormal basis Z of null(M), computed without femor: from a dense symmetric
+/// eigendecomposition (`dense`), else by block inverse iteration on M + δI (δ = 1e-10·max Mᵢᵢ,
+/// faer's sparse Cholesky, 8 vectors, 3 steps) and a Rayleigh–Ritz step. A vector belongs to
+/// the null space when its Rayleigh quotient is ≤ 1e-12·‖M‖₁; the largest residual ‖Mz‖₂/‖M‖₁
+/// is returned with Z.
+pub fn mass_null_basis(m: &DistCsr, dense_eigen: bool) -> Result<(Mat<f64>, f64), String> {
+    let n = m.nrows();
+    let norm1 = (0..m.local_nrows()).map(|i| m.row(i).map(|(_, v)| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+    let (values, vectors) = if dense_eigen {
+        sym_eigen(&dense(m))?
+    } else {
+        let dmax = (0..m.local_nrows()).flat_map(|i| m.row(i).filter(move |&(j, _)| j == i).map(|(_, v)| v)).fold(0.0, f64::max);
+        let t = lower_triplets(m, 1e-10 * dmax);
+        let s = faer::sparse::SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &t).map_err(|e| format!("faer: {e:?}"))?;
+        let llt = s.sp_cholesky(Side::Lower).map_err(|e| format!("faer sparse Cholesky of M + δI: {e:?}"))?;
+        let mut x = Mat::from_fn(n, 8, |i, c| ((((i + 1) * 2654435761 + c * 40503) % 1000003) as f64) / 1000003.0 - 0.5);
+        for _ in 0..3 {
+            x = llt.solve(&x);
+            x = x.qr().compute_thin_Q();
+        }
+        let mx = spmm_local(m, &x);
+        let g = x.transpose() * &mx;
+        let (mu, u) = sym_eigen(&g)?;
+        (mu, &x * &u)
+    };
+    let keep: Vec<usize> = (0..values.len()).filter(|&j| values[j] <= 1e-12 * norm1).collect();
+    let z = Mat::from_fn(n, keep.len(), |i, j| vectors[(i, keep[j])]);
+    let mz = spmm_local(m, &z);
+    let res = (0..z.ncols()).map(|j| mz.col(j).norm_l2() / norm1.max(f64::MIN_POSITIVE)).fold(0.0, f64::max);
+    Ok((z, res))
+}
+
+/// Per column φ of `phi`, ‖c‖/‖φ‖ for the split φ = φ_finite + Z c along null(M) = span Z
+/// (Z orthonormal): finite eigenvectors are K-orthogonal to null(M) (Zᵀ K φ = λ Zᵀ M φ = 0),
+/// so c = (ZᵀKZ)⁻¹ ZᵀKφ — the weight of the infinite-eigenvalue directions in φ, 0 for a
+/// purified eigenvector. Single rank.
+pub fn null_mass_components(comm: &Comm, k: &DistCsr, z: &Mat<f64>, phi: &DistMultiVec) -> Result<Vec<f64>, String> {
+    let zd = DistMultiVec::from_fn(comm, phi.map().clone(), z.ncols(), |i, c| z[(i, c)]);
+    let kzz = DistMultiVec::gram_a(comm, &zd, k, &zd).map_err(|e| e.to_string())?;
+    let kzp = DistMultiVec::gram_a(comm, &zd, k, phi).map_err(|e| e.to_string())?;
+    let c = kzz.partial_piv_lu().solve(&kzp);
+    let norms = phi.column_norms(comm);
+    Ok((0..c.ncols()).map(|j| c.col(j).norm_l2() / norms[j].max(f64::MIN_POSITIVE)).collect())
+}
+
+/// A X for a matrix held whole on this rank.
+fn spmm_local(a: &DistCsr, x: &Mat<f64>) -> Mat<f64> {
+    let mut y = Mat::zeros(a.nrows(), x.ncols());
+    for i in 0..a.local_nrows() {
+        for (j, v) in a.row(i) {
+            for c in 0..x.ncols() {
+                y[(i, c)] += v * x[(j, c)];
+            }
+        }
+    }
+    y
+}
+
+/// The suite's case on a model from an independent FE code: the shared CalculiX crankshaft
+/// (`dir`: `models/crankshaft-s` of the shared folder; 32 817 DOF, 10-node tetrahedra),
+/// free-free, whose consistent M has a 3-dimensional null space. The references are
+/// CalculiX's own 50 lowest eigenvalues, faer's sparse LU and a sparse null(M) basis.
+pub fn calculix_case(comm: &Comm, dir: &std::path::Path) -> Result<HardCase, String> {
+    use femor_io::import::{import_mtx, ImportOptions, MtxImport};
+    let spec = MtxImport {
+        k: dir.join("K.mtx.gz"),
+        m: dir.join("M.mtx.gz"),
+        nodes: Some(dir.join("nodes.csv")),
+        dofs: Some(dir.join("dofs.csv")),
+        sets: vec![("interface".into(), dir.join("interface.txt"))],
+    };
+    let model = import_mtx(comm, &spec, &ImportOptions::default()).map_err(|e| e.to_string())?.0;
+    let file = dir.join("reference_freqs_free.txt");
+    let text = std::fs::read_to_string(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let mut eigenvalues = vec![];
+    for (k, line) in text.lines().enumerate() {
+        if line.starts_with('#') || line.trim().is_empty() {
+            continue;
+        }
+        let v = line.split_whitespace().nth(1).and_then(|w| w.parse::<f64>().ok());
+        eigenvalues.push(v.ok_or_else(|| format!("{}:{}: expected `mode eigenvalue frequency`", file.display(), k + 1))?);
+    }
+    Ok(HardCase {
+        name: "calculix-singular-mass".into(),
+        category: "singular mass",
+        what: "shared CalculiX crankshaft, free-free: M with a 3-dimensional null space".into(),
+        model,
+        fixed: None,
+        shift: ShiftChoice::Between(14),
+        expect: Expect::Meets,
+        eigen: Some(Expect::Meets),
+        interface: Some("interface".into()),
+        nev: 20,
+        multipliers: 0,
+        reference: CaseReference::Given { eigenvalues, source: "CalculiX".into() },
+        singular_mass: true,
+    })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -665,8 +858,16 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
         }
     };
     r.n = problem.k.nrows();
-    let (kd, md) = (dense(&problem.k), dense(&problem.m));
-    let reference = reference_eigenvalues(&kd, &md, case.multipliers);
+    let reference = match &case.reference {
+        CaseReference::Dense => {
+            r.reference = "dense shift-invert eigenvalues, dense LU".into();
+            reference_eigenvalues(&dense(&problem.k), &dense(&problem.m), case.multipliers)
+        }
+        CaseReference::Given { eigenvalues, source } => {
+            r.reference = format!("{source} eigenvalues, faer sparse LU");
+            Ok(eigenvalues.clone())
+        }
+    };
     let lam = match (&reference, &case.expect) {
         (Ok(l), _) => l.clone(),
         (Err(_), Expect::Diagnostic(_)) if matches!(case.shift, ShiftChoice::Value(_)) => vec![],
@@ -674,6 +875,11 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
             r.verdict = format!("FAIL: dense reference: {e}");
             return r;
         }
+    };
+    // only the lowest eigenvalues are known for a given reference: beyond the last, no count
+    let counts_known = |sigma: f64| match &case.reference {
+        CaseReference::Dense => true,
+        CaseReference::Given { .. } => lam.last().is_some_and(|&l| sigma < l),
     };
     let sigma = match case.shift {
         ShiftChoice::Between(k) => {
@@ -685,6 +891,24 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
         }
         ShiftChoice::Near(k, rel) => lam[k] * (1.0 + rel),
         ShiftChoice::At(k) => lam[k],
+        ShiftChoice::AtComputed(k) => {
+            let mut session = Session::new(comm, &problem);
+            match session.lowest_modes(k + 1) {
+                Ok(res) if res.solution.eigenvalues.len() > k => res.solution.eigenvalues[k],
+                Ok(res) => {
+                    r.verdict = format!(
+                        "FAIL: the eigensolver returned {} eigenvalues, wanted {}",
+                        res.solution.eigenvalues.len(),
+                        k + 1
+                    );
+                    return r;
+                }
+                Err(e) => {
+                    r.verdict = format!("FAIL: eigensolver for the shift: {e}");
+                    return r;
+                }
+            }
+        }
         ShiftChoice::Value(s) => s,
     };
     r.sigma = sigma;
@@ -706,22 +930,28 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
         r.backward_error_before = rep.initial_backward_error.iter().copied().fold(0.0, f64::max);
         r.backward_error_after = rep.backward_error.iter().copied().fold(0.0, f64::max);
         r.refinement_steps = rep.steps.iter().copied().max().unwrap_or(0);
-        let ad = dense(&a);
         let bd = Mat::from_fn(a.nrows(), 4, |i, c| b.col(c)[i]);
-        let xd = ad.partial_piv_lu().solve(&bd);
+        let xd = match &case.reference {
+            CaseReference::Dense => dense(&a).partial_piv_lu().solve(&bd),
+            CaseReference::Given { .. } => sparse_lu_solve(&a, &bd)?,
+        };
         let xm = Mat::from_fn(a.nrows(), 4, |i, c| x.col(c)[i]);
         r.forward_error = (&xm - &xd).norm_l2() / xd.norm_l2().max(f64::MIN_POSITIVE);
         Ok(())
     })();
     r.factor_solve_s = t.elapsed().as_secs_f64();
     let expected_negative = lam.iter().filter(|&&l| l < sigma).count() + case.multipliers;
-    r.inertia_expected = Some(expected_negative);
+    if counts_known(sigma) {
+        r.inertia_expected = Some(expected_negative);
+    } else {
+        fails.push(format!("σ = {sigma:.6e} lies above the last reference eigenvalue: no inertia reference"));
+    }
     match (&step, &case.expect) {
         (Ok(()), Expect::Meets | Expect::MeetsOrDiagnostic(_)) => {
             if r.backward_error_after.is_nan() || r.backward_error_after > 1e-14 {
                 fails.push(format!("backward error {:.1e} after {} steps", r.backward_error_after, r.refinement_steps));
             }
-            if r.inertia_negative != Some(expected_negative) {
+            if r.inertia_expected.is_some() && r.inertia_negative != r.inertia_expected {
                 fails.push(format!("inertia: {} negative, reference {expected_negative}", r.inertia_negative.unwrap_or(0)));
             }
         }
@@ -746,10 +976,38 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
             session.ks.tol = opts.tol;
             session.factor_opts.static_pivoting = opts.static_pivoting;
             session.factor_opts.scaling = opts.scaling;
+            // singular M: femor's mass check against the independent null-space basis Z
+            let null_basis = if case.singular_mass {
+                let (z, zres) = mass_null_basis(&problem.m, case.reference == CaseReference::Dense)?;
+                r.mass_null_reference = Some(z.ncols());
+                let sigma0 = femor_eigen::default_shift(comm, &problem.k, &problem.m);
+                let mut sh = femor_eigen::ShiftedMatrix::new(comm, &problem.k, &problem.m, sigma0).map_err(|e| e.to_string())?;
+                let an = Analysis::new(comm, &sh.a, &AnalysisOptions::default()).map_err(|e| e.to_string())?;
+                let mc = femor_eigen::mass_check(comm, &mut sh, &problem.k, &problem.m, &an, &session.factor_opts)
+                    .map_err(|e| e.to_string())?;
+                r.mass_null_femor = Some(mc.null_dimension);
+                r.notes.push(format!(
+                    "mass check: M is singular, {}-dimensional null space ({} infinite eigenvalues); reference basis residual ‖Mz‖/‖M‖₁ ≤ {zres:.1e}",
+                    mc.null_dimension, mc.null_dimension
+                ));
+                Some(z)
+            } else {
+                None
+            };
             let res = session.lowest_modes(case.nev).map_err(|e| e.to_string())?;
             let sol = &res.solution;
             r.eigen_pairs = sol.eigenvalues.len();
             r.eigen_max_residual = sol.residuals.iter().copied().fold(0.0, f64::max);
+            let phi = &sol.vectors;
+            let g = DistMultiVec::gram_a(comm, phi, &problem.m, phi).map_err(|e| e.to_string())?;
+            r.m_orthonormality_error = (0..g.nrows())
+                .flat_map(|i| (0..g.ncols()).map(move |j| (i, j)))
+                .map(|(i, j)| (g[(i, j)] - if i == j { 1.0 } else { 0.0 }).abs())
+                .fold(0.0, f64::max);
+            if let Some(z) = null_basis.as_ref().filter(|z| z.ncols() > 0) {
+                let c = null_mass_components(comm, &problem.k, z, phi)?;
+                r.infinite_component = Some(c.into_iter().fold(0.0, f64::max));
+            }
             let scale = lam.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
             let mut worst = 0.0f64;
             for (j, &l) in sol.eigenvalues.iter().enumerate() {
@@ -761,9 +1019,10 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
                 let err = if refl.abs() < 1e-8 * scale {
                     (l - refl).abs() / scale
                 } else {
-                    (l.sqrt() - refl.sqrt()).abs() / refl.sqrt()
+                    // a negative λ where the reference has a positive one is a frequency error of 1
+                    (l.max(0.0).sqrt() - refl.sqrt()).abs() / refl.sqrt()
                 };
-                worst = worst.max(err);
+                worst = if err.is_nan() { f64::INFINITY } else { worst.max(err) };
             }
             r.eigen_max_frequency_error = worst;
             drop(session);
@@ -795,7 +1054,19 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
                     fails.push(format!("eigen residual {:.1e} > τ", r.eigen_max_residual));
                 }
                 if r.eigen_max_frequency_error > 1e-6 {
-                    fails.push(format!("frequency error {:.1e} against the dense reference", r.eigen_max_frequency_error));
+                    fails.push(format!("frequency error {:.1e} against the reference", r.eigen_max_frequency_error));
+                }
+                if r.m_orthonormality_error > M_ORTHONORMALITY_TOL {
+                    fails.push(format!("eigenvectors not M-orthonormal: |ΦᵀMΦ − I| = {:.1e}", r.m_orthonormality_error));
+                }
+                if r.mass_null_femor != r.mass_null_reference {
+                    fails.push(format!(
+                        "null(M): femor's mass check says {:?} dimensions, the reference {:?}",
+                        r.mass_null_femor, r.mass_null_reference
+                    ));
+                }
+                if let Some(c) = r.infinite_component.filter(|&c| !(c <= opts.tol)) {
+                    fails.push(format!("eigenvectors not purified: a component {c:.1e} along null(M)"));
                 }
                 for (m, med, max) in &r.reductions {
                     if !med.is_finite() || !max.is_finite() {
@@ -835,12 +1106,42 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
 mod tests {
     use super::*;
 
+    /// The null(M) measure sees a polluted eigenvector: on the massless-node case, a dense
+    /// eigenvector of (K, M) has no component along null(M), the same vector plus 1e-3·z has 1e-3.
+    #[test]
+    fn null_mass_component_measures_pollution() {
+        let comm = Comm::single();
+        let base = generate(&comm, &bar_spec(300)).unwrap();
+        let model = massless_nodes(&comm, &base).unwrap();
+        let (z, res) = mass_null_basis(&model.m, true).unwrap();
+        assert!(z.ncols() > 0 && res < 1e-14, "{} null vectors, residual {res:.1e}", z.ncols());
+        // a finite eigenvector: Kφ = λMφ restricted by solving for the massless part
+        // (φ_Z = −(ZᵀKZ)⁻¹ ZᵀK φ_rest makes ZᵀKφ = 0)
+        let n = model.n();
+        let kd = dense(&model.k);
+        let zt_k = z.transpose() * &kd;
+        let kzz = &zt_k * &z;
+        let mut v = Mat::from_fn(n, 1, |i, _| ((i * 7 + 3) % 11) as f64 - 5.0);
+        let c = kzz.partial_piv_lu().solve(&(&zt_k * &v));
+        v -= &z * &c;
+        let phi = DistMultiVec::from_fn(&comm, model.k.row_map().clone(), 2, |i, col| {
+            v[(i, 0)] + if col == 1 { 1e-3 * v.norm_l2() * z[(i, 0)] } else { 0.0 }
+        });
+        let c = null_mass_components(&comm, &model.k, &z, &phi).unwrap();
+        assert!(c[0] < 1e-13, "clean vector: {:.1e}", c[0]);
+        assert!((c[1] / 1e-3 - 1.0).abs() < 1e-2, "polluted vector: {:.3e}", c[1]);
+    }
+
     #[test]
     fn every_small_case_meets_the_tolerance_or_says_why() {
         let comm = Comm::single();
         let cases = hard_cases(&comm, CaseSize::Small).unwrap();
         let mut failed = vec![];
+        let only = std::env::var("CASE").ok();
         for case in &cases {
+            if only.as_deref().is_some_and(|o| o != case.name) {
+                continue;
+            }
             let r = run_case(&comm, case, &SuiteOptions::default());
             eprintln!(
                 "{:<22} n={:<5} be {:.1e}→{:.1e} ({} st) fe {:.1e} inertia {:?}/{:?} d{} 2x2 {} | eig {} res {:.1e} ferr {:.1e} | {:?} | {}",
