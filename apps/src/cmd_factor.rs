@@ -145,7 +145,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "factor_bytes_in_core": s.factor_bytes, "factor_bytes_on_disk": s.factor_bytes_on_disk,
         "ooc": a.ooc.as_ref().map(|d| json!({"dir": d.display().to_string(), "budget_bytes": a.ooc_budget})),
         "flops": s.flops, "predicted_flops": p.flops, "delayed_pivots": s.delayed_pivots, "two_by_two_pivots": s.two_by_two_pivots,
-        "static_pivots": s.static_pivots, "null_pivots": s.null_pivots,
+        "static_pivots": s.static_pivots, "static_null_pivots": s.static_null_pivots, "null_pivots": s.null_pivots,
+        "warnings": s.warnings(),
         "inertia": {"positive": s.inertia.positive, "negative": s.inertia.negative, "zero": s.inertia.zero},
         "backward_error": worst, "backward_error_initial": rep.initial_backward_error.iter().copied().fold(0.0, f64::max),
         "refinement_steps": rep.steps.iter().copied().max().unwrap_or(0),
@@ -156,6 +157,11 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "peak_rss_bytes": util::peak_rss_per_rank(comm),
         "per_rank": s.per_rank,
     });
+    if comm.is_root() {
+        for w in s.warnings() {
+            eprintln!("warning: {w}");
+        }
+    }
     if a.json {
         util::print_json(comm, &v);
     } else if comm.is_root() {

@@ -5,13 +5,21 @@
 
 use anyhow::Result;
 use femor_distmat::Comm;
-use femor_mor::stability::{hard_cases, run_case, CaseResult, CaseSize, SuiteOptions};
+use femor_mor::stability::{calculix_case, hard_cases, run_case, CaseResult, CaseSize, SuiteOptions};
 use serde_json::{json, Value};
 
 pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
     let comm = Comm::single();
     let size = if quick { CaseSize::Small } else { CaseSize::Full };
-    let cases = hard_cases(&comm, size).map_err(anyhow::Error::msg)?;
+    let mut cases = hard_cases(&comm, size).map_err(anyhow::Error::msg)?;
+    // the case from an independent FE code (its M is singular), when the shared models are here
+    let shared = std::path::Path::new("../shared/models/crankshaft-s");
+    let calculix = if shared.is_dir() {
+        cases.push(calculix_case(&comm, shared).map_err(anyhow::Error::msg)?);
+        "the shared CalculiX crankshaft (32 817 DOF, references: CalculiX's eigenvalues, faer's sparse LU, a null(M) basis by faer's sparse Cholesky)"
+    } else {
+        "not run: ../shared/models/crankshaft-s is missing"
+    };
     let settings = [
         ("delayed pivots + equilibration (default)", SuiteOptions::default()),
         ("static pivoting + refinement", SuiteOptions { static_pivoting: true, eigen: false, ..Default::default() }),
@@ -23,11 +31,12 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
         all.push(cases.iter().map(|c| run_case(&comm, c, opts)).collect());
     }
     let mut md = format!(
-        "{} hard cases ({} DOF bars, hex20), 1 rank; references: dense shift-invert eigenvalues and a dense LU solve. Acceptance: backward error ≤ 1e-14 after ≤ 3 refinement steps, inertia equal to the reference count, eigen residuals ≤ τ = 1e-8 and frequencies within 1e-6 of the reference — or an error naming the cause. Columns per setting: verdict, backward error before → after refinement (steps), factor + solve time.\n\n",
+        "{} hard cases: generated ones ({} DOF bars, hex20; references: dense shift-invert eigenvalues with Rayleigh-quotient refinement of the lowest, a dense LU solve, a dense null(M)) and {calculix}; 1 rank. Acceptance: backward error ≤ 1e-14 after ≤ 3 refinement steps, inertia equal to the reference count, eigen residuals ≤ τ = 1e-8, frequencies within 1e-6 of the reference, returned eigenvectors M-orthonormal to {:.0e} and (singular M) with components along null(M) ≤ τ and femor's null(M) dimension equal to the reference's — or an error naming the cause. Columns per setting: verdict, backward error before → after refinement (steps). A failure is *warned* when femor stopped with an error or printed a warning (static pivoting's replaced pivots, with their DOF), *silent* when it returned its numbers without a word.\n\n",
         cases.len(),
-        if quick { "≈ 400–800" } else { "≈ 1 500–3 000" }
+        if quick { "≈ 400–800" } else { "≈ 1 500–3 000" },
+        femor_mor::stability::M_ORTHONORMALITY_TOL
     );
-    md.push_str("| case | what | default: verdict | be (steps) | fwd error | inertia | eigen: res / freq err | modal+static TF median | static pivoting: verdict | be (steps) | no equilibration: verdict | be (steps) |\n|---|---|---|---|---:|---|---|---:|---|---|---|---|\n");
+    md.push_str("| case | what | default: verdict | be (steps) | fwd error | inertia | eigen: res / freq err / ‖ΦᵀMΦ−I‖ | null(M): femor / ref, component | modal+static TF median | static pivoting: verdict | be (steps) | no equilibration: verdict | be (steps) |\n|---|---|---|---|---:|---|---|---|---:|---|---|---|---|\n");
     let short = |r: &CaseResult| -> String {
         if r.ok {
             if r.diagnostics.is_empty() {
@@ -36,7 +45,8 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
                 "diagnosed".into()
             }
         } else {
-            format!("**FAIL** ({})", r.verdict.trim_start_matches("FAIL: ").chars().take(90).collect::<String>())
+            let how = if r.warned { "FAIL, warned" } else { "FAIL" };
+            format!("**{how}** ({})", r.verdict.trim_start_matches("FAIL: ").chars().take(90).collect::<String>())
         }
     };
     let be = |r: &CaseResult| {
@@ -49,7 +59,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
     for (i, c) in cases.iter().enumerate() {
         let (d, s, n) = (&all[0][i], &all[1][i], &all[2][i]);
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             c.name,
             c.what,
             short(d),
@@ -57,9 +67,13 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
             if d.inertia_negative.is_some() { format!("{:.1e}", d.forward_error) } else { "—".into() },
             d.inertia_negative.map(|x| format!("{x} / {}", d.inertia_expected.unwrap_or(0))).unwrap_or("—".into()),
             if d.eigen_pairs > 0 {
-                format!("{:.1e} / {:.1e}", d.eigen_max_residual, d.eigen_max_frequency_error)
+                format!("{:.1e} / {:.1e} / {:.1e}", d.eigen_max_residual, d.eigen_max_frequency_error, d.m_orthonormality_error)
             } else {
                 "—".into()
+            },
+            match (d.mass_null_femor, d.mass_null_reference) {
+                (Some(a), Some(b)) => format!("{a} / {b}, {:.1e}", d.infinite_component.unwrap_or(f64::NAN)),
+                _ => "—".into(),
             },
             d.reductions.first().map(|x| format!("{:.1e}", x.1)).unwrap_or("—".into()),
             short(s),
@@ -72,15 +86,16 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
         (
             rs.iter().filter(|r| r.ok && r.diagnostics.is_empty()).count(),
             rs.iter().filter(|r| r.ok && !r.diagnostics.is_empty()).count(),
-            rs.iter().filter(|r| !r.ok).count(),
+            rs.iter().filter(|r| !r.ok && r.warned).count(),
+            rs.iter().filter(|r| !r.ok && !r.warned).count(),
         )
     };
-    md.push_str("\n| setting | meet the tolerance | stop with a clear diagnostic | fail | factor + solve time, all cases (s) | max steps |\n|---|---:|---:|---:|---:|---:|\n");
+    md.push_str("\n| setting | meet the tolerance | stop with a clear diagnostic | fail, warned or stopped | fail, silent | factor + solve time, all cases (s) | max steps |\n|---|---:|---:|---:|---:|---:|---:|\n");
     for ((name, _), rs) in settings.iter().zip(&all) {
-        let (m, d, f) = tally(rs);
+        let (m, d, fw, fs) = tally(rs);
         let t: f64 = rs.iter().map(|r| r.factor_solve_s).sum();
         md.push_str(&format!(
-            "| {name} | {m} | {d} | {f} | {t:.2} | {} |\n",
+            "| {name} | {m} | {d} | {fw} | {fs} | {t:.2} | {} |\n",
             rs.iter().map(|r| r.refinement_steps).max().unwrap_or(0)
         ));
     }

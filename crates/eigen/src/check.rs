@@ -99,6 +99,15 @@ pub fn rayleigh_ritz(
     Ok((before, Some(RitzPolish { vectors, lambda: mu, residuals })))
 }
 
+/// Whether a Rayleigh–Ritz step keeps the pairs' accuracy: its worst residual at most twice
+/// the old worst (round-off moves residuals of 1e-16 both ways) or 1e-14, and never above τ
+/// where the old ones were below.
+pub fn polish_keeps_residuals(old: &[f64], new: &[f64], tol: f64) -> bool {
+    let worst = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
+    let (wo, wn) = (worst(old), worst(new));
+    wn <= (2.0 * wo).max(1e-14).min(tol.max(wo))
+}
+
 /// The relative residuals of [`true_residuals`] from the products KX, MX and eigenvalues.
 pub fn residuals_from_products(
     comm: &Comm,

@@ -170,7 +170,7 @@ fn lowest_by_windows(
     truncate(&mut sol, keep)?;
     sol.unconverged.clear();
     if windows > 1 {
-        polish(comm, k, m, &mut sol)?;
+        polish(comm, k, m, &mut sol, opts.ks.tol)?;
     }
     if complete {
         message = format!(
@@ -250,7 +250,7 @@ fn nearest_direct(
         truncate(&mut sol, nev)?;
     }
     if slices > 0 || rounds > 1 {
-        polish(comm, k, m, &mut sol)?;
+        polish(comm, k, m, &mut sol, opts.ks.tol)?;
     }
     Ok(DriverResult { solution: sol, completeness, rounds, slices, time_check_s: time_check })
 }
@@ -415,10 +415,9 @@ pub const MAX_SLICES: usize = 16;
 /// Pairs merged from several Krylov–Schur runs (slices, deflated rounds, windows) are
 /// M-orthogonal across runs only to their residuals: one Rayleigh–Ritz step on the merged
 /// set makes them M-orthonormal, kept only where no residual gets worse. Collective.
-fn polish(comm: &Comm, k: &DistCsr, m: &DistCsr, sol: &mut EigenSolution) -> Result<(), EigenError> {
+fn polish(comm: &Comm, k: &DistCsr, m: &DistCsr, sol: &mut EigenSolution, tol: f64) -> Result<(), EigenError> {
     let (rr, p) = crate::check::rayleigh_ritz(comm, k, m, k.norm_one(comm), &sol.vectors)?;
-    let worst = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
-    if let Some(p) = p.filter(|p| worst(&p.residuals) <= worst(&rr.residuals).max(worst(&sol.residuals))) {
+    if let Some(p) = p.filter(|p| crate::check::polish_keeps_residuals(&rr.residuals, &p.residuals, tol)) {
         sol.eigenvalues = p.lambda;
         sol.residuals = p.residuals;
         sol.vectors = p.vectors;
@@ -523,7 +522,7 @@ fn window_counted(
         sol.stats.absorb(&stats_before);
     }
     if rounds > 1 {
-        polish(comm, k, m, &mut sol)?;
+        polish(comm, k, m, &mut sol, opts.ks.tol)?;
     }
     let t = Instant::now();
     // the counts at both ends are known; this only compares

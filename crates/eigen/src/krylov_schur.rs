@@ -211,7 +211,7 @@ pub fn krylov_schur(
                     stats.time_dense_s = t_dense;
                     stats.time_residual_s = t_res;
                     let next = rp.theta.get(take).map(|&t| op.back_transform(t));
-                    return finish(comm, k, m, k_norm1, out_x, next, vec![], &orth, op, stats, t_total);
+                    return finish(comm, k, m, k_norm1, out_x, opts.tol, next, vec![], &orth, op, stats, t_total);
                 }
                 // the estimates lie for some pairs: expand a few more blocks before asking again
                 recheck_in = 4;
@@ -269,7 +269,7 @@ pub fn krylov_schur(
             stats.time_dense_s = t_dense;
             stats.time_residual_s = t_res;
             let next = None;
-            return finish(comm, k, m, k_norm1, out_x, next, rest, &orth, op, stats, t_total);
+            return finish(comm, k, m, k_norm1, out_x, opts.tol, next, rest, &orth, op, stats, t_total);
         }
         stats.n_restarts += 1;
         // order the kept columns: newly locked first
@@ -299,7 +299,7 @@ pub fn krylov_schur(
             stats.time_dense_s = t_dense;
             stats.time_residual_s = t_res;
             let next = (0..keep).find(|&j| !passing[j]).map(|j| op.back_transform(rp.theta[j]));
-            return finish(comm, k, m, k_norm1, out_x, next, vec![], &orth, op, stats, t_total);
+            return finish(comm, k, m, k_norm1, out_x, opts.tol, next, vec![], &orth, op, stats, t_total);
         }
     }
 }
@@ -399,6 +399,7 @@ fn finish(
     m: &DistCsr,
     k_norm1: f64,
     x: DistMultiVec,
+    tol: f64,
     next: Option<f64>,
     unconverged: Vec<f64>,
     orth: &Orthogonalizer<'_>,
@@ -408,9 +409,8 @@ fn finish(
 ) -> Result<EigenSolution, EigenError> {
     let tr = Instant::now();
     let (rr, polish) = rayleigh_ritz(comm, k, m, k_norm1, &x)?;
-    let worst = |r: &[f64]| r.iter().copied().fold(0.0, f64::max);
     let (lambda, res, x) = match polish {
-        Some(p) if worst(&p.residuals) <= worst(&rr.residuals) => (p.lambda, p.residuals, p.vectors),
+        Some(p) if crate::check::polish_keeps_residuals(&rr.residuals, &p.residuals, tol) => (p.lambda, p.residuals, p.vectors),
         _ => {
             let nrm: Vec<f64> = rr.xmx.iter().map(|&d| 1.0 / d.max(1e-300).sqrt()).collect();
             let mut x = x;

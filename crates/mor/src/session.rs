@@ -86,6 +86,11 @@ impl<'a> Session<'a> {
         let f = Factor::new(self.comm, self.analysis.as_ref().unwrap(), &sh.a, &self.factor_opts);
         self.timings.factor_s += t.elapsed().as_secs_f64();
         self.timings.factorizations += 1;
+        if let Ok(f) = &f {
+            for w in f.stats().warnings() {
+                tracing::warn!("K − {sigma:e}·M: {w}");
+            }
+        }
         f
     }
 

@@ -168,6 +168,9 @@ pub struct CaseResult {
     pub notes: Vec<String>,
     /// where the references came from
     pub reference: String,
+    /// failed, but not silently: femor stopped with an error or warned (static pivoting's
+    /// replaced pivots)
+    pub warned: bool,
     pub verdict: String,
     pub ok: bool,
 }
@@ -924,6 +927,7 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
         r.delayed_pivots = st.delayed_pivots;
         r.two_by_two_pivots = st.two_by_two_pivots;
         r.static_pivots = st.static_pivots;
+        r.notes.extend(st.warnings());
         r.inertia_negative = Some(st.inertia.negative);
         let b = DistMultiVec::from_fn(comm, a.row_map().clone(), 4, |i, c| (((i * 31 + c * 17) % 97) as f64) / 97.0 - 0.5);
         let (x, rep) = f.solve_refined(comm, &a, &b, &RefineOptions { tol: 1e-15, max_steps: 3 }).map_err(|e| e.to_string())?;
@@ -1065,7 +1069,7 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
                         r.mass_null_femor, r.mass_null_reference
                     ));
                 }
-                if let Some(c) = r.infinite_component.filter(|&c| !(c <= opts.tol)) {
+                if let Some(c) = r.infinite_component.filter(|&c| c.is_nan() || c > opts.tol) {
                     fails.push(format!("eigenvectors not purified: a component {c:.1e} along null(M)"));
                 }
                 for (m, med, max) in &r.reductions {
@@ -1090,6 +1094,7 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
         }
     }
     r.ok = fails.is_empty();
+    r.warned = !r.ok && (!r.diagnostics.is_empty() || r.notes.iter().any(|n| n.starts_with("static pivoting replaced")));
     r.verdict = if r.ok {
         if r.diagnostics.is_empty() {
             "meets the tolerance".into()

@@ -68,6 +68,9 @@ pub struct PartialResult {
     pub n2x2: usize,
     /// pivots replaced by static pivoting
     pub n_static: usize,
+    /// front positions of the replaced pivots, and whether each was null (its remaining
+    /// column, diagonal included, ≤ null_tol)
+    pub statics: Vec<(usize, bool)>,
 }
 
 #[inline]
@@ -293,8 +296,12 @@ fn factor_columns(
                     // static pivoting: 1×1 always, tiny pivots replaced by ±sp
                     let d = f[at(m, j, j)];
                     if d.abs() < sp {
+                        // null: the whole remaining column is at round-off, not only its
+                        // diagonal (a zero diagonal of a saddle-point block is not singular)
+                        let null = d.abs() <= params.null_tol && (j + 1..m).all(|i| f[at(m, i, j)].abs() <= params.null_tol);
                         f[at(m, j, j)] = if d < 0.0 { -sp } else { sp };
                         res.n_static += 1;
+                        res.statics.push((j, null));
                     }
                     panel_pivots.push(Pivot::One(f[at(m, j, j)]));
                     eliminate_1x1(f, m, j, pend);

@@ -843,6 +843,7 @@ pub fn factor(
         outcome.delayed as f64,
         outcome.n2x2 as f64,
         outcome.n_static as f64,
+        outcome.static_nulls as f64,
     ];
     comm.allreduce_slice(&mut sums, ReduceOp::Sum);
     let mut nulls: Vec<usize> = comm
@@ -852,6 +853,13 @@ pub fn factor(
         .map(|x| x as usize)
         .collect();
     nulls.sort_unstable();
+    let mut statics: Vec<usize> = comm
+        .allgatherv(&outcome.statics.iter().take(100).map(|&x| x as u64).collect::<Vec<_>>())
+        .into_iter()
+        .flatten()
+        .map(|x| x as usize)
+        .collect();
+    statics.sort_unstable();
     let time_s = t0.elapsed().as_secs_f64();
     let mine = RankStats {
         factor_bytes: store.bytes_in_core(),
@@ -878,6 +886,8 @@ pub fn factor(
         delayed_pivots: sums[6] as usize,
         two_by_two_pivots: sums[7] as usize,
         static_pivots: sums[8] as usize,
+        static_pivot_dofs: statics.iter().take(100).copied().collect(),
+        static_null_pivots: sums[9] as usize,
         null_pivots: nulls.len(),
         null_pivot_dofs: nulls.iter().take(100).copied().collect(),
         tiny_pivots: sums[3] as usize,
@@ -1049,6 +1059,7 @@ fn master_front(
     out.delayed += nfs - ne;
     out.n2x2 += res.n2x2;
     out.n_static += res.n_static;
+    out.add_statics(&res.statics, |q| sym.perm[findex[q]]);
     out.nulls.extend(res.nulls.iter().map(|&q| sym.perm[findex[q]]));
     out.max_front = m;
     out.count_pivots(&res.pivots, ctx.tiny_abs);

@@ -95,6 +95,13 @@ pub struct FactorStats {
     pub delayed_pivots: usize,
     pub two_by_two_pivots: usize,
     pub static_pivots: usize,
+    /// original indices of the DOF whose pivots static pivoting replaced (first 100)
+    #[serde(default)]
+    pub static_pivot_dofs: Vec<usize>,
+    /// replaced pivots that were null (their whole remaining column ≤ null_pivot_tol·max|aᵢⱼ|):
+    /// the matrix is singular there
+    #[serde(default)]
+    pub static_null_pivots: usize,
     pub null_pivots: usize,
     /// original indices of the DOF with null pivots (first 100)
     pub null_pivot_dofs: Vec<usize>,
@@ -112,6 +119,32 @@ pub struct FactorStats {
     /// several ranks: each rank's factor bytes, peak active memory, flops and time
     #[serde(default)]
     pub per_rank: Vec<crate::dist::RankStats>,
+}
+
+impl FactorStats {
+    /// What a caller should tell the user about a factorization that succeeded: pivots
+    /// that static pivoting replaced (the factor is of a perturbed matrix, its inertia may
+    /// be wrong, and a replaced null pivot means the matrix is singular there).
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = vec![];
+        if self.static_pivots > 0 {
+            let more = self.static_pivots.saturating_sub(self.static_pivot_dofs.len());
+            let tail = if more > 0 { format!(" and {more} more") } else { String::new() };
+            let nulls = if self.static_null_pivots > 0 {
+                format!(
+                    "; {} of them were null pivots (pivot and its column at round-off): the matrix is singular or nearly so",
+                    self.static_null_pivots
+                )
+            } else {
+                String::new()
+            };
+            w.push(format!(
+                "static pivoting replaced {} pivot(s) by ±√ε·max|aᵢⱼ| at DOF {:?}{tail}{nulls}; the inertia (+{}/−{}) may be wrong and solves rely on iterative refinement",
+                self.static_pivots, self.static_pivot_dofs, self.inertia.positive, self.inertia.negative
+            ));
+        }
+        w
+    }
 }
 
 /// The factor of one matrix: panels in a store plus the figures.
@@ -207,6 +240,9 @@ pub(crate) struct FrontOutcome {
     pub(crate) delayed: usize,
     pub(crate) n2x2: usize,
     pub(crate) n_static: usize,
+    /// original DOF of the pivots static pivoting replaced, and how many were null
+    pub(crate) statics: Vec<usize>,
+    pub(crate) static_nulls: usize,
     pub(crate) nulls: Vec<usize>,
     pub(crate) max_front: usize,
     /// Sylvester inertia of the pivots and the count of tiny ones, counted as the panels
@@ -222,6 +258,8 @@ impl FrontOutcome {
         self.delayed += o.delayed;
         self.n2x2 += o.n2x2;
         self.n_static += o.n_static;
+        self.statics.extend(o.statics);
+        self.static_nulls += o.static_nulls;
         self.nulls.extend(o.nulls);
         self.max_front = self.max_front.max(o.max_front);
         self.inertia.positive += o.inertia.positive;
@@ -229,6 +267,14 @@ impl FrontOutcome {
         self.inertia.zero += o.inertia.zero;
         self.tiny += o.tiny;
         self
+    }
+
+    /// Records the pivots static pivoting replaced in one front (positions → original DOF).
+    pub(crate) fn add_statics(&mut self, statics: &[(usize, bool)], dof: impl Fn(usize) -> usize) {
+        for &(q, null) in statics {
+            self.statics.push(dof(q));
+            self.static_nulls += null as usize;
+        }
     }
 
     /// Counts the pivots of one finished front.
@@ -413,6 +459,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     outcome.delayed += nfs - ne;
     outcome.n2x2 += r.n2x2;
     outcome.n_static += r.n_static;
+    outcome.add_statics(&r.statics, |q| ctx.sym.perm[findex[q]]);
     outcome.nulls.extend(r.nulls.iter().map(|&p| ctx.sym.perm[findex[p]]));
     outcome.max_front = outcome.max_front.max(m);
     outcome.count_pivots(&r.pivots, ctx.tiny_abs);
@@ -536,6 +583,8 @@ pub fn factor_values_into(
     let peak = ctx.peak.load(AtomicOrdering::Relaxed);
     let mut nulls = total.nulls;
     nulls.sort_unstable();
+    let mut statics = total.statics;
+    statics.sort_unstable();
     let stats = FactorStats {
         factor_entries: total.entries,
         factor_bytes: store.bytes_in_core(),
@@ -544,6 +593,8 @@ pub fn factor_values_into(
         delayed_pivots: total.delayed,
         two_by_two_pivots: total.n2x2,
         static_pivots: total.n_static,
+        static_pivot_dofs: statics.iter().take(100).copied().collect(),
+        static_null_pivots: total.static_nulls,
         null_pivots: nulls.len(),
         null_pivot_dofs: nulls.iter().take(100).copied().collect(),
         tiny_pivots: tiny,

@@ -235,6 +235,41 @@ fn static_pivoting_counts_replacements() {
     let f = Factor::new(&comm, &an, &d, &FactorOptions { static_pivoting: true, ..Default::default() }).unwrap();
     assert!(f.stats().static_pivots > 0);
     assert_eq!(f.stats().delayed_pivots, 0);
+    assert_eq!(f.stats().static_pivot_dofs.len(), f.stats().static_pivots);
+    // zero diagonals of a nonsingular matrix: replaced, but none was a null pivot
+    assert_eq!(f.stats().static_null_pivots, 0);
+    let w = f.stats().warnings();
+    assert!(w.len() == 1 && w[0].contains("static pivoting replaced") && w[0].contains("inertia"), "{w:?}");
+}
+
+/// Static pivoting on a singular matrix (a zero row and column) factors it, but names the
+/// DOF whose null pivot it replaced and says the matrix is singular.
+#[test]
+fn static_pivoting_warns_on_a_singular_matrix() {
+    let n = 20;
+    let a = Mat::<f64>::from_fn(n, n, |i, j| {
+        if i == 7 || j == 7 {
+            0.0
+        } else if i == j {
+            4.0
+        } else if i.abs_diff(j) == 1 {
+            -1.0
+        } else {
+            0.0
+        }
+    });
+    let comm = Comm::single();
+    let d = to_dist(&comm, &a);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    let f = Factor::new(&comm, &an, &d, &FactorOptions { static_pivoting: true, ..Default::default() }).unwrap();
+    let s = f.stats();
+    assert_eq!((s.static_pivots, s.static_null_pivots), (1, 1));
+    assert_eq!(s.static_pivot_dofs, vec![7]);
+    let w = s.warnings();
+    assert!(w[0].contains("[7]") && w[0].contains("singular") && w[0].contains("null pivot"), "{w:?}");
+    // the default stops instead, naming the same DOF
+    let e = Factor::new(&comm, &an, &d, &FactorOptions::default()).err().expect("singular").to_string();
+    assert!(e.contains("singular") && e.contains("7"), "{e}");
 }
 
 #[test]
