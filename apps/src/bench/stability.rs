@@ -36,7 +36,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
         if quick { "≈ 400–800" } else { "≈ 1 500–3 000" },
         femor_mor::stability::M_ORTHONORMALITY_TOL
     );
-    md.push_str("| case | what | default: verdict | be (steps) | fwd error | inertia | eigen: res / freq err / ‖ΦᵀMΦ−I‖ | null(M): femor / ref, component | modal+static TF median | static pivoting: verdict | be (steps) | no equilibration: verdict | be (steps) |\n|---|---|---|---|---:|---|---|---|---:|---|---|---|---|\n");
+    md.push_str("| case | what | default: verdict | be (steps) | fwd error | inertia | eigen: res / freq err / ‖ΦᵀMΦ−I‖ | null(M): femor / ref, component | TF median: modal+static / CB / MM | static pivoting: verdict | be (steps) | no equilibration: verdict | be (steps) |\n|---|---|---|---|---:|---|---|---|---:|---|---|---|---|\n");
     let short = |r: &CaseResult| -> String {
         if r.ok {
             if r.diagnostics.is_empty() {
@@ -75,7 +75,11 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
                 (Some(a), Some(b)) => format!("{a} / {b}, {:.1e}", d.infinite_component.unwrap_or(f64::NAN)),
                 _ => "—".into(),
             },
-            d.reductions.first().map(|x| format!("{:.1e}", x.1)).unwrap_or("—".into()),
+            if d.reductions.is_empty() {
+                "—".into()
+            } else {
+                d.reductions.iter().map(|x| format!("{:.1e}", x.1)).collect::<Vec<_>>().join(" / ")
+            },
             short(s),
             be(s),
             short(n),
@@ -98,6 +102,19 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
             "| {name} | {m} | {d} | {fw} | {fs} | {t:.2} | {} |\n",
             rs.iter().map(|r| r.refinement_steps).max().unwrap_or(0)
         ));
+    }
+    md.push_str("\nWhat femor said under the default setting (errors that stopped a step, then notes):\n\n");
+    for r in &all[0] {
+        let said: Vec<String> = r
+            .diagnostics
+            .iter()
+            .map(|d| format!("stopped: {d}"))
+            .chain(r.notes.iter().map(|n| format!("note: {n}")))
+            .map(|t| if t.chars().count() > 320 { format!("{}…", t.chars().take(320).collect::<String>()) } else { t })
+            .collect();
+        if !said.is_empty() {
+            md.push_str(&format!("- **{}**: {}\n", r.name, said.join(" — ").replace('|', "\\|")));
+        }
     }
     let figures = json!({"settings": settings.iter().map(|s| s.0).collect::<Vec<_>>(), "results": all});
     Ok((figures, md))

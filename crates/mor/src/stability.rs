@@ -593,22 +593,30 @@ pub fn hard_cases(comm: &Comm, size: CaseSize) -> Result<Vec<HardCase>, String> 
     );
     c.eigen = Some(Expect::Diagnostic(vec!["float"]));
     cases.push(c);
-    let mut tied = with_penalty(comm, &two, &pairs, 1e12 * kscale)?;
-    let both: Vec<usize> = pairs.iter().flat_map(|(a, b)| a.iter().chain(b).copied()).collect();
-    tied.sets.insert("interface".into(), {
-        let mut v = both;
+    // interface on both nodes of every penalty-tied pair: the constraint modes of a pair
+    // differ only through the penalty spring, so the reduced stiffness holds k_p·(u_a − u_b)
+    // next to the elastic stiffness (1e6: conditioned 1e6 worse; 1e12: the model itself
+    // is numerically singular and is diagnosed before any reduction)
+    let both: Vec<usize> = {
+        let mut v: Vec<usize> = pairs.iter().flat_map(|(a, b)| a.iter().chain(b).copied()).collect();
         v.sort_unstable();
         v
-    });
-    let mut c = case(
-        "cb-nearly-dependent",
-        "Craig–Bampton",
-        "interface: both nodes of 1e12-penalty ties (nearly dependent constraint modes)",
-        tied,
-    );
-    c.expect = Expect::MeetsOrDiagnostic(vec!["singular", "null pivot"]);
-    c.eigen = Some(Expect::MeetsOrDiagnostic(vec!["singular"]));
-    cases.push(c);
+    };
+    for p in [1e6, 1e12] {
+        let mut tied = with_penalty(comm, &two, &pairs, p * kscale)?;
+        tied.sets.insert("interface".into(), both.clone());
+        let mut c = case(
+            &format!("cb-nearly-dependent-{p:.0e}"),
+            "Craig–Bampton",
+            &format!("interface: both nodes of {p:.0e}-penalty ties (nearly dependent constraint modes)"),
+            tied,
+        );
+        if p >= 1e9 {
+            c.expect = Expect::MeetsOrDiagnostic(vec!["singular", "null pivot"]);
+            c.eigen = Some(Expect::MeetsOrDiagnostic(vec!["singular"]));
+        }
+        cases.push(c);
+    }
     // 9. singular mass matrices
     let mut c =
         case("massless-nodes", "singular mass", "lumped M, every other node layer massless", massless_nodes(comm, &base)?);
