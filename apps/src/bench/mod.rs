@@ -29,6 +29,9 @@ pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduc
 pub struct Args {
     /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export, stability, pcg, scaling
     suites: Vec<String>,
+    /// A suite to run, the same as naming it (`--suite stability`); repeatable
+    #[arg(long = "suite", value_name = "SUITE")]
+    suite_flags: Vec<String>,
     /// Small models, finishes in minutes (the smoke test of `make test`)
     #[arg(long, conflicts_with = "full")]
     quick: bool,
@@ -183,7 +186,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     if comm.size() > 1 {
         bail!("run `femor bench` without mpiexec: it launches its own MPI runs");
     }
-    let suites: Vec<String> = if a.suites.is_empty() { SUITES.iter().map(|s| s.to_string()).collect() } else { a.suites.clone() };
+    let named: Vec<String> = a.suites.iter().chain(&a.suite_flags).cloned().collect();
+    let suites: Vec<String> = if named.is_empty() { SUITES.iter().map(|s| s.to_string()).collect() } else { named };
     for s in &suites {
         if !SUITES.contains(&s.as_str()) {
             bail!("unknown suite {s:?}; suites: {}", SUITES.join(", "));

@@ -1,7 +1,8 @@
 //! Suite `stability`: every hard case of `femor_mor::stability` under three solver
 //! settings — the default (delayed pivots, symmetric equilibration), static pivoting with
 //! refinement, and delayed pivots without equilibration — with the verdict, backward
-//! errors, inertia and time of each; eigensolver and reductions under the default only.
+//! errors, inertia and time of each; the eigensolver and the reductions under the first
+//! two (the third changes only the pivot tests, which the factor-and-solve rows show).
 
 use anyhow::Result;
 use femor_distmat::Comm;
@@ -22,7 +23,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
     };
     let settings = [
         ("delayed pivots + equilibration (default)", SuiteOptions::default()),
-        ("static pivoting + refinement", SuiteOptions { static_pivoting: true, eigen: false, ..Default::default() }),
+        ("static pivoting + refinement", SuiteOptions { static_pivoting: true, ..Default::default() }),
         ("delayed pivots, no equilibration", SuiteOptions { scaling: false, eigen: false, ..Default::default() }),
     ];
     let mut all: Vec<Vec<CaseResult>> = vec![];

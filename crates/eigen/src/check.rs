@@ -155,7 +155,9 @@ pub fn count_below(
     opts: &FactorOptions,
 ) -> Result<usize, EigenError> {
     shifted.set_shift(k, m, sigma)?;
-    let f = shifted.factor(comm, analysis, opts)?;
+    // a count needs the exact inertia: static pivoting (a solve strategy) perturbs it
+    let opts = FactorOptions { static_pivoting: false, ..opts.clone() };
+    let f = shifted.factor(comm, analysis, &opts)?;
     Ok(f.inertia().negative)
 }
 
@@ -245,7 +247,8 @@ pub fn mass_check(
 ) -> Result<MassCheck, EigenError> {
     let sigma = shifted.sigma;
     shifted.refill(k, m, 0.0, 1.0)?;
-    let o = FactorOptions { allow_singular: true, ..opts.clone() };
+    // the null space is counted by null pivots, which static pivoting would replace
+    let o = FactorOptions { allow_singular: true, static_pivoting: false, ..opts.clone() };
     shifted.factorizations.set(shifted.factorizations.get() + 1);
     let f = femor_multifrontal::Factor::new(comm, analysis, &shifted.a, &o).map_err(|e| EigenError::factor(f64::INFINITY, e));
     shifted.set_shift(k, m, sigma)?;

@@ -100,7 +100,12 @@ fn lowest_by_windows(
     let mut complete = true;
     let mut message = String::new();
     // count below b_lo (σ's count plus everything proven above σ)
-    let mut below_lo = factor.inertia().negative + c0.expected;
+    let mut below_lo = if factor.stats().static_pivots == 0 {
+        factor.inertia().negative + c0.expected
+    } else {
+        // a statically pivoted factor's inertia is perturbed: count at the bound itself
+        crate::check::count_below(comm, shifted, k, m, analysis, c0.hi, &opts.factor)?
+    };
     while sol.eigenvalues.len() < nev {
         if windows > MAX_WINDOWS {
             complete = false;
@@ -201,7 +206,8 @@ fn nearest_direct(
     opts: &DriverOptions,
 ) -> Result<DriverResult, EigenError> {
     let nev = opts.ks.nev;
-    let nu_sigma = factor.inertia().negative;
+    // a factor made with static pivoting has a perturbed inertia: count again instead
+    let nu_sigma = (factor.stats().static_pivots == 0).then(|| factor.inertia().negative);
     let mut op = ShiftInvert::new(m, factor, sigma);
     let mut sol = krylov_schur(comm, &mut op, k, m, &opts.ks, deflate)?;
     let mut slices = 0;
@@ -220,7 +226,7 @@ fn nearest_direct(
                 _ => cut + 1e-6 * scale,
             };
             let t = Instant::now();
-            let c = check_completeness(comm, shifted, k, m, analysis, &opts.factor, lam, sigma, Some(nu_sigma), hi)?;
+            let c = check_completeness(comm, shifted, k, m, analysis, &opts.factor, lam, sigma, nu_sigma, hi)?;
             time_check += t.elapsed().as_secs_f64();
             let missing = c.expected.saturating_sub(c.found);
             let done = c.complete || missing == 0 || rounds >= opts.max_rounds;

@@ -107,7 +107,11 @@ impl<'a> Session<'a> {
 
     /// The number of eigenvalues below λ (one factorization). Collective.
     pub fn count_below(&mut self, lambda: f64) -> Result<usize, MorError> {
-        let f = self.factor_at(lambda).map_err(|e| femor_eigen::EigenError::factor(lambda, e))?;
+        // a count needs the exact inertia: static pivoting (a solve strategy) perturbs it
+        let saved = std::mem::replace(&mut self.factor_opts.static_pivoting, false);
+        let f = self.factor_at(lambda);
+        self.factor_opts.static_pivoting = saved;
+        let f = f.map_err(|e| femor_eigen::EigenError::factor(lambda, e))?;
         Ok(f.inertia().negative)
     }
 
