@@ -263,6 +263,9 @@ fn singular_mass_is_reported_and_does_not_pollute() {
     let analysis = Analysis::new(&comm, &a.a, &AnalysisOptions::default()).unwrap();
     let mc = mass_check(&comm, &mut a, &k, &m, &analysis, &FactorOptions::default()).unwrap();
     assert_eq!(mc.null_dimension, zero.len());
+    // static pivoting would replace the null pivots that count the null space: not used
+    let stat = FactorOptions { static_pivoting: true, ..Default::default() };
+    assert_eq!(mass_check(&comm, &mut a, &k, &m, &analysis, &stat).unwrap().null_dimension, zero.len());
     let f = a.factor(&comm, &analysis, &FactorOptions::default()).unwrap();
     let mut op = ShiftInvert::new(&m, &f, -0.01);
     let opts = KrylovSchurOptions { nev: 8, block_size: 2, tol: 1e-10, ..Default::default() };
