@@ -30,5 +30,5 @@ pub use comm::{Comm, Outbox, ReduceOp, Runtime};
 pub use csr::{CombinationPlan, DistCsr, IndexSet, SpmmWorkspace};
 pub use error::{CommError, DistError};
 pub use groups::RankGroups;
-pub use multivec::DistMultiVec;
+pub use multivec::{rigid_body_motions, DistMultiVec};
 pub use rowmap::RowMap;

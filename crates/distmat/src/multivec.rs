@@ -337,3 +337,83 @@ impl DistMultiVec {
         DistMultiVec::from_local(comm, target.clone(), self.ncols, data)
     }
 }
+
+/// The six rigid-body motions of a solid at this rank's rows, not orthonormalized:
+/// translations x, y, z, then rotations about the axes through `center`, positions scaled
+/// by `scale` (1 keeps metres; 1/half-diagonal makes every column O(1)). `coords[i]` is the
+/// position of local row i's node and `dirs[i]` its direction (0–2 translations x, y, z,
+/// 3–5 rotations of a node with rotational DOF). Used for exact rigid-body modes (eigen) and
+/// the near-null space of smoothed aggregation (iterative).
+pub fn rigid_body_motions(
+    comm: &Comm,
+    map: &RowMap,
+    coords: &[[f64; 3]],
+    dirs: &[u8],
+    center: [f64; 3],
+    scale: f64,
+) -> Result<DistMultiVec, DistError> {
+    let nloc = map.local_len(comm.rank());
+    if coords.len() != nloc || dirs.len() != nloc {
+        return Err(DistError::DimMismatch {
+            what: format!(
+                "rigid-body motions need one coordinate and one direction per local row ({nloc}), got {} and {}",
+                coords.len(),
+                dirs.len()
+            ),
+        });
+    }
+    if let Some(i) = dirs.iter().position(|&d| d > 5) {
+        return Err(DistError::Invalid(format!("row {} has direction {} (0–5 expected)", map.start(comm.rank()) + i, dirs[i])));
+    }
+    let mut data = vec![0.0; nloc * 6];
+    for i in 0..nloc {
+        let p: [f64; 3] = std::array::from_fn(|d| (coords[i][d] - center[d]) * scale);
+        let d = dirs[i] as usize;
+        for mode in 0..6 {
+            data[i + mode * nloc] = if mode < 3 || d >= 3 {
+                // a translation moves its own direction; a rotation turns its own rotational DOF
+                f64::from(u8::from(mode == d))
+            } else {
+                // rotation about axis a: u = e_a × p
+                let a = mode - 3;
+                let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+                if d == b {
+                    -p[c]
+                } else if d == c {
+                    p[b]
+                } else {
+                    0.0
+                }
+            };
+        }
+    }
+    DistMultiVec::from_local(comm, map.clone(), 6, data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One node at p = (1, 2, 3) − center with x, y, z and rx DOF: translations are unit
+    /// vectors, rotation about a is e_a × p (and 1 on its own rotational DOF).
+    #[test]
+    fn rigid_body_motions_are_translations_and_cross_products() {
+        let comm = Comm::single();
+        let map = RowMap::uniform(4, 1);
+        let c = [[2.0, 3.0, 4.0]; 4];
+        let r = rigid_body_motions(&comm, &map, &c, &[0, 1, 2, 3], [1.0, 1.0, 1.0], 1.0).unwrap();
+        let p = [1.0, 2.0, 3.0];
+        for t in 0..3 {
+            assert_eq!(&r.col(t)[..3], &std::array::from_fn::<f64, 3, _>(|d| f64::from(u8::from(d == t))));
+            assert_eq!(r.col(t)[3], 0.0);
+        }
+        assert_eq!(r.col(3), &[0.0, -p[2], p[1], 1.0]);
+        assert_eq!(r.col(4), &[p[2], 0.0, -p[0], 0.0]);
+        assert_eq!(r.col(5), &[-p[1], p[0], 0.0, 0.0]);
+        assert!(rigid_body_motions(&comm, &map, &c, &[0, 1, 2, 6], [0.0; 3], 1.0)
+            .unwrap_err()
+            .to_string()
+            .contains("direction 6"));
+        assert!(rigid_body_motions(&comm, &map, &c[..3], &[0, 1, 2, 3], [0.0; 3], 1.0).is_err());
+    }
+}

@@ -71,17 +71,6 @@ pub fn rigid_body_near_null_space(
     coords: &[[f64; 3]],
     dirs: &[u8],
 ) -> Result<DistMultiVec, IterError> {
-    let nloc = map.local_len(comm.rank());
-    if coords.len() != nloc || dirs.len() != nloc {
-        return Err(IterError::Invalid(format!(
-            "the rigid-body near-null space needs one coordinate and one direction per local row ({nloc}), got {} and {}",
-            coords.len(),
-            dirs.len()
-        )));
-    }
-    if let Some(i) = dirs.iter().position(|&d| d > 5) {
-        return Err(IterError::Invalid(format!("row {} has direction {} (0–5 expected)", map.start(comm.rank()) + i, dirs[i])));
-    }
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for c in coords {
@@ -97,31 +86,7 @@ pub fn rigid_body_near_null_space(
     let center: [f64; 3] = std::array::from_fn(|d| if lo[d].is_finite() { 0.5 * (lo[d] + hi[d]) } else { 0.0 });
     let half_diag = (0..3).map(|d| if lo[d].is_finite() { (hi[d] - lo[d]).powi(2) } else { 0.0 }).sum::<f64>().sqrt() / 2.0;
     let scale = if half_diag > 0.0 { 1.0 / half_diag } else { 1.0 };
-    let mut data = vec![0.0; nloc * 6];
-    for i in 0..nloc {
-        let p = [0, 1, 2].map(|d| (coords[i][d] - center[d]) * scale);
-        let d = dirs[i] as usize;
-        for mode in 0..6 {
-            data[i + mode * nloc] = match (mode, d) {
-                (m, d) if m < 3 => f64::from(u8::from(m == d)),
-                // rotation about axis a: u = e_a × p
-                (m, d) if d < 3 => {
-                    let a = m - 3;
-                    let e = |i: usize, j: usize, k: usize| -> f64 {
-                        // Levi-Civita ε_ijk
-                        match (i, j, k) {
-                            (0, 1, 2) | (1, 2, 0) | (2, 0, 1) => 1.0,
-                            (0, 2, 1) | (2, 1, 0) | (1, 0, 2) => -1.0,
-                            _ => 0.0,
-                        }
-                    };
-                    (0..3).map(|j| e(d, a, j) * p[j]).sum()
-                }
-                (m, d) => f64::from(u8::from(m == d)),
-            };
-        }
-    }
-    Ok(DistMultiVec::from_local(comm, map.clone(), 6, data)?)
+    Ok(femor_distmat::rigid_body_motions(comm, map, coords, dirs, center, scale)?)
 }
 
 #[cfg(test)]
