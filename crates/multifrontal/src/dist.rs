@@ -1319,27 +1319,6 @@ pub struct RankPrediction {
     pub fronts: usize,
 }
 
-/// Peak bytes of fronts plus stacked contribution blocks of the sequential postorder
-/// traversal of the subtree rooted at `root` (first..=root in postorder).
-fn subtree_active_peak(sym: &Symbolic, first: usize, root: usize) -> u64 {
-    let mut stack: Vec<u64> = Vec::new();
-    let (mut on_stack, mut peak) = (0u64, 0u64);
-    for f in &sym.fronts[first..=root] {
-        let (c, r) = (f.ncols(), f.rows.len());
-        let m = c + r;
-        let front = (8 * m * m) as u64;
-        peak = peak.max(on_stack + front);
-        for _ in &f.children {
-            on_stack -= stack.pop().unwrap_or(0);
-        }
-        let cb = (8 * r * r) as u64;
-        peak = peak.max(on_stack + front.max(cb));
-        stack.push(cb);
-        on_stack += cb;
-    }
-    peak
-}
-
 /// The per-rank prediction of the factorization of `sym` (the whole analysis) on
 /// `nranks` ranks with the same mapping the factorization uses.
 pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split_cols: usize) -> Vec<RankPrediction> {
@@ -1368,7 +1347,7 @@ pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split
             out[q].flops += front_flops(m, c);
             let top = f.parent.is_none_or(|t| place[t].shared());
             if top {
-                peak_front[q] = peak_front[q].max(subtree_active_peak(sym, first[s], s));
+                peak_front[q] = peak_front[q].max(crate::symbolic::active_peak(&sym.fronts[first[s]..=s]));
                 if f.parent.is_some() {
                     pending[q] += (8 * r * (r + 1) / 2) as u64;
                 }

@@ -531,8 +531,6 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
 /// Factor size, flops and the active memory of a sequential postorder traversal.
 fn predict(fronts: &[Front], nsv: usize) -> Prediction {
     let mut p = Prediction { n_fronts: fronts.len(), n_supervariables: nsv, ..Default::default() };
-    let mut stack: Vec<u64> = Vec::new(); // CB bytes on the stack
-    let mut on_stack: u64 = 0;
     for f in fronts {
         let (c, r) = (f.ncols(), f.nrows_below());
         let m = c + r;
@@ -540,19 +538,32 @@ fn predict(fronts: &[Front], nsv: usize) -> Prediction {
         p.flops += front_flops(m, c);
         p.factor_bytes += (8 * m * c) as u64;
         p.max_front = p.max_front.max(m);
-        let front_bytes = (8 * m * m) as u64;
-        p.peak_active_bytes = p.peak_active_bytes.max(on_stack + front_bytes);
+    }
+    p.peak_active_bytes = active_peak(fronts);
+    p
+}
+
+/// The peak bytes of one frontal matrix plus the contribution blocks stacked under it in a
+/// sequential traversal of postordered fronts: a whole forest, or one subtree (its
+/// descendants precede it contiguously).
+pub(crate) fn active_peak(fronts: &[Front]) -> u64 {
+    let mut stack: Vec<u64> = Vec::new(); // CB bytes on the stack
+    let (mut on_stack, mut peak) = (0u64, 0u64);
+    for f in fronts {
+        let (c, r) = (f.ncols(), f.nrows_below());
+        let front_bytes = (8 * (c + r) * (c + r)) as u64;
+        peak = peak.max(on_stack + front_bytes);
         for _ in &f.children {
             on_stack -= stack.pop().unwrap_or(0);
         }
         let cb = (8 * r * r) as u64;
-        p.peak_active_bytes = p.peak_active_bytes.max(on_stack + front_bytes.max(cb));
+        peak = peak.max(on_stack + front_bytes.max(cb));
         if f.parent.is_some() {
             stack.push(cb);
             on_stack += cb;
         }
     }
-    p
+    peak
 }
 
 #[cfg(test)]
