@@ -68,9 +68,14 @@ fn main() {
     // mappings, returned to the system when freed: glibc's adaptive threshold would
     // otherwise move them into the heap after the first free, where a factorization's
     // freed panels stay resident (out of core, that is most of its memory).
-    // SAFETY: mallopt only changes allocator parameters, before any thread starts
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 4 << 20);
+    // FEMOR_MMAP_THRESHOLD (bytes; 0: glibc's adaptive default) trades that against the
+    // page faults of fresh mappings.
+    let threshold = std::env::var("FEMOR_MMAP_THRESHOLD").ok().and_then(|v| v.parse::<i32>().ok()).unwrap_or(4 << 20);
+    if threshold > 0 {
+        // SAFETY: mallopt only changes allocator parameters, before any thread starts
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, threshold);
+        }
     }
     let cli = Cli::parse();
     let filter =
