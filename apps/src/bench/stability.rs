@@ -14,12 +14,12 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
     let size = if quick { CaseSize::Small } else { CaseSize::Full };
     let mut cases = hard_cases(&comm, size).map_err(anyhow::Error::msg)?;
     // the case from an independent FE code (its M is singular), when the shared models are here
-    let shared = std::path::Path::new("../shared/models/crankshaft-s");
+    let shared = std::path::Path::new(super::SHARED_MODEL);
     let calculix = if shared.is_dir() {
         cases.push(calculix_case(&comm, shared).map_err(anyhow::Error::msg)?);
-        "the shared CalculiX crankshaft (32 817 DOF, references: CalculiX's eigenvalues, faer's sparse LU, a null(M) basis by faer's sparse Cholesky)"
+        "the shared CalculiX crankshaft (32 817 DOF, references: CalculiX's eigenvalues, faer's sparse LU, a null(M) basis by faer's sparse Cholesky)".to_string()
     } else {
-        "not run: ../shared/models/crankshaft-s is missing"
+        format!("not the shared CalculiX case ({} is missing)", super::SHARED_MODEL)
     };
     let settings = [
         ("delayed pivots + equilibration (default)", SuiteOptions::default()),

@@ -34,16 +34,26 @@ pub fn rayleigh_and_residuals(
     k_norm1: f64,
     x: &DistMultiVec,
 ) -> Result<RayleighResiduals, EigenError> {
-    let c = x.ncols();
-    let mut kx = DistMultiVec::zeros(comm, x.map().clone(), c);
-    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), c);
-    k.spmm(comm, x, &mut kx)?;
-    m.spmm(comm, x, &mut mx)?;
+    let (kx, mx) = k_and_m_products(comm, k, m, x)?;
     let xkx = DistMultiVec::column_dots(comm, x, &kx)?;
     let xmx = DistMultiVec::column_dots(comm, x, &mx)?;
-    let lambda: Vec<f64> = (0..c).map(|j| if xmx[j] != 0.0 { xkx[j] / xmx[j] } else { f64::INFINITY }).collect();
+    let lambda = quotients(&xkx, &xmx);
     let res = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
     Ok(RayleighResiduals { lambda, residuals: res, xmx })
+}
+
+/// KX and MX. Collective.
+fn k_and_m_products(comm: &Comm, k: &DistCsr, m: &DistCsr, x: &DistMultiVec) -> Result<(DistMultiVec, DistMultiVec), EigenError> {
+    let mut kx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+    k.spmm(comm, x, &mut kx)?;
+    m.spmm(comm, x, &mut mx)?;
+    Ok((kx, mx))
+}
+
+/// Rayleigh quotients xᵀKx / xᵀMx (∞ where xᵀMx = 0).
+fn quotients(xkx: &[f64], xmx: &[f64]) -> Vec<f64> {
+    xkx.iter().zip(xmx).map(|(&a, &b)| if b != 0.0 { a / b } else { f64::INFINITY }).collect()
 }
 
 /// Rayleigh quotients, true relative residuals and xᵀMx of a block's columns.
@@ -76,22 +86,17 @@ pub fn rayleigh_ritz(
     k_norm1: f64,
     x: &DistMultiVec,
 ) -> Result<(RayleighResiduals, Option<RitzPolish>), EigenError> {
-    let c = x.ncols();
-    let mut kx = DistMultiVec::zeros(comm, x.map().clone(), c);
-    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), c);
-    k.spmm(comm, x, &mut kx)?;
-    m.spmm(comm, x, &mut mx)?;
+    let (kx, mx) = k_and_m_products(comm, k, m, x)?;
     let h = DistMultiVec::gram(comm, x, &kx)?;
     let g = DistMultiVec::gram(comm, x, &mx)?;
-    let xmx: Vec<f64> = (0..c).map(|j| g[(j, j)]).collect();
-    let lambda: Vec<f64> = (0..c).map(|j| if xmx[j] != 0.0 { h[(j, j)] / xmx[j] } else { f64::INFINITY }).collect();
+    let xmx: Vec<f64> = (0..x.ncols()).map(|j| g[(j, j)]).collect();
+    let lambda = quotients(&(0..x.ncols()).map(|j| h[(j, j)]).collect::<Vec<_>>(), &xmx);
     let residuals = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
     let before = RayleighResiduals { lambda, residuals, xmx };
-    let sym = |a: &faer::Mat<f64>| faer::Mat::from_fn(c, c, |i, j| 0.5 * (a[(i, j)] + a[(j, i)]));
-    let Some(u) = crate::dense::generalized_symmetric(&sym(&h), &sym(&g)) else {
+    // (the pencil routine reads G's lower triangle and symmetrizes the projected H)
+    let Some((mu, u)) = crate::dense::generalized_symmetric(&h, &g) else {
         return Ok((before, None));
     };
-    let (mu, u) = u;
     let vectors = x.mul_small(u.as_ref())?;
     let kxu = kx.mul_small(u.as_ref())?;
     let mxu = mx.mul_small(u.as_ref())?;

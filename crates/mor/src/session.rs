@@ -77,6 +77,16 @@ impl<'a> Session<'a> {
         Ok(self.analysis.as_ref().unwrap())
     }
 
+    /// What the factorization of M says about it (the dimension of its null space), on the
+    /// shared analysis. Collective.
+    pub fn mass_check(&mut self) -> Result<femor_eigen::MassCheck, MorError> {
+        self.ensure_analysis()?;
+        let (p, sh) = (self.problem, self.shifted.as_mut().unwrap());
+        let r = femor_eigen::mass_check(self.comm, sh, &p.k, &p.m, self.analysis.as_ref().unwrap(), &self.factor_opts)?;
+        self.timings.factorizations += 1;
+        Ok(r)
+    }
+
     /// A new factorization of K − σM with the shared analysis. Collective.
     pub fn factor_at(&mut self, sigma: f64) -> Result<Factor, FactorError> {
         self.ensure_analysis().map_err(|e| FactorError::Store(e.to_string()))?;

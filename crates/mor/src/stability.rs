@@ -744,7 +744,7 @@ fn sparse_lu_solve(a: &DistCsr, b: &Mat<f64>) -> Result<Mat<f64>, String> {
 /// faer's sparse Cholesky, 8 vectors, 3 steps) and a Rayleigh–Ritz step. A vector belongs to
 /// the null space when its Rayleigh quotient is ≤ 1e-12·‖M‖₁; the largest residual ‖Mz‖₂/‖M‖₁
 /// is returned with Z.
-pub fn mass_null_basis(m: &DistCsr, dense_eigen: bool) -> Result<(Mat<f64>, f64), String> {
+pub fn mass_null_basis(comm: &Comm, m: &DistCsr, dense_eigen: bool) -> Result<(Mat<f64>, f64), String> {
     let n = m.nrows();
     let norm1 = (0..m.local_nrows()).map(|i| m.row(i).map(|(_, v)| v.abs()).sum::<f64>()).fold(0.0, f64::max);
     let (values, vectors) = if dense_eigen {
@@ -759,14 +759,14 @@ pub fn mass_null_basis(m: &DistCsr, dense_eigen: bool) -> Result<(Mat<f64>, f64)
             x = llt.solve(&x);
             x = x.qr().compute_thin_Q();
         }
-        let mx = spmm_local(m, &x);
+        let mx = spmm_local(comm, m, &x)?;
         let g = x.transpose() * &mx;
         let (mu, u) = sym_eigen(&g)?;
         (mu, &x * &u)
     };
     let keep: Vec<usize> = (0..values.len()).filter(|&j| values[j] <= 1e-12 * norm1).collect();
     let z = Mat::from_fn(n, keep.len(), |i, j| vectors[(i, keep[j])]);
-    let mz = spmm_local(m, &z);
+    let mz = spmm_local(comm, m, &z)?;
     let res = (0..z.ncols()).map(|j| mz.col(j).norm_l2() / norm1.max(f64::MIN_POSITIVE)).fold(0.0, f64::max);
     Ok((z, res))
 }
@@ -784,17 +784,12 @@ pub fn null_mass_components(comm: &Comm, k: &DistCsr, z: &Mat<f64>, phi: &DistMu
     Ok((0..c.ncols()).map(|j| c.col(j).norm_l2() / norms[j].max(f64::MIN_POSITIVE)).collect())
 }
 
-/// A X for a matrix held whole on this rank.
-fn spmm_local(a: &DistCsr, x: &Mat<f64>) -> Mat<f64> {
-    let mut y = Mat::zeros(a.nrows(), x.ncols());
-    for i in 0..a.local_nrows() {
-        for (j, v) in a.row(i) {
-            for c in 0..x.ncols() {
-                y[(i, c)] += v * x[(j, c)];
-            }
-        }
-    }
-    y
+/// A X for a matrix held whole on this rank, through the distributed SpMM.
+fn spmm_local(comm: &Comm, a: &DistCsr, x: &Mat<f64>) -> Result<Mat<f64>, String> {
+    let xd = DistMultiVec::from_fn(comm, a.row_map().clone(), x.ncols(), |i, c| x[(i, c)]);
+    let mut y = DistMultiVec::zeros(comm, a.row_map().clone(), x.ncols());
+    a.spmm(comm, &xd, &mut y).map_err(|e| e.to_string())?;
+    Ok(y.local().to_owned())
 }
 
 /// The suite's case on a model from an independent FE code: the shared CalculiX crankshaft
@@ -990,13 +985,9 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
             session.factor_opts.scaling = opts.scaling;
             // singular M: femor's mass check against the independent null-space basis Z
             let null_basis = if case.singular_mass {
-                let (z, zres) = mass_null_basis(&problem.m, case.reference == CaseReference::Dense)?;
+                let (z, zres) = mass_null_basis(comm, &problem.m, case.reference == CaseReference::Dense)?;
                 r.mass_null_reference = Some(z.ncols());
-                let sigma0 = femor_eigen::default_shift(comm, &problem.k, &problem.m);
-                let mut sh = femor_eigen::ShiftedMatrix::new(comm, &problem.k, &problem.m, sigma0).map_err(|e| e.to_string())?;
-                let an = Analysis::new(comm, &sh.a, &AnalysisOptions::default()).map_err(|e| e.to_string())?;
-                let mc = femor_eigen::mass_check(comm, &mut sh, &problem.k, &problem.m, &an, &session.factor_opts)
-                    .map_err(|e| e.to_string())?;
+                let mc = session.mass_check().map_err(|e| e.to_string())?;
                 r.mass_null_femor = Some(mc.null_dimension);
                 r.notes.push(format!(
                     "mass check: M is singular, {}-dimensional null space ({} infinite eigenvalues); reference basis residual ‖Mz‖/‖M‖₁ ≤ {zres:.1e}",
@@ -1126,7 +1117,7 @@ mod tests {
         let comm = Comm::single();
         let base = generate(&comm, &bar_spec(300)).unwrap();
         let model = massless_nodes(&comm, &base).unwrap();
-        let (z, res) = mass_null_basis(&model.m, true).unwrap();
+        let (z, res) = mass_null_basis(&comm, &model.m, true).unwrap();
         assert!(z.ncols() > 0 && res < 1e-14, "{} null vectors, residual {res:.1e}", z.ncols());
         // a finite eigenvector: Kφ = λMφ restricted by solving for the massless part
         // (φ_Z = −(ZᵀKZ)⁻¹ ZᵀK φ_rest makes ZᵀKφ = 0)
