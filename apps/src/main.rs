@@ -70,7 +70,13 @@ fn main() {
     // freed panels stay resident (out of core, that is most of its memory).
     // FEMOR_MMAP_THRESHOLD (bytes; 0: glibc's adaptive default) trades that against the
     // page faults of fresh mappings.
-    let threshold = std::env::var("FEMOR_MMAP_THRESHOLD").ok().and_then(|v| v.parse::<i32>().ok()).unwrap_or(4 << 20);
+    let threshold = match std::env::var("FEMOR_MMAP_THRESHOLD") {
+        Err(_) => 4 << 20,
+        Ok(v) => v.trim().parse::<i32>().ok().filter(|&t| t >= 0).unwrap_or_else(|| {
+            eprintln!("femor: FEMOR_MMAP_THRESHOLD={v:?} is not a byte count (0 … 2147483647; 0: glibc's adaptive default)");
+            std::process::exit(2)
+        }),
+    };
     if threshold > 0 {
         // SAFETY: mallopt only changes allocator parameters, before any thread starts
         unsafe {
