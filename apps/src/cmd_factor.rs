@@ -95,6 +95,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     trace.mark("read");
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let mat = shifted(comm, &model.k, &model.m, lambda)?;
+    // from here on only A is needed: K and M would stay beside the factor for nothing
+    drop(model);
     util::release_free_memory();
     let pb = util::spinner(comm, "analysis");
     trace.mark("analysis");

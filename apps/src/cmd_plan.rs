@@ -3,10 +3,10 @@
 //! fit on four 32 GB machines?" answered before any numeric work.
 //!
 //! The peak resident memory of a rank is the largest of its phases (see [`predict_rank`]):
-//! reading the model, the analysis (rank 0 holds the gathered pattern and the whole tree),
-//! the factorization (the model, A, the panels it keeps, its fronts and the contribution
-//! blocks waiting to be received) and the solve (right-hand sides, solution, refinement
-//! vectors). The per-rank factor bytes and fronts come from the same mapping the
+//! reading the model and forming A, the analysis (rank 0 holds the gathered pattern and
+//! the whole tree), the factorization (A, the panels it keeps, its fronts and the
+//! contribution blocks waiting to be received; `femor factor` lets K and M go once A is
+//! formed) and the solve (right-hand sides, solution, refinement vectors). The per-rank factor bytes and fronts come from the same mapping the
 //! factorization uses; the constants per entry were measured on this code
 //! (`femor bench scaling` compares every prediction with the measured peaks).
 
@@ -59,22 +59,21 @@ pub struct ModelSize {
 /// Process baseline: code, MPI and HDF5 buffers, thread stacks (measured on `femor
 /// factor` of generated and shared models) …
 const BASE: f64 = 60e6;
-/// … and the heap the reader leaves behind, per byte of the rank's K and M.
-const READ_LEFTOVER: f64 = 0.12;
-/// Peak while reading, per byte of the rank's K and M (lower triangles expanded to both).
-const READ_PEAK: f64 = 1.4;
+/// Peak while reading and forming A = K − σM, per byte of the rank's K and M (lower
+/// triangles expanded to both, then A beside them), A itself counted apart.
+const READ_PEAK: f64 = 1.65;
 /// Rank 0's extra memory during the analysis, bytes per stored lower entry of A: the
 /// gathered pattern, the graph, METIS, the tree with its index maps; on several ranks
 /// also the plans it scatters.
-const ANALYSIS_PEAK_ONE: f64 = 54.0;
-const ANALYSIS_PEAK_MANY: f64 = 72.0;
+const ANALYSIS_PEAK_ONE: f64 = 42.0;
+const ANALYSIS_PEAK_MANY: f64 = 58.0;
 /// What one rank keeps of the analysis, bytes per lower entry: the whole tree and the
-/// pattern on one rank, its share of the index maps on several.
-const ANALYSIS_KEEP_ONE: f64 = 15.0;
+/// pattern (for the equilibration) on one rank, its share of the index maps on several.
+const ANALYSIS_KEEP_ONE: f64 = 25.0;
 const ANALYSIS_KEEP_SHARE: f64 = 16.0;
-/// A's values on their way into the fronts, bytes per (local) lower entry: gathered and
-/// scaled on one rank, routed from the row distribution on several.
-const VALUES_ONE: f64 = 32.0;
+/// A's values on their way into the fronts, bytes per (local) lower entry: taken and
+/// scaled in place on one rank, routed from the row distribution on several.
+const VALUES_ONE: f64 = 8.0;
 const VALUES_SHARE: f64 = 16.0;
 /// One rank factors independent subtrees on several threads at once: more fronts and
 /// contribution blocks are alive than in the sequential traversal the analysis counts.
@@ -113,7 +112,8 @@ pub fn predict_rank(
     let model = 12.0 * (size.nnz_k + size.nnz_m) as f64 * share + 16.0 * n * share;
     let a = 12.0 * size.nnz_a as f64 * share + 8.0 * n * share;
     let read = BASE + READ_PEAK * model + a;
-    let resident = BASE + (1.0 + READ_LEFTOVER) * model + a;
+    // from the analysis on, `femor factor` holds A alone (K and M are dropped)
+    let resident = BASE + a;
     let keep = if p == 1 { ANALYSIS_KEEP_ONE * lower } else { ANALYSIS_KEEP_SHARE * lower * share };
     let analysis = match (q, p) {
         (0, 1) => resident + ANALYSIS_PEAK_ONE * lower,

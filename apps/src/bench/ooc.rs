@@ -21,7 +21,9 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, on_disk: bool) -> Result<Va
     let (a, _) = DistCsr::linear_combination(comm, 1.0, &g.k, -spd_shift, &g.m)?;
     let a = a.with_symmetric(true);
     drop(g);
+    crate::util::release_free_memory();
     let analysis = Analysis::new(comm, &a, &AnalysisOptions::default())?;
+    crate::util::release_free_memory();
     let rss_before = crate::util::rss_bytes();
     // restart the peak (VmHWM) here, so that the generator's peak does not hide the
     // factorization's (Linux ≥ 4.0: writing 5 to clear_refs resets it)

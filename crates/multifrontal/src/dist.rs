@@ -224,7 +224,7 @@ pub fn place_fronts(sym: &Symbolic, group: &[(u32, u32)], nranks: usize) -> Vec<
 /// panel and its part of the work — are spread over several masters. Returns the new
 /// tree and the rank ranges of its fronts. Pivots are then chosen piece by piece (a
 /// column that fails in one piece is delayed to the next).
-pub fn split_shared_fronts(sym: &Symbolic, group: &[(u32, u32)], max_cols: usize) -> (Symbolic, Vec<(u32, u32)>) {
+pub fn split_shared_fronts(sym: Symbolic, group: &[(u32, u32)], max_cols: usize) -> (Symbolic, Vec<(u32, u32)>) {
     let nf = sym.fronts.len();
     let pieces: Vec<Vec<(usize, usize)>> = sym
         .fronts
@@ -247,8 +247,17 @@ pub fn split_shared_fronts(sym: &Symbolic, group: &[(u32, u32)], max_cols: usize
     }
     let mut fronts: Vec<Front> = Vec::with_capacity(next);
     let mut groups = Vec::with_capacity(next);
-    for (s, f) in sym.fronts.iter().enumerate() {
+    let Symbolic { n, perm, iperm, fronts: old, a_nnz, prediction } = sym;
+    // fronts that stay whole move into the new tree (rank 0 holds the whole tree once, not twice)
+    for (s, mut f) in old.into_iter().enumerate() {
         let k = pieces[s].len();
+        if k == 1 {
+            f.parent = f.parent.map(|p| first_new[p]);
+            f.children.clear();
+            fronts.push(f);
+            groups.push(group[s]);
+            continue;
+        }
         for (i, &(a, b)) in pieces[s].iter().enumerate() {
             let off = a - f.col_start;
             let last = i + 1 == k;
@@ -271,15 +280,7 @@ pub fn split_shared_fronts(sym: &Symbolic, group: &[(u32, u32)], max_cols: usize
             fronts[p].children.push(t);
         }
     }
-    let out = Symbolic {
-        n: sym.n,
-        perm: sym.perm.clone(),
-        iperm: sym.iperm.clone(),
-        fronts,
-        a_nnz: sym.a_nnz,
-        prediction: sym.prediction.clone(),
-    };
-    (out, groups)
+    (Symbolic { n, perm, iperm, fronts, a_nnz, prediction }, groups)
 }
 
 /// What one rank keeps of the analysis: its part of the tree, the placement of every
@@ -450,7 +451,7 @@ impl DistPlan {
     /// Rank 0 passes the whole analysis; every rank gets its plan. Collective.
     pub fn scatter(
         comm: &Comm,
-        full: Option<&Symbolic>,
+        full: Option<Symbolic>,
         lower_counts: &[u64],
         prediction: Prediction,
         min_shared_flops: f64,
@@ -458,8 +459,9 @@ impl DistPlan {
     ) -> DistPlan {
         let p = comm.size();
         let parts = full.map(|sym| {
-            let groups = map_groups(sym, p, min_shared_flops);
+            let groups = map_groups(&sym, p, min_shared_flops);
             let (split, groups) = split_shared_fronts(sym, &groups, split_cols);
+            // the mapping is computed: the plans are encoded from the split tree alone
             let sym = &split;
             let place = place_fronts(sym, &groups, p);
             let mut offsets = vec![0usize; p + 1];
@@ -1325,8 +1327,11 @@ pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split
     let g = nranks.max(1);
     let mut out = vec![RankPrediction::default(); g];
     let groups = map_groups(sym, g, min_shared_flops);
-    let (split, groups) = if g > 1 { split_shared_fronts(sym, &groups, split_cols) } else { (sym.clone(), groups) };
-    let sym = &split;
+    let split = (g > 1).then(|| split_shared_fronts(sym.clone(), &groups, split_cols));
+    let (sym, groups) = match &split {
+        Some((s, gr)) => (s, gr.clone()),
+        None => (sym, groups),
+    };
     let place = place_fronts(sym, &groups, g);
     let mut first: Vec<usize> = (0..sym.fronts.len()).collect();
     for s in 0..sym.fronts.len() {
@@ -1398,7 +1403,7 @@ mod tests {
         let sym = grid(14);
         for p in [2usize, 3, 4, 7] {
             let groups = map_groups(&sym, p, 0.0);
-            let (split, groups) = split_shared_fronts(&sym, &groups, 40);
+            let (split, groups) = split_shared_fronts(sym.clone(), &groups, 40);
             let place = place_fronts(&split, &groups, p);
             assert!(place.iter().any(|x| x.shared()), "{p} ranks: nothing shared");
             for (s, f) in split.fronts.iter().enumerate() {
@@ -1435,7 +1440,7 @@ mod tests {
     fn splitting_keeps_columns_entries_and_factor_size() {
         let sym = grid(12);
         let groups = vec![(0u32, 2u32); sym.fronts.len()];
-        let (split, _) = split_shared_fronts(&sym, &groups, 16);
+        let (split, _) = split_shared_fronts(sym.clone(), &groups, 16);
         assert!(split.fronts.len() > sym.fronts.len());
         let mut next = 0;
         for f in &split.fronts {

@@ -48,24 +48,49 @@ pub use ordering::Ordering;
 pub use store::OocOptions;
 pub use symbolic::{AnalysisOptions, Prediction, Symbolic};
 
-/// This rank's part of the lower triangle by columns: for each local row i, the entries
-/// (i, j) with j ≥ i in storage order (column i of the lower triangle by symmetry).
-fn local_lower(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>, Vec<f64>) {
+/// This rank's part of the lower triangle's pattern by columns: for each local row i, the
+/// number of entries (i, j) with j ≥ i and their j in storage order (column i of the lower
+/// triangle by symmetry).
+fn local_lower_pattern(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>) {
     let start = a.row_map().start(rank);
     let mut counts = Vec::with_capacity(a.local_nrows());
     let mut rows = Vec::new();
-    let mut vals = Vec::new();
     for i in 0..a.local_nrows() {
         let before = rows.len();
-        for (j, v) in a.row(i) {
-            if j >= start + i {
-                rows.push(j as u64);
-                vals.push(v);
-            }
-        }
+        rows.extend(a.row(i).filter(|&(j, _)| j >= start + i).map(|(j, _)| j as u64));
         counts.push((rows.len() - before) as u64);
     }
-    (counts, rows, vals)
+    (counts, rows)
+}
+
+/// The values of [`local_lower_pattern`]'s entries, in the same order.
+fn local_lower_values(a: &DistCsr, rank: usize) -> Vec<f64> {
+    let start = a.row_map().start(rank);
+    (0..a.local_nrows()).flat_map(|i| a.row(i).filter(move |&(j, _)| j >= start + i).map(|(_, v)| v)).collect()
+}
+
+/// The number of [`local_lower_pattern`]'s entries.
+fn local_lower_count(a: &DistCsr, rank: usize) -> usize {
+    let start = a.row_map().start(rank);
+    (0..a.local_nrows()).map(|i| a.row(i).filter(|&(j, _)| j >= start + i).count()).sum()
+}
+
+/// Every rank's `local` concatenated on rank 0 (None elsewhere); one process keeps its
+/// vector without a copy, since A's lower triangle is the largest thing the analysis and
+/// the one-rank factorization hold.
+fn gather_concat<T: bytemuck::Pod>(comm: &Comm, local: Vec<T>) -> Option<Vec<T>> {
+    if comm.size() == 1 {
+        return Some(local);
+    }
+    let parts = comm.gatherv(&local, 0);
+    drop(local);
+    parts.map(|p| {
+        let mut all = Vec::with_capacity(p.iter().map(Vec::len).sum());
+        for part in p {
+            all.extend_from_slice(&part);
+        }
+        all
+    })
 }
 
 fn check_square(a: &DistCsr) -> Result<(), FactorError> {
@@ -94,28 +119,33 @@ impl Analysis {
     pub fn new(comm: &Comm, a: &DistCsr, opts: &AnalysisOptions) -> Result<Analysis, FactorError> {
         check_square(a)?;
         let t = Instant::now();
-        let (counts, rows, _) = local_lower(a, comm.rank());
+        let (counts, rows) = local_lower_pattern(a, comm.rank());
         let local_nnz = rows.len();
-        let all_counts = comm.gatherv(&counts, 0);
-        let all_rows = comm.gatherv(&rows, 0);
         if comm.size() > 1 && comm.is_root() {
             tracing::info!("multifrontal: gathering the pattern to rank 0 for the ordering and the assembly tree");
         }
-        let lower_counts: Vec<u64> =
-            all_counts.as_ref().map(|c| c.iter().map(|r| r.iter().sum::<u64>()).collect()).unwrap_or_default();
+        // the entries each rank holds (rank 0), for the routing plans of several ranks
+        let lower_counts: Vec<u64> = comm.gatherv(&[local_nnz as u64], 0).unwrap_or_default().concat();
+        let all_counts = gather_concat(comm, counts);
+        let all_rows = gather_concat(comm, rows);
         let mut result: Result<Option<Symbolic>, FactorError> = Ok(None);
         let mut pattern = None;
         if let (Some(c), Some(r)) = (all_counts, all_rows) {
             let n = a.nrows();
             let mut colptr = Vec::with_capacity(n + 1);
             colptr.push(0usize);
-            for x in c.into_iter().flatten() {
+            for x in c {
                 colptr.push(colptr.last().unwrap() + x as usize);
             }
-            let rowidx: Vec<usize> = r.into_iter().flatten().map(|x| x as usize).collect();
+            // usize and u64 have the same layout on the 64-bit targets femor builds for
+            let rowidx: Vec<usize> = bytemuck::allocation::cast_vec(r);
             let p = symbolic::LowerPattern { n, colptr, rowidx };
             result = symbolic::analyze_pattern(&p, opts).map(Some);
-            pattern = Some(Arc::new(p));
+            // the pattern serves the one-rank equilibration; several ranks let it go before
+            // the plans are scattered (rank 0's peak)
+            if comm.size() == 1 {
+                pattern = Some(Arc::new(p));
+            }
         }
         // agree on the outcome and share the prediction
         let ok = comm.all_ok(result.is_ok());
@@ -128,16 +158,8 @@ impl Analysis {
         let prediction: Prediction = serde_json::from_slice(&bytes).map_err(|e| FactorError::Store(e.to_string()))?;
         if comm.size() > 1 {
             // every rank keeps its part of the tree; rank 0 lets go of the whole
-            let plan = dist::DistPlan::scatter(
-                comm,
-                sym.as_ref(),
-                &lower_counts,
-                prediction.clone(),
-                opts.min_shared_flops,
-                opts.split_cols,
-            );
-            drop(sym);
-            drop(pattern);
+            let plan =
+                dist::DistPlan::scatter(comm, sym, &lower_counts, prediction.clone(), opts.min_shared_flops, opts.split_cols);
             // the gathered pattern and the whole tree are gone: give their pages back, so
             // that rank 0's peak is its share of the factorization, not the analysis plus it
             // SAFETY: malloc_trim only releases free heap pages to the system
@@ -232,12 +254,10 @@ impl Factor {
     /// on every rank (unless `opts.allow_singular`).
     pub fn new(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions) -> Result<Factor, FactorError> {
         check_square(a)?;
-        let (_, rows, vals) = local_lower(a, comm.rank());
-        if a.nrows() != analysis.n || !comm.all_ok(rows.len() == analysis.local_nnz) {
+        if a.nrows() != analysis.n || !comm.all_ok(local_lower_count(a, comm.rank()) == analysis.local_nnz) {
             return Err(FactorError::PatternMismatch("the matrix does not have the analysed pattern".into()));
         }
         if let Some(plan) = &analysis.dist {
-            drop((rows, vals));
             let store: Result<Box<dyn store::FactorStore>, FactorError> = match &opts.ooc {
                 None => Ok(Box::new(store::InCoreStore::new(plan.sym.fronts.len()))),
                 Some(o) => numeric::check_disk_space(o, plan.sym.prediction.factor_bytes / comm.size() as u64)
@@ -254,11 +274,10 @@ impl Factor {
             let (df, stats) = dist::factor(comm, Arc::clone(plan), a, opts, store)?;
             return Ok(Factor { sym: None, num: None, dist: Some(df), scale: Vec::new(), stats, n: a.nrows() });
         }
-        let all_vals = comm.gatherv(&vals, 0);
+        let all_vals = gather_concat(comm, local_lower_values(a, comm.rank()));
         let mut outcome: Result<Option<NumericFactor>, FactorError> = Ok(None);
         let mut scale = Vec::new();
-        if let (Some(v), Some(sym)) = (all_vals, analysis.sym.as_ref()) {
-            let mut values: Vec<f64> = v.into_iter().flatten().collect();
+        if let (Some(mut values), Some(sym)) = (all_vals, analysis.sym.as_ref()) {
             if opts.scaling {
                 let p = analysis.pattern.as_ref().expect("the pattern is kept with the analysis on rank 0");
                 scale = scaling::equilibrate(p, &values);
