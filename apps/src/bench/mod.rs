@@ -195,8 +195,12 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     }
     let mode = if a.quick { "quick" } else { "full" };
     let reps = a.reps.max(if a.quick { 1 } else { 3 });
-    for suite in &suites {
-        eprintln!("femor bench: suite {suite} ({mode}, {reps} repetitions)");
+    let expected: Vec<Option<f64>> = suites.iter().map(|s| recorded_duration(&a.out, s, mode)).collect();
+    let progress = SuiteProgress::start(&suites, &expected);
+    for (i, suite) in suites.iter().enumerate() {
+        progress.begin(i);
+        let t_suite = std::time::Instant::now();
+        eprintln!("femor bench: suite {suite} ({mode}, {reps} repetitions) — {}", progress.status());
         let (figures, markdown) = match suite.as_str() {
             "spmm" => spmm::drive(a.quick, reps)?,
             "factor" => factor::drive(a.quick, reps)?,
@@ -230,7 +234,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         }
         let result = json!({
             "suite": suite, "mode": mode, "machine": machine(), "commit": commit(),
-            "date": femor_io::utc_now(), "figures": figures, "markdown": markdown,
+            "date": femor_io::utc_now(), "duration_s": t_suite.elapsed().as_secs_f64(),
+            "figures": figures, "markdown": markdown,
         });
         if a.discard {
             eprintln!("{markdown}");
@@ -243,10 +248,118 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         write_atomic(&file, serde_json::to_string_pretty(&result)?.as_bytes())?;
         eprintln!("femor bench: wrote {}", file.display());
     }
+    progress.finish();
     if !a.discard {
         render_report(&a.out)?;
     }
     Ok(())
+}
+
+/// How long `suite` took when it was last recorded in `mode` (its result file's
+/// `duration_s`), the basis of the ETA.
+fn recorded_duration(out: &Path, suite: &str, mode: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(out.join("results").join(format!("{suite}-{mode}.json"))).ok()?;
+    serde_json::from_str::<Value>(&text).ok()?["duration_s"].as_f64()
+}
+
+/// The suites' progress: a bar on a terminal (suites done, elapsed, the suite running and
+/// the time left by the last recorded durations), a status line in each suite's heading.
+struct SuiteProgress {
+    names: Vec<String>,
+    expected: Vec<Option<f64>>,
+    bar: indicatif::ProgressBar,
+    started: std::time::Instant,
+    state: std::sync::Arc<std::sync::Mutex<(usize, std::time::Instant)>>,
+    ticker: Option<(std::sync::mpsc::Sender<()>, std::thread::JoinHandle<()>)>,
+}
+
+impl SuiteProgress {
+    fn start(names: &[String], expected: &[Option<f64>]) -> SuiteProgress {
+        let bar = indicatif::ProgressBar::new(names.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("femor bench [{bar:20}] {pos}/{len} suites, {elapsed} elapsed, {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        let now = std::time::Instant::now();
+        let mut p = SuiteProgress {
+            names: names.to_vec(),
+            expected: expected.to_vec(),
+            bar,
+            started: now,
+            state: std::sync::Arc::new(std::sync::Mutex::new((0, now))),
+            ticker: None,
+        };
+        if !p.bar.is_hidden() {
+            let (tx, rx) = std::sync::mpsc::channel::<()>();
+            let (bar, state, names, expected) = (p.bar.clone(), p.state.clone(), p.names.clone(), p.expected.clone());
+            let h = std::thread::spawn(move || {
+                while rx.recv_timeout(std::time::Duration::from_secs(1)) == Err(std::sync::mpsc::RecvTimeoutError::Timeout) {
+                    let (i, since) = *state.lock().expect("progress state");
+                    bar.set_message(eta_text(&names, &expected, i, since.elapsed().as_secs_f64()));
+                }
+            });
+            p.ticker = Some((tx, h));
+        }
+        p
+    }
+
+    fn begin(&self, i: usize) {
+        *self.state.lock().expect("progress state") = (i, std::time::Instant::now());
+        self.bar.set_position(i as u64);
+        self.bar.set_message(eta_text(&self.names, &self.expected, i, 0.0));
+    }
+
+    /// "suite k/N, elapsed, ETA" for the log, terminal or not.
+    fn status(&self) -> String {
+        let (i, since) = *self.state.lock().expect("progress state");
+        format!(
+            "{}/{} suites, {} elapsed, {}",
+            i + 1,
+            self.names.len(),
+            fmt_duration(self.started.elapsed().as_secs_f64()),
+            eta_text(&self.names, &self.expected, i, since.elapsed().as_secs_f64())
+        )
+    }
+
+    fn finish(mut self) {
+        if let Some((tx, h)) = self.ticker.take() {
+            drop(tx);
+            let _ = h.join();
+        }
+        self.bar.finish_and_clear();
+        eprintln!("femor bench: {} suites in {}", self.names.len(), fmt_duration(self.started.elapsed().as_secs_f64()));
+    }
+}
+
+/// The time left while suite `i` has run `done` seconds: its recorded duration less what it
+/// has run, plus the recorded durations of the suites after it; suites without a record are
+/// named instead of guessed.
+pub fn eta_text(names: &[String], expected: &[Option<f64>], i: usize, done: f64) -> String {
+    let mut left = 0.0;
+    let mut unknown = Vec::new();
+    for (k, (name, e)) in names.iter().zip(expected).enumerate().skip(i) {
+        match e {
+            Some(d) if k == i => left += (d - done).max(0.0),
+            Some(d) => left += d,
+            None => unknown.push(name.as_str()),
+        }
+    }
+    let running = names.get(i).map(String::as_str).unwrap_or("");
+    if unknown.is_empty() {
+        format!("{running} running, ETA {}", fmt_duration(left))
+    } else {
+        format!("{running} running, ETA ≥ {} (no recorded duration for {})", fmt_duration(left), unknown.join(", "))
+    }
+}
+
+fn fmt_duration(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    if s >= 3600 {
+        format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
+    } else {
+        format!("{}m{:02}s", s / 60, s % 60)
+    }
 }
 
 use crate::util::write_atomic;
@@ -290,4 +403,20 @@ pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
     };
     crate::util::print_json(comm, &v);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::eta_text;
+
+    #[test]
+    fn eta_counts_what_is_left_and_names_suites_without_a_record() {
+        let names: Vec<String> = ["spmm", "factor", "ooc"].iter().map(|s| s.to_string()).collect();
+        // 100 s into a 300 s suite, then 60 s: 260 s left
+        assert_eq!(eta_text(&names, &[Some(50.0), Some(300.0), Some(60.0)], 1, 100.0), "factor running, ETA 4m20s");
+        // a suite overrunning its record adds nothing negative
+        assert_eq!(eta_text(&names, &[None, Some(10.0), Some(60.0)], 1, 100.0), "factor running, ETA 1m00s");
+        let t = eta_text(&names, &[Some(5.0), None, Some(7200.0)], 0, 0.0);
+        assert_eq!(t, "spmm running, ETA ≥ 2h00m (no recorded duration for factor)");
+    }
 }

@@ -1,7 +1,8 @@
 //! Suite `scaling`: the distributed multifrontal solver on 1, 2 and 4 ranks, in core and
-//! out of core, against `femor plan`'s prediction; eigen on 1, 2 and 4 ranks.
+//! out of core, against `femor plan`'s prediction; eigen and a whole reduction on 1, 2 and
+//! 4 ranks.
 //!
-//! Every run is its own `femor factor` (or `femor eigen`) process under `mpiexec`, so that
+//! Every run is its own `femor factor` (`femor eigen`, `femor reduce`) process under `mpiexec`, so that
 //! each peak RSS is its own; the factorization runs with `--rss-trace`, whose samples give
 //! the memory-over-time plot. This machine has 2 cores: 4 ranks are oversubscribed (two
 //! ranks per core), which the tables say.
@@ -276,8 +277,58 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         ));
     }
     figures.push(json!({"eigen": eig}));
+    // the whole reduction (Craig–Bampton with its reference eigenfrequencies, the reduced
+    // model written; no transfer function, whose full-model solves would dwarf the rest)
+    let red = whole_reduction(&model, &name, [layouts[0], layouts[2], layouts[3]], quick, &mut md)?;
+    figures.push(json!({"reduce": red}));
     md.push_str("\nMemory over time (first model): [SVG](scaling-memory.svg), strong scaling: [SVG](scaling-strong.svg).\n");
     let svgs = figures.iter().find(|f| f.get("memory_svg").is_some()).cloned().unwrap_or(Value::Null);
     let figures: Vec<Value> = figures.into_iter().filter(|f| f.get("memory_svg").is_none()).collect();
     Ok((json!({"models": figures, "memory_svg": svgs["memory_svg"], "strong_svg": svgs["strong_svg"]}), md))
+}
+
+/// `femor reduce` of a Craig–Bampton model (the model's "interface" set, n_i fixed-interface
+/// modes) in each layout, one run each: its phases and peak RSS as a table in `md`.
+fn whole_reduction(model: &Path, name: &str, layouts: [Layout; 3], quick: bool, md: &mut String) -> Result<Vec<Value>> {
+    let n_i = if quick { 10 } else { 20 };
+    let dir = std::env::temp_dir().join("femor-bench-scaling");
+    let config = dir.join("reduce.toml");
+    let out = dir.join("reduced.h5");
+    let toml = format!(
+        "model = {:?}\n[[methods]]\n  kind = \"craig-bampton\"\n  interface = \"interface\"\n  n = {n_i}\n[tfc]\n  enabled = false\n[output]\n  file = {:?}\n",
+        model.display().to_string(),
+        out.display().to_string()
+    );
+    std::fs::write(&config, toml).with_context(|| format!("writing {}", config.display()))?;
+    md.push_str(&format!("\n### `femor reduce`: Craig–Bampton, 24 interface DOF, n_i = {n_i}, on {name} (one run per layout)\n\nThe whole job: read, analysis, every factorization, the fixed-interface and the reference eigenpairs, constraint modes, projection and the written model (no transfer function).\n\n| layout | total (s) | analysis | factorizations (count) | eigen | peak RSS (largest rank) | vs 1 × 2 | time vs 1 × 2 | max eigenfrequency error |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"));
+    let mut runs = Vec::new();
+    for l in layouts {
+        eprintln!("femor bench scaling: reduce, {}", l.label());
+        let v = run_femor(l, &["reduce".into(), config.display().to_string(), "--json".into()])?;
+        let err = v["methods"][0]["max_frequency_error"].clone();
+        runs.push(json!({"ranks": l.ranks, "threads": l.threads, "times_s": v["times_s"], "factorizations": v["factorizations"],
+            "peak_rss_bytes": v["peak_rss_bytes"], "n": v["methods"][0]["n"], "max_frequency_error": err}));
+    }
+    let _ = std::fs::remove_file(&out);
+    let p0 = max_u64(&runs[0]["peak_rss_bytes"]) as f64;
+    let t0 = runs[0]["times_s"]["total"].as_f64().unwrap_or(0.0);
+    for r in &runs {
+        let t = |k: &str| r["times_s"][k].as_f64().unwrap_or(0.0);
+        md.push_str(&format!(
+            "| {} × {}{} | {:.1} | {:.1} | {:.1} ({}) | {:.1} | {} | {:.2} | {:.2} | {:.1e} |\n",
+            r["ranks"],
+            r["threads"],
+            if r["ranks"].as_u64() == Some(4) { " (oversubscribed)" } else { "" },
+            t("total"),
+            t("analysis"),
+            t("factorizations"),
+            r["factorizations"],
+            t("eigen"),
+            fmt_bytes(max_u64(&r["peak_rss_bytes"])),
+            max_u64(&r["peak_rss_bytes"]) as f64 / p0.max(1.0),
+            t("total") / t0.max(1e-12),
+            r["max_frequency_error"].as_f64().unwrap_or(f64::NAN)
+        ));
+    }
+    Ok(runs)
 }
