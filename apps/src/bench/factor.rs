@@ -2,6 +2,8 @@
 //! faer's sparse LBLᵀ (indefinite shift) in the same process, with the same ordering
 //! (femor's METIS permutation handed to faer), and against faer's dense GEMM rate.
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -106,7 +108,7 @@ fn faer_time(a: &DistCsr, perm: &[usize], lblt: bool, reps: usize) -> Result<Vec
 /// Seconds of `reps` solves with the benchmarks' 24 right-hand sides, and the refined
 /// solve's report.
 pub fn time_solve24(comm: &Comm, f: &Factor, a: &DistCsr, reps: usize) -> Result<(Vec<f64>, RefinementReport)> {
-    let b = DistMultiVec::from_fn(comm, a.row_map().clone(), 24, |i, c| (((i * 31 + c * 17) % 97) as f64) / 97.0 - 0.5);
+    let b = DistMultiVec::from_fn(comm, a.row_map().clone(), 24, rhs24);
     let mut st = Vec::new();
     for _ in 0..reps {
         let t = Instant::now();
@@ -150,7 +152,44 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
     }))
 }
 
-pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
+/// The peers' input format (`../shared/peers/prep.py`): magic, n, nnz, colptr (i64),
+/// row indices (i32), values (f64) of the lower triangle by columns, little endian.
+fn write_lcsc(path: &Path, a: &DistCsr) -> Result<()> {
+    let (colptr, rows, vals) = lower_csc(a);
+    let mut buf: Vec<u8> = Vec::with_capacity(24 + 8 * colptr.len() + 12 * rows.len());
+    buf.extend_from_slice(b"LCSC0001");
+    buf.extend_from_slice(&(a.nrows() as i64).to_le_bytes());
+    buf.extend_from_slice(&(rows.len() as i64).to_le_bytes());
+    colptr.iter().for_each(|&p| buf.extend_from_slice(&(p as i64).to_le_bytes()));
+    rows.iter().for_each(|&r| buf.extend_from_slice(&(r as i32).to_le_bytes()));
+    vals.iter().for_each(|&v| buf.extend_from_slice(&v.to_le_bytes()));
+    crate::util::write_atomic(path, &buf).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The benchmarks' 24 right-hand sides (the ones [`time_solve24`] solves), entry (i, c).
+fn rhs24(i: usize, c: usize) -> f64 {
+    (((i * 31 + c * 17) % 97) as f64) / 97.0 - 0.5
+}
+
+/// A_pd, A_ind, the right-hand sides (n × 24 column-major) and the shifts in `dir/bench/`,
+/// as the peer scripts read them.
+fn write_peer_inputs(dir: &Path, apd: &DistCsr, aind: &DistCsr, sigma_pd: f64, sigma_ind: f64) -> Result<()> {
+    let b = dir.join("bench");
+    std::fs::create_dir_all(&b).with_context(|| format!("creating {}", b.display()))?;
+    write_lcsc(&b.join("A_pd.csc"), apd)?;
+    write_lcsc(&b.join("A_ind.csc"), aind)?;
+    let n = apd.nrows();
+    let mut rhs = Vec::with_capacity(8 * 24 * n);
+    for c in 0..24 {
+        (0..n).for_each(|i| rhs.extend_from_slice(&rhs24(i, c).to_le_bytes()));
+    }
+    crate::util::write_atomic(&b.join("rhs24.bin"), &rhs)?;
+    let info = json!({"n": n, "sigma_pd": sigma_pd, "sigma_ind": sigma_ind, "written_by": "femor bench factor"});
+    crate::util::write_atomic(&b.join("sigma.json"), info.to_string().as_bytes())?;
+    Ok(())
+}
+
+pub fn worker(comm: &Comm, dofs: usize, reps: usize, peer_inputs: Option<&Path>) -> Result<Value> {
     // the largest shared model when present, plus a generated 3D elasticity model
     let mut models: Vec<(String, femor_io::FeModel, f64)> = Vec::new();
     if let Some(spec) = super::shared_model_spec(false) {
@@ -166,23 +205,98 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize) -> Result<Value> {
     let g = generate(comm, &GeneratorSpec::new(Shape::Crankshaft, ElementKind::Tet10, dofs))?;
     models.push((format!("generated tet10 crankshaft {}", g.n()), g, 3000.0));
     let mut out = Vec::new();
-    for (name, m, hz) in &models {
+    for (q, (name, m, hz)) in models.iter().enumerate() {
         let sigma = (2.0 * std::f64::consts::PI * hz).powi(2);
         let spd_shift = -(2.0 * std::f64::consts::PI).powi(2);
         let (apd, _) = DistCsr::linear_combination(comm, 1.0, &m.k, -spd_shift, &m.m)?;
         let (aind, _) = DistCsr::linear_combination(comm, 1.0, &m.k, -sigma, &m.m)?;
+        let dir = peer_inputs.map(|d| d.join(format!("model-{q}")));
+        if let Some(d) = &dir {
+            write_peer_inputs(d, &apd, &aind, spd_shift, sigma)?;
+        }
         let spd = measure(comm, &apd, false, reps)?;
         let ind = measure(comm, &aind, true, reps)?;
-        out.push(json!({"model": name, "shift_hz": hz, "spd": spd, "indefinite": ind}));
+        out.push(json!({"model": name, "shift_hz": hz, "spd": spd, "indefinite": ind,
+            "peer_inputs": dir.map(|d| d.display().to_string())}));
     }
     Ok(json!({"ranks": comm.size(), "threads": rayon::current_num_threads(), "gemm_gflops": gemm_rate(2000, 3), "models": out,
         "peak_rss_bytes": crate::util::peak_rss_per_rank(comm)}))
 }
 
+/// Builds the MUMPS driver of `../shared/peers/` (sequential Debian MUMPS 5.5.1, METIS)
+/// once into `dir`.
+fn mumps_driver(dir: &Path) -> Result<PathBuf> {
+    let exe = dir.join("mumps_bench");
+    if exe.is_file() {
+        return Ok(exe);
+    }
+    std::fs::create_dir_all(dir)?;
+    let src = Path::new("../shared/peers/mumps/mumps_bench.c");
+    anyhow::ensure!(src.is_file(), "{} is missing", src.display());
+    let out = Command::new("gcc")
+        .args(["-O2", "-I/usr/include/mumps_seq", "-o"])
+        .arg(&exe)
+        .arg(src)
+        .args(["-ldmumps_seq", "-lmumps_common_seq", "-lmpiseq_seq", "-lpord_seq", "-lmetis", "-lm"])
+        .output()
+        .context("running gcc")?;
+    anyhow::ensure!(
+        out.status.success(),
+        "building mumps_bench: {}",
+        String::from_utf8_lossy(&out.stderr).lines().next().unwrap_or("")
+    );
+    Ok(exe)
+}
+
+/// Each peer `reps` times on one model's inputs: MUMPS LDLᵀ of A_ind (SYM = 2) and of A_pd
+/// (SYM = 1), CHOLMOD's supernodal LLᵀ of A_pd, all with METIS, 2 threads.
+fn run_peers(dir: &Path, reps: usize) -> Value {
+    let b = dir.join("bench");
+    let (ind, pd, rhs) = (b.join("A_ind.csc"), b.join("A_pd.csc"), b.join("rhs24.bin"));
+    let s = |p: &Path| p.display().to_string();
+    let mumps = mumps_driver(&std::env::temp_dir().join("femor-peers"));
+    let runs = |cmd: &str, args: &[String]| -> Value {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        Value::Array((0..reps).map(|_| super::eigen::peer(cmd, &a)).collect())
+    };
+    let mut v = json!({});
+    match &mumps {
+        Ok(exe) => {
+            let exe = s(exe);
+            v["mumps_indefinite"] = runs(&exe, &[s(&ind), s(&rhs), "metisu".into(), "2".into()]);
+            v["mumps_spd"] = runs(&exe, &[s(&pd), s(&rhs), "metisu".into(), "1".into()]);
+        }
+        Err(e) => v["mumps_error"] = json!(e.to_string()),
+    }
+    v["cholmod_spd"] = runs("python3", &["../shared/peers/py_peers.py".into(), "cholmod".into(), s(dir), "metis".into()]);
+    v
+}
+
+/// Median of a peer's runs of `key` (None when every run failed).
+fn peer_median(runs: &Value, key: &str) -> Option<(f64, f64, f64)> {
+    let x: Vec<f64> = runs.as_array()?.iter().filter_map(|r| r[key].as_f64()).collect();
+    (!x.is_empty()).then(|| median_spread(&x))
+}
+
 pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     let dofs = if quick { 20_000 } else { 400_000 };
-    let extra = vec!["--dofs".to_string(), dofs.to_string(), "--reps".into(), reps.to_string()];
-    let v = run_worker(Layout { ranks: 1, threads: 2 }, "factor", &extra)?;
+    let mut extra = vec!["--dofs".to_string(), dofs.to_string(), "--reps".into(), reps.to_string()];
+    let peer_dir = std::env::temp_dir().join("femor-bench-factor-peers");
+    let with_peers = !quick && Path::new("../shared/peers/py_peers.py").is_file();
+    if with_peers {
+        extra.extend(["--peer-inputs".to_string(), peer_dir.display().to_string()]);
+    }
+    let mut v = run_worker(Layout { ranks: 1, threads: 2 }, "factor", &extra)?;
+    // the peers after the worker, each in its own process, on the same matrices
+    if with_peers {
+        for m in v["models"].as_array_mut().context("models")? {
+            if let Some(d) = m["peer_inputs"].as_str().map(PathBuf::from) {
+                eprintln!("femor bench factor: peers on {}", m["model"].as_str().unwrap_or(""));
+                m["peers"] = run_peers(&d, reps);
+                let _ = std::fs::remove_dir_all(&d);
+            }
+        }
+    }
     let gemm = v["gemm_gflops"].as_f64().unwrap_or(0.0);
     let mut md = format!(
         "Numeric factorization of A = K + (2π·1 Hz)²M (SPD) and A = K − σM (indefinite; σ halfway between the 10th and 11th elastic eigenfrequency for the shared model, (2π·3000 Hz)² for the generated one), 1 rank × 2 threads. faer runs in the same process with femor's METIS permutation: sparse LLᵀ for the SPD case, sparse intranode LBLᵀ for the indefinite one. faer's dense GEMM (n = 2000) reaches {gemm:.1} GFLOP/s in the same run.\n\n"
@@ -217,5 +331,54 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         "\nPeak RSS of the worker (both models, femor and faer): {}.\n",
         crate::util::fmt_bytes(v["peak_rss_bytes"][0].as_u64().unwrap_or(0))
     ));
+    peers_table(&v, &mut md);
     Ok((v, md))
+}
+
+/// The peers beside femor on the same matrices and right-hand sides.
+fn peers_table(v: &Value, md: &mut String) {
+    let models: Vec<&Value> =
+        v["models"].as_array().map(|m| m.iter().filter(|m| m.get("peers").is_some()).collect()).unwrap_or_default();
+    if models.is_empty() {
+        return;
+    }
+    md.push_str("\nPeers on the same matrices and the same 24 right-hand sides (`../shared/peers/`, each its own process after femor's worker, 2 threads, METIS; MUMPS 5.5.1 sequential with METIS_NodeND on the uncompressed graph (its analysis column includes that call), femor METIS on the compressed one; medians of the repetitions). *femor / peer* compares femor's numeric factorization and solve above with the peer's; entries are the factor's stored entries (MUMPS INFOG(29), CHOLMOD nnz(L)); the peer's peak RSS includes reading its input.\n\n| model | case | peer | analysis (s) | factor (s) | 24-RHS solve (s) | femor / peer: factor | solve | factor entries | femor / peer: entries | peer peak RSS | residual |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for m in models {
+        for (case, key, peer, label) in [
+            ("indefinite", "indefinite", "mumps_indefinite", "MUMPS LDLᵀ (SYM = 2)"),
+            ("SPD", "spd", "mumps_spd", "MUMPS (SYM = 1)"),
+            ("SPD", "spd", "cholmod_spd", "CHOLMOD LLᵀ"),
+        ] {
+            let runs = &m["peers"][peer];
+            let f = &m[key];
+            let Some((pf, pflo, pfhi)) = peer_median(runs, "factor_s") else {
+                let err = m["peers"]["mumps_error"].as_str().or_else(|| runs[0]["error"].as_str()).unwrap_or("no result");
+                md.push_str(&format!(
+                    "| {} | {case} | {label} | — | — | — | — | — | — | — | — | {err} |\n",
+                    m["model"].as_str().unwrap_or("")
+                ));
+                continue;
+            };
+            let med = |k: &str| peer_median(runs, k).map(|x| x.0).unwrap_or(f64::NAN);
+            // MUMPS reports the METIS call apart from its own analysis
+            let analysis = med("analysis_s") + peer_median(runs, "metis_s").map(|x| x.0).unwrap_or(0.0);
+            let entries = runs[0]["factor_entries"].as_f64().unwrap_or(f64::NAN);
+            let fe = f["factor_entries"].as_f64().unwrap_or(f64::NAN);
+            md.push_str(&format!(
+                "| {} | {case} | {label} | {:.3} | {:.3} ({:.3}–{:.3}) | {:.3} | {:.2} | {:.2} | {:.0} | {:.2} | {:.2} GiB | {:.1e} |\n",
+                m["model"].as_str().unwrap_or(""),
+                analysis,
+                pf,
+                pflo,
+                pfhi,
+                med("solve24_s"),
+                f["femor_factor_s"].as_f64().unwrap_or(f64::NAN) / pf,
+                f["femor_solve24_s"].as_f64().unwrap_or(f64::NAN) / med("solve24_s"),
+                entries,
+                fe / entries,
+                med("rss_peak_GiB"),
+                med("residual")
+            ));
+        }
+    }
 }

@@ -56,6 +56,9 @@ pub struct WorkerArgs {
     pub dofs: usize,
     #[arg(long, default_value_t = 3)]
     pub reps: usize,
+    /// Write the matrices and right-hand sides for the peer solvers under this directory
+    #[arg(long)]
+    pub peer_inputs: Option<PathBuf>,
 }
 
 /// The largest shared model's directory (beside the clone, as CI provides it).
@@ -348,6 +351,8 @@ pub fn eta_text(names: &[String], expected: &[Option<f64>], i: usize, done: f64)
     let running = names.get(i).map(String::as_str).unwrap_or("");
     if unknown.is_empty() {
         format!("{running} running, ETA {}", fmt_duration(left))
+    } else if left == 0.0 {
+        format!("{running} running, ETA unknown (no recorded duration for {})", unknown.join(", "))
     } else {
         format!("{running} running, ETA ≥ {} (no recorded duration for {})", fmt_duration(left), unknown.join(", "))
     }
@@ -393,7 +398,7 @@ fn render_report(out: &Path) -> Result<()> {
 pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
     let v = match a.suite.as_str() {
         "spmm" => spmm::worker(comm, a.dofs, a.reps)?,
-        "factor" => factor::worker(comm, a.dofs, a.reps)?,
+        "factor" => factor::worker(comm, a.dofs, a.reps, a.peer_inputs.as_deref())?,
         "import" => import::worker(comm, a.dofs, a.reps)?,
         "ooc-incore" => ooc::worker(comm, a.dofs, a.reps, false)?,
         "ooc-disk" => ooc::worker(comm, a.dofs, a.reps, true)?,
@@ -418,5 +423,7 @@ mod tests {
         assert_eq!(eta_text(&names, &[None, Some(10.0), Some(60.0)], 1, 100.0), "factor running, ETA 1m00s");
         let t = eta_text(&names, &[Some(5.0), None, Some(7200.0)], 0, 0.0);
         assert_eq!(t, "spmm running, ETA ≥ 2h00m (no recorded duration for factor)");
+        let t = eta_text(&names, &[None, None, None], 1, 3.0);
+        assert_eq!(t, "factor running, ETA unknown (no recorded duration for factor, ooc)");
     }
 }
