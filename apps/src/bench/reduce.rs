@@ -82,6 +82,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
         let fe: Vec<f64> = reference.iter().zip(&m.frequencies_hz).skip(6).take(20).map(|(&f, &g)| (g - f).abs() / f).collect();
         out.push(json!({"family": family, "label": m.label, "n": m.reduced.kr.nrows(), "time_s": total,
             "basis_s": m.time_basis_s, "projection_s": m.time_project_s, "factorizations": r.timings.factorizations,
+            "analysis_s": r.timings.analysis_s, "factor_s": r.timings.factor_s, "eigen_s": r.timings.eigen_s,
             "tf_median": c.median, "tf_max_off_resonance": c.max_off_resonance, "near_resonance_points": c.near_resonance_points,
             "freq_err_max_20": fe.iter().cloned().fold(0.0, f64::max), "freq_errors_20": fe}));
     }
@@ -115,17 +116,25 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
         rayon::current_num_threads(),
         if quick { 16 } else { 40 }
     );
-    md.push_str("| method | n | time (s) | factorizations | median TF error | max TF error (off resonance) | max eigenfrequency error (elastic modes 7–26 the reduced model has) |\n|---|---:|---:|---:|---:|---:|---:|\n");
+    md.push_str("Phases: *analysis*, *factorizations* (their number) and *eigen* are the session's totals, every factorization and eigensolve of the run; *basis* is the method's own step after the shared modes (Craig–Bampton: the factorization of K_ii, the fixed-interface modes and the constraint modes, which the totals count too; modal + static: the static correction; moment matching: the moment vectors); *projection* is VᵀKV, VᵀMV, VᵀB; *time* is the whole run. *Near resonance*: the grid points within 0.5 % of a full-model eigenfrequency, left out of the maximum (the median counts them).\n\n");
+    md.push_str("| method | n | time (s) | analysis | factorizations (count) | eigen | basis | projection | median TF error | max TF error (off resonance) | near resonance | max eigenfrequency error (elastic modes 7–26 the reduced model has) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in v["methods"].as_array().unwrap() {
+        let t = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
         md.push_str(&format!(
-            "| {} | {} | {:.2} | {} | {:.2e} | {:.2e} | {:.2e} |\n",
+            "| {} | {} | {:.2} | {:.2} | {:.2} ({}) | {:.2} | {:.3} | {:.3} | {:.2e} | {:.2e} | {} | {:.2e} |\n",
             r["label"].as_str().unwrap(),
             r["n"],
-            r["time_s"].as_f64().unwrap(),
+            t("time_s"),
+            t("analysis_s"),
+            t("factor_s"),
             r["factorizations"],
-            r["tf_median"].as_f64().unwrap(),
-            r["tf_max_off_resonance"].as_f64().unwrap(),
-            r["freq_err_max_20"].as_f64().unwrap()
+            t("eigen_s"),
+            t("basis_s"),
+            t("projection_s"),
+            t("tf_median"),
+            t("tf_max_off_resonance"),
+            r["near_resonance_points"],
+            t("freq_err_max_20")
         ));
     }
     Ok((v, md))
