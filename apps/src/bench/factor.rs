@@ -249,7 +249,8 @@ fn mumps_driver(dir: &Path) -> Result<PathBuf> {
 }
 
 /// Each peer `reps` times on one model's inputs: MUMPS LDLᵀ of A_ind (SYM = 2) and of A_pd
-/// (SYM = 1), CHOLMOD's supernodal LLᵀ of A_pd, all with METIS, 2 threads.
+/// (SYM = 1), CHOLMOD's supernodal LLᵀ of A_pd, MKL PARDISO's LDLᵀ of A_ind (Bunch–Kaufman,
+/// pypardiso), all with METIS, 2 threads.
 fn run_peers(dir: &Path, reps: usize) -> Value {
     let b = dir.join("bench");
     let (ind, pd, rhs) = (b.join("A_ind.csc"), b.join("A_pd.csc"), b.join("rhs24.bin"));
@@ -269,6 +270,7 @@ fn run_peers(dir: &Path, reps: usize) -> Value {
         Err(e) => v["mumps_error"] = json!(e.to_string()),
     }
     v["cholmod_spd"] = runs("python3", &["../shared/peers/py_peers.py".into(), "cholmod".into(), s(dir), "metis".into()]);
+    v["pardiso_indefinite"] = runs("python3", &["../shared/peers/py_peers.py".into(), "pardiso".into(), s(dir)]);
     v
 }
 
@@ -342,12 +344,13 @@ fn peers_table(v: &Value, md: &mut String) {
     if models.is_empty() {
         return;
     }
-    md.push_str("\nPeers on the same matrices and the same 24 right-hand sides (`../shared/peers/`, each its own process after femor's worker, 2 threads, METIS; MUMPS 5.5.1 sequential with METIS_NodeND on the uncompressed graph (its analysis column includes that call), femor METIS on the compressed one; medians of the repetitions). *femor / peer* compares femor's numeric factorization and solve above with the peer's; entries are the factor's stored entries (MUMPS INFOG(29), CHOLMOD nnz(L)); the peer's peak RSS includes reading its input.\n\n| model | case | peer | analysis (s) | factor (s) | 24-RHS solve (s) | femor / peer: factor | solve | factor entries | femor / peer: entries | peer peak RSS | residual |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    md.push_str("\nPeers on the same matrices and the same 24 right-hand sides (`../shared/peers/`, each its own process after femor's worker, 2 threads, METIS; MUMPS 5.5.1 sequential with METIS_NodeND on the uncompressed graph (its analysis column includes that call), femor METIS on the compressed one; medians of the repetitions). *femor / peer* compares femor's numeric factorization and solve above with the peer's; entries are the factor's stored entries (MUMPS INFOG(29), CHOLMOD nnz(L), PARDISO iparm(18)); the peer's peak RSS includes reading its input.\n\n| model | case | peer | analysis (s) | factor (s) | 24-RHS solve (s) | femor / peer: factor | solve | factor entries | femor / peer: entries | peer peak RSS | residual |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in models {
         for (case, key, peer, label) in [
             ("indefinite", "indefinite", "mumps_indefinite", "MUMPS LDLᵀ (SYM = 2)"),
             ("SPD", "spd", "mumps_spd", "MUMPS (SYM = 1)"),
             ("SPD", "spd", "cholmod_spd", "CHOLMOD LLᵀ"),
+            ("indefinite", "indefinite", "pardiso_indefinite", "MKL PARDISO LDLᵀ"),
         ] {
             let runs = &m["peers"][peer];
             let f = &m[key];
