@@ -86,6 +86,13 @@ fn factor_runs(model: &Path, layout: Layout, ooc: bool, reps: usize, trace: &Pat
         "backward_error": last["backward_error"], "inertia": last["inertia"], "n": last["n"], "trace": trace["traces"]}))
 }
 
+/// The layout cell of a run's row, "ranks × threads", marked where this 2-core machine is
+/// oversubscribed (more than two ranks).
+fn layout_cell(run: &Value) -> String {
+    let ranks = run["ranks"].as_u64().unwrap_or(0);
+    format!("{ranks} × {}{}", run["threads"], if ranks > 2 { " (oversubscribed)" } else { "" })
+}
+
 fn max_u64(v: &Value) -> u64 {
     v.as_array().map(|a| a.iter().filter_map(|x| x.as_u64()).max().unwrap_or(0)).unwrap_or(0)
 }
@@ -178,10 +185,8 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
                 .unwrap_or(f64::NAN);
             let total = r["factor_s"].as_f64().unwrap_or(0.0) + r["solve24_s"].as_f64().unwrap_or(0.0);
             md.push_str(&format!(
-                "| {} × {}{} | {} | {:.2} | {:.2} ({:.2}–{:.2}) | {:.2} | {:.2} | {} | {:.2} | {} | {:.0} % | {:.1e} |\n",
-                ranks,
-                r["threads"],
-                if ranks > 2 { " (oversubscribed)" } else { "" },
+                "| {} | {} | {:.2} | {:.2} ({:.2}–{:.2}) | {:.2} | {:.2} | {} | {:.2} | {} | {:.0} % | {:.1e} |\n",
+                layout_cell(r),
                 if ooc { "out of core" } else { "in core" },
                 r["analysis_s"].as_f64().unwrap_or(0.0),
                 r["factor_s"].as_f64().unwrap_or(0.0),
@@ -262,10 +267,8 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     for e in &eig {
         let t = |k: &str| e["times_s"][k].as_f64().unwrap_or(0.0);
         md.push_str(&format!(
-            "| {} × {}{} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.2} |\n",
-            e["ranks"],
-            e["threads"],
-            if e["ranks"].as_u64() == Some(4) { " (oversubscribed)" } else { "" },
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.2} |\n",
+            layout_cell(e),
             t("total"),
             t("analysis"),
             t("factor"),
@@ -315,10 +318,8 @@ fn whole_reduction(model: &Path, name: &str, layouts: [Layout; 3], quick: bool, 
     for r in &runs {
         let t = |k: &str| r["times_s"][k].as_f64().unwrap_or(0.0);
         md.push_str(&format!(
-            "| {} × {}{} | {:.1} | {:.1} | {:.1} ({}) | {:.1} | {} | {:.2} | {:.2} | {:.1e} |\n",
-            r["ranks"],
-            r["threads"],
-            if r["ranks"].as_u64() == Some(4) { " (oversubscribed)" } else { "" },
+            "| {} | {:.1} | {:.1} | {:.1} ({}) | {:.1} | {} | {:.2} | {:.2} | {:.1e} |\n",
+            layout_cell(r),
             t("total"),
             t("analysis"),
             t("factorizations"),
