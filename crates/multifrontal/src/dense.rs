@@ -281,7 +281,9 @@ fn factor_columns(
     assert!(nfs <= m && perm.len() == m);
     let u = params.u.clamp(1e-12, 0.5);
     let mut res = PartialResult::default();
-    let mut work = Vec::new();
+    // the scratch of the trailing updates, reused from front to front on this thread:
+    // a fresh block per front costs page faults that match a small front's arithmetic
+    let mut work = WORK.with(|w| std::mem::take(&mut *w.borrow_mut()));
     let mut j = 0; // next pivot position
     let mut forced_mode = false;
     while j < nfs {
@@ -425,7 +427,18 @@ fn factor_columns(
         }
     }
     res.ne = j;
+    WORK.with(|w| *w.borrow_mut() = work);
     res
+}
+
+thread_local! {
+    /// The trailing updates' scratch block L₂₁D of this thread (see `factor_columns`).
+    static WORK: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Frees this thread's scratch block (after a factorization).
+pub(crate) fn release_work() {
+    WORK.with(|w| drop(std::mem::take(&mut *w.borrow_mut())));
 }
 
 #[cfg(test)]

@@ -791,11 +791,10 @@ pub fn factor(
             let r = sym.fronts[s].rows.len();
             match cb {
                 Some(cb) => {
-                    let (nd, k) = (cb.delayed, cb.index.len());
-                    let d = &cb.data;
-                    send_delayed(&mut mb, &plan, s, &cb.index[..nd], true, |u, t| d[u + t * k], |i, t| d[(nd + i) + t * k]);
-                    send_cb_rows(&mut mb, &plan, s, 0..r, true, |i, j| d[(nd + i) + (nd + j) * k]);
-                    ctx.free((8 * k * k) as u64);
+                    let nd = cb.delayed;
+                    send_delayed(&mut mb, &plan, s, &cb.index[..nd], true, |u, t| cb.get(u, t), |i, t| cb.get(nd + i, t));
+                    send_cb_rows(&mut mb, &plan, s, 0..r, true, |i, j| cb.get(nd + i, nd + j));
+                    ctx.free(cb.bytes());
                 }
                 None => {
                     send_delayed(&mut mb, &plan, s, &[], false, |_, _| 0.0, |_, _| 0.0);
@@ -1065,8 +1064,7 @@ fn master_front(
     out.nulls.extend(res.nulls.iter().map(|&q| sym.perm[findex[q]]));
     out.max_front = m;
     out.count_pivots(&res.pivots, ctx.tiny_abs);
-    panel.truncate(m * ne);
-    panel.shrink_to_fit();
+    crate::store::pack_panel_in_place(&mut panel, m, ne);
     ctx.free(bytes);
     ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: res.pivots })?;
     Ok(out)
@@ -1346,7 +1344,7 @@ pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split
         let (c, r) = (f.ncols(), f.rows.len());
         let m = c + r;
         let q = p.master as usize;
-        out[q].factor_bytes += (8 * m * c + 8 * m) as u64;
+        out[q].factor_bytes += (8 * crate::store::panel_len(m, c) + 8 * m) as u64;
         out[q].fronts += 1;
         if !p.shared() {
             out[q].flops += front_flops(m, c);

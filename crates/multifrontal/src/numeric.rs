@@ -156,11 +156,42 @@ pub struct NumericFactor {
 }
 
 /// A front's Schur complement waiting for its parent: index list (final positions,
-/// delayed variables first) and the lower triangle, column-major k × k.
+/// delayed variables first) and the lower triangle packed by columns (column j holds rows
+/// j..k): half the memory of a square block, and no page is touched that is never read.
 pub(crate) struct ContributionBlock {
     pub(crate) index: Vec<usize>,
     pub(crate) delayed: usize,
     pub(crate) data: Vec<f64>,
+}
+
+/// Entries of a packed lower triangle of order k.
+pub(crate) fn packed_len(k: usize) -> usize {
+    k * (k + 1) / 2
+}
+
+/// Offset of column j in a packed lower triangle of order k.
+#[inline]
+pub(crate) fn packed_col(k: usize, j: usize) -> usize {
+    j * (2 * k - j + 1) / 2
+}
+
+impl ContributionBlock {
+    /// Entry (i, j), i ≥ j.
+    #[inline]
+    pub(crate) fn get(&self, i: usize, j: usize) -> f64 {
+        self.data[packed_col(self.index.len(), j) + (i - j)]
+    }
+
+    /// Column j, rows j..k.
+    #[inline]
+    pub(crate) fn col(&self, j: usize) -> &[f64] {
+        let k = self.index.len();
+        &self.data[packed_col(k, j)..packed_col(k, j) + (k - j)]
+    }
+
+    pub(crate) fn bytes(&self) -> u64 {
+        (8 * packed_len(self.index.len())) as u64
+    }
 }
 
 /// Shared state of one factorization.
@@ -312,7 +343,7 @@ thread_local! {
     static CB_POOL: std::cell::RefCell<Vec<Vec<f64>>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// A buffer of length `len` (contents unspecified) from this thread's pool, or a new one.
+/// An empty buffer with room for `len` entries from this thread's pool, or a new one.
 fn take_cb_buffer(len: usize) -> Vec<f64> {
     let found = CB_POOL.with(|p| {
         let mut p = p.borrow_mut();
@@ -321,7 +352,6 @@ fn take_cb_buffer(len: usize) -> Vec<f64> {
     });
     let mut v = found.unwrap_or_else(|| alloc_large(len));
     v.clear();
-    v.resize(len, 0.0);
     v
 }
 
@@ -345,6 +375,7 @@ pub(crate) fn release_thread_buffers() {
     let clear = || {
         FRONT_BUFFER.with(|b| drop(std::mem::take(&mut *b.borrow_mut())));
         CB_POOL.with(|p| p.borrow_mut().clear());
+        crate::dense::release_work();
     };
     rayon::broadcast(|_| clear());
     clear();
@@ -422,23 +453,20 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
             // lower triangle and each column is one scattered axpy
             for b in 0..k {
                 let dst = &mut fm[pos[b] * m..(pos[b] + 1) * m];
-                let col = &cb.data[b * k..(b + 1) * k];
-                for a in b..k {
-                    dst[pos[a]] += col[a];
+                for (&pa, &v) in pos[b..].iter().zip(cb.col(b)) {
+                    dst[pa] += v;
                 }
             }
         } else {
             for b in 0..k {
                 let pb = pos[b];
-                let col = &cb.data[b * k..(b + 1) * k];
-                for a in b..k {
-                    let pa = pos[a];
+                for (&pa, &v) in pos[b..].iter().zip(cb.col(b)) {
                     let (r, c) = if pa >= pb { (pa, pb) } else { (pb, pa) };
-                    fm[r + c * m] += col[a];
+                    fm[r + c * m] += v;
                 }
             }
         }
-        ctx.free((8 * k * k) as u64);
+        ctx.free(cb.bytes());
     }
     for cb in cbs {
         give_cb_buffer(cb.data);
@@ -468,16 +496,17 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     let cb = if root {
         None
     } else {
-        let mut data = take_cb_buffer(k * k);
+        let mut data = take_cb_buffer(packed_len(k));
         for b in 0..k {
-            data[b * k + b..(b + 1) * k].copy_from_slice(&fm[(ne + b) + (ne + b) * m..(ne + b) * m + m]);
+            data.extend_from_slice(&fm[(ne + b) + (ne + b) * m..(ne + b) * m + m]);
         }
-        ctx.alloc((8 * k * k) as u64);
-        Some(ContributionBlock { index: findex[ne..].to_vec(), delayed: nfs - ne, data })
+        let cb = ContributionBlock { index: findex[ne..].to_vec(), delayed: nfs - ne, data };
+        ctx.alloc(cb.bytes());
+        Some(cb)
     };
     // the panel: the first ne columns
-    let mut panel = alloc_large(m * ne);
-    panel.extend_from_slice(&fm[..m * ne]);
+    let mut panel = alloc_large(crate::store::panel_len(m, ne));
+    crate::store::pack_panel(&mut panel, &fm, m, ne);
     fm.truncate(m * m);
     FRONT_BUFFER.with(|b| *b.borrow_mut() = fm);
     ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: r.pivots })?;

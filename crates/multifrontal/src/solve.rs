@@ -18,7 +18,7 @@
 //! The right-hand sides are held row-major (n × k, a row's k values together) so that a
 //! subtree's rows are one contiguous slice.
 
-use faer::{MatMut, MatRef, Par};
+use faer::{MatMut, Par};
 use rayon::prelude::*;
 
 use crate::dense::Pivot;
@@ -177,12 +177,16 @@ fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
     x.gather(&p.index, buf);
     {
         let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
-        let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
-        let (mut y1, mut y2) = y.as_mut().split_at_row_mut(ne);
-        faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l.subrows(0, ne), y1.as_mut(), Par::Seq);
-        if m > ne {
-            faer::linalg::matmul::matmul(y2.as_mut(), faer::Accum::Add, l.subrows(ne, m - ne), y1.as_ref(), -1.0, Par::Seq);
+        // block by block: y_b = L_bb⁻¹ y_b, then every row below gets −L_·b y_b
+        for (j0, l) in p.blocks() {
+            let w = l.ncols();
+            let (mut yb, below) = y.as_mut().subrows_mut(j0, m - j0).split_at_row_mut(w);
+            faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l.subrows(0, w), yb.as_mut(), Par::Seq);
+            if m > j0 + w {
+                faer::linalg::matmul::matmul(below, faer::Accum::Add, l.subrows(w, m - j0 - w), yb.as_ref(), -1.0, Par::Seq);
+            }
         }
+        let mut y1 = y.subrows_mut(0, ne);
         let mut q = 0;
         for piv in &p.pivots {
             match *piv {
@@ -217,19 +221,27 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
     x.gather(&p.index, buf);
     {
         let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
-        let l = MatRef::from_column_major_slice(&p.l[..], m, ne);
-        let (mut y1, y2) = y.as_mut().split_at_row_mut(ne);
-        if m > ne {
-            faer::linalg::matmul::matmul(
-                y1.as_mut(),
-                faer::Accum::Add,
-                l.subrows(ne, m - ne).transpose(),
-                y2.as_ref(),
-                -1.0,
+        // blocks in reverse: the rows below a block are final (later pivots) or given
+        let blocks: Vec<_> = p.blocks().collect();
+        for &(j0, l) in blocks.iter().rev() {
+            let w = l.ncols();
+            let (mut yb, below) = y.as_mut().subrows_mut(j0, m - j0).split_at_row_mut(w);
+            if m > j0 + w {
+                faer::linalg::matmul::matmul(
+                    yb.as_mut(),
+                    faer::Accum::Add,
+                    l.subrows(w, m - j0 - w).transpose(),
+                    below.as_ref(),
+                    -1.0,
+                    Par::Seq,
+                );
+            }
+            faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(
+                l.subrows(0, w).transpose(),
+                yb.as_mut(),
                 Par::Seq,
             );
         }
-        faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(l.subrows(0, ne).transpose(), y1.as_mut(), Par::Seq);
     }
     x.scatter(&p.index[..ne], buf, m);
 }

@@ -21,8 +21,8 @@ use crate::dense::Pivot;
 use crate::error::FactorError;
 
 /// The eliminated part of one front: `index` (final positions of its m rows in front
-/// order), the m × ne panel [L₁₁; L₂₁] column-major (unit diagonal implied, 2×2 blocks'
-/// sub-diagonal entry zero), and D.
+/// order), the m × ne panel [L₁₁; L₂₁] (unit diagonal implied, 2×2 blocks' sub-diagonal
+/// entry zero) in the blocked trapezoid layout of [`panel_len`], and D.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrontFactor {
     pub index: Vec<usize>,
@@ -31,9 +31,59 @@ pub struct FrontFactor {
     pub pivots: Vec<Pivot>,
 }
 
+/// Column width of the blocks in which a panel is stored.
+pub const PANEL_BLOCK: usize = 64;
+
+/// Stored entries of an m × ne panel: column blocks of [`PANEL_BLOCK`] columns, each kept
+/// column-major from its first diagonal row down (rows j₀..m), one after the other. Only
+/// the upper triangles of the small diagonal blocks are stored beyond L's own entries,
+/// not the whole upper triangle of L₁₁ (for a root front that is nearly half its panel).
+pub fn panel_len(m: usize, ne: usize) -> usize {
+    (0..ne).step_by(PANEL_BLOCK).map(|j0| (m - j0) * PANEL_BLOCK.min(ne - j0)).sum()
+}
+
+/// Appends to `l` the blocked panel of the first `ne` columns of the column-major m × ·
+/// matrix `f` (leading dimension m).
+pub fn pack_panel(l: &mut Vec<f64>, f: &[f64], m: usize, ne: usize) {
+    for j0 in (0..ne).step_by(PANEL_BLOCK) {
+        for c in j0..(j0 + PANEL_BLOCK).min(ne) {
+            l.extend_from_slice(&f[c * m + j0..(c + 1) * m]);
+        }
+    }
+}
+
+/// [`pack_panel`] in place: the blocked panel of `f`'s first `ne` columns moves to the
+/// front of `f`, which is then cut to it. Every column moves to a lower offset, so the
+/// columns are moved in order and no entry is overwritten before it is read.
+pub fn pack_panel_in_place(f: &mut Vec<f64>, m: usize, ne: usize) {
+    let mut at = 0;
+    for j0 in (0..ne).step_by(PANEL_BLOCK) {
+        for c in j0..(j0 + PANEL_BLOCK).min(ne) {
+            f.copy_within(c * m + j0..(c + 1) * m, at);
+            at += m - j0;
+        }
+    }
+    f.truncate(at);
+    f.shrink_to_fit();
+}
+
 impl FrontFactor {
     pub fn m(&self) -> usize {
         self.index.len()
+    }
+
+    /// The stored column blocks in order: (first column j₀, the (m − j₀) × w block whose
+    /// top w × w part is the unit lower diagonal block).
+    pub fn blocks(&self) -> impl Iterator<Item = (usize, faer::MatRef<'_, f64>)> + '_ {
+        let (m, ne) = (self.m(), self.ne);
+        let mut at = 0;
+        (0..ne).step_by(PANEL_BLOCK).map(move |j0| {
+            let w = PANEL_BLOCK.min(ne - j0);
+            let len = (m - j0) * w;
+            let b = faer::MatRef::from_column_major_slice(&self.l[at..at + len], m - j0, w);
+            at += len;
+            (j0, b)
+        })
     }
     /// Bytes held by this panel.
     pub fn bytes(&self) -> u64 {
@@ -130,12 +180,12 @@ impl OutOfCoreStore {
         let mut h = [0u64; 3];
         file.read_exact_at(bytemuck::cast_slice_mut(&mut h), offset).map_err(io)?;
         let (m, ne, np) = (h[0] as usize, h[1] as usize, h[2] as usize);
-        if 8 * (3 + m + 4 * np + m * ne) as u64 != len {
+        if ne > m || 8 * (3 + m + 4 * np + panel_len(m, ne)) as u64 != len {
             return Err(corrupt());
         }
         let mut w = vec![0u64; m + 4 * np];
         file.read_exact_at(bytemuck::cast_slice_mut(&mut w), offset + 24).map_err(io)?;
-        let mut l = vec![0.0f64; m * ne];
+        let mut l = vec![0.0f64; panel_len(m, ne)];
         file.read_exact_at(bytemuck::cast_slice_mut(&mut l), offset + 24 + 8 * w.len() as u64).map_err(io)?;
         let index = w[..m].iter().map(|&i| i as usize).collect();
         let mut pivots = Vec::with_capacity(np);

@@ -536,7 +536,7 @@ fn predict(fronts: &[Front], nsv: usize) -> Prediction {
         let m = c + r;
         p.factor_entries += trapezoid_entries(m, c);
         p.flops += front_flops(m, c);
-        p.factor_bytes += (8 * m * c) as u64;
+        p.factor_bytes += (8 * crate::store::panel_len(m, c)) as u64;
         p.max_front = p.max_front.max(m);
     }
     p.peak_active_bytes = active_peak(fronts);
@@ -556,7 +556,7 @@ pub(crate) fn active_peak(fronts: &[Front]) -> u64 {
         for _ in &f.children {
             on_stack -= stack.pop().unwrap_or(0);
         }
-        let cb = (8 * r * r) as u64;
+        let cb = (4 * r * (r + 1)) as u64; // packed lower triangle
         peak = peak.max(on_stack + front_bytes.max(cb));
         if f.parent.is_some() {
             stack.push(cb);
