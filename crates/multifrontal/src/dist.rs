@@ -1066,7 +1066,9 @@ fn master_front(
     out.count_pivots(&res.pivots, ctx.tiny_abs);
     crate::store::pack_panel_in_place(&mut panel, m, ne);
     ctx.free(bytes);
-    ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: res.pivots })?;
+    if let Some(spent) = ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: res.pivots })? {
+        crate::numeric::give_cb_buffer(spent);
+    }
     Ok(out)
 }
 

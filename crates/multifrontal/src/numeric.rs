@@ -344,7 +344,7 @@ thread_local! {
 }
 
 /// An empty buffer with room for `len` entries from this thread's pool, or a new one.
-fn take_cb_buffer(len: usize) -> Vec<f64> {
+pub(crate) fn take_cb_buffer(len: usize) -> Vec<f64> {
     let found = CB_POOL.with(|p| {
         let mut p = p.borrow_mut();
         let best = p.iter().enumerate().filter(|(_, b)| b.capacity() >= len).min_by_key(|(_, b)| b.capacity()).map(|(i, _)| i);
@@ -356,7 +356,7 @@ fn take_cb_buffer(len: usize) -> Vec<f64> {
 }
 
 /// Returns a buffer to this thread's pool (bounded, so the pool never hoards memory).
-fn give_cb_buffer(v: Vec<f64>) {
+pub(crate) fn give_cb_buffer(v: Vec<f64>) {
     CB_POOL.with(|p| {
         let mut p = p.borrow_mut();
         let held: usize = p.iter().map(|b| b.capacity()).sum();
@@ -505,11 +505,16 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
         Some(cb)
     };
     // the panel: the first ne columns
-    let mut panel = alloc_large(crate::store::panel_len(m, ne));
+    // out of core the panel is on its way to disk: its buffer comes back from the store
+    // into this thread's pool; in core it stays, so it gets its own pages
+    let len = crate::store::panel_len(m, ne);
+    let mut panel = if ctx.opts.ooc.is_some() { take_cb_buffer(len) } else { alloc_large(len) };
     crate::store::pack_panel(&mut panel, &fm, m, ne);
     fm.truncate(m * m);
     FRONT_BUFFER.with(|b| *b.borrow_mut() = fm);
-    ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: r.pivots })?;
+    if let Some(spent) = ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: r.pivots })? {
+        give_cb_buffer(spent);
+    }
     ctx.free(front_bytes);
     ctx.t_copy.fetch_add(t_copy.elapsed().as_nanos() as u64, AtomicOrdering::Relaxed);
     Ok((cb, outcome))

@@ -93,7 +93,9 @@ impl FrontFactor {
 
 /// Where finished panels live. Thread-safe: subtrees are factored in parallel.
 pub trait FactorStore: Send + Sync {
-    fn put(&self, front: usize, panel: FrontFactor) -> Result<(), FactorError>;
+    /// Takes the panel of `front`. When the panel went to disk, L's buffer comes back,
+    /// free for the caller's next panel (fresh pages cost more than reused ones).
+    fn put(&self, front: usize, panel: FrontFactor) -> Result<Option<Vec<f64>>, FactorError>;
     fn get(&self, front: usize) -> Result<Arc<FrontFactor>, FactorError>;
     /// Bytes currently held in memory.
     fn bytes_in_core(&self) -> u64;
@@ -171,7 +173,16 @@ impl OutOfCoreStore {
         })
     }
 
-    fn read_panel(file: &File, path: &std::path::Path, front: usize, offset: u64, len: u64) -> Result<FrontFactor, FactorError> {
+    /// Reads one panel's record; L goes into `spare` when it has room (its pages are
+    /// mapped already: fresh pages cost the reader more than the read itself).
+    fn read_panel(
+        file: &File,
+        path: &std::path::Path,
+        front: usize,
+        offset: u64,
+        len: u64,
+        spare: Option<Vec<f64>>,
+    ) -> Result<FrontFactor, FactorError> {
         let io = |e: std::io::Error| {
             FactorError::Store(format!("out-of-core file {}: reading the panel of front {front}: {e}", path.display()))
         };
@@ -185,7 +196,15 @@ impl OutOfCoreStore {
         }
         let mut w = vec![0u64; m + 4 * np];
         file.read_exact_at(bytemuck::cast_slice_mut(&mut w), offset + 24).map_err(io)?;
-        let mut l = vec![0.0f64; panel_len(m, ne)];
+        let nl = panel_len(m, ne);
+        let mut l = match spare {
+            Some(mut v) if v.capacity() >= nl => {
+                v.clear();
+                v.resize(nl, 0.0);
+                v
+            }
+            _ => vec![0.0f64; nl],
+        };
         file.read_exact_at(bytemuck::cast_slice_mut(&mut l), offset + 24 + 8 * w.len() as u64).map_err(io)?;
         let index = w[..m].iter().map(|&i| i as usize).collect();
         let mut pivots = Vec::with_capacity(np);
@@ -222,7 +241,7 @@ fn record_len(p: &FrontFactor) -> u64 {
 }
 
 impl FactorStore for OutOfCoreStore {
-    fn put(&self, front: usize, panel: FrontFactor) -> Result<(), FactorError> {
+    fn put(&self, front: usize, panel: FrontFactor) -> Result<Option<Vec<f64>>, FactorError> {
         let bytes = panel.bytes();
         let mut slots = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
         if front >= slots.len() {
@@ -231,7 +250,7 @@ impl FactorStore for OutOfCoreStore {
         if self.in_core.load(Ordering::Relaxed) + bytes <= self.budget {
             self.in_core.fetch_add(bytes, Ordering::Relaxed);
             slots[front] = Slot::Core(Arc::new(panel));
-            return Ok(());
+            return Ok(None);
         }
         drop(slots);
         let head = encode_head(&panel);
@@ -251,11 +270,10 @@ impl FactorStore for OutOfCoreStore {
         };
         self.file.write_all_at(&head, offset).map_err(werr)?;
         self.file.write_all_at(bytemuck::cast_slice(&panel.l), offset + head.len() as u64).map_err(werr)?;
-        drop(panel);
         self.on_disk.fetch_add(len, Ordering::Relaxed);
         let mut slots = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
         slots[front] = Slot::Disk { offset, len };
-        Ok(())
+        Ok(Some(panel.l))
     }
 
     fn get(&self, front: usize) -> Result<Arc<FrontFactor>, FactorError> {
@@ -265,7 +283,7 @@ impl FactorStore for OutOfCoreStore {
         };
         match slot {
             Slot::Core(p) => Ok(p),
-            Slot::Disk { offset, len } => Ok(Arc::new(Self::read_panel(&self.file, &self.path, front, offset, len)?)),
+            Slot::Disk { offset, len } => Ok(Arc::new(Self::read_panel(&self.file, &self.path, front, offset, len, None)?)),
             Slot::Empty => Err(FactorError::Store(format!("front {front} has no panel"))),
         }
     }
@@ -287,10 +305,23 @@ impl FactorStore for OutOfCoreStore {
         let file = Arc::clone(&self.file);
         let path = self.path.clone();
         std::thread::spawn(move || {
+            // the panels read and handed out lately: one the solve has let go of lends
+            // its buffer to the next read
+            let mut lent: std::collections::VecDeque<Arc<FrontFactor>> = Default::default();
             for (slot, front) in slots.into_iter().zip(order) {
                 let item = match slot {
                     Slot::Core(p) => Ok(p),
-                    Slot::Disk { offset, len } => Self::read_panel(&file, &path, front, offset, len).map(Arc::new),
+                    Slot::Disk { offset, len } => {
+                        let spare = take_spare(&mut lent, len as usize / 8);
+                        let read = Self::read_panel(&file, &path, front, offset, len, spare).map(Arc::new);
+                        if let Ok(p) = &read {
+                            lent.push_back(Arc::clone(p));
+                            if lent.len() > READ_AHEAD + SPARE_PANELS {
+                                lent.pop_front();
+                            }
+                        }
+                        read
+                    }
                     Slot::Empty => Err(FactorError::Store(format!("front {front} has no panel"))),
                 };
                 let failed = item.is_err();
@@ -302,6 +333,22 @@ impl FactorStore for OutOfCoreStore {
         });
         Box::new(rx.into_iter())
     }
+}
+
+/// Panels a stream keeps for reuse beyond those in flight.
+const SPARE_PANELS: usize = 3;
+
+/// The smallest buffer with room for `need` entries among the lent panels the solve has
+/// dropped (only the stream still holds them), taken out of the list.
+fn take_spare(lent: &mut std::collections::VecDeque<Arc<FrontFactor>>, need: usize) -> Option<Vec<f64>> {
+    let best = lent
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| Arc::strong_count(p) == 1 && p.l.capacity() >= need)
+        .min_by_key(|(_, p)| p.l.capacity())
+        .map(|(i, _)| i)?;
+    let p = lent.remove(best)?;
+    Arc::try_unwrap(p).ok().map(|f| f.l)
 }
 
 /// Every panel in memory.
@@ -317,12 +364,12 @@ impl InCoreStore {
 }
 
 impl FactorStore for InCoreStore {
-    fn put(&self, front: usize, panel: FrontFactor) -> Result<(), FactorError> {
+    fn put(&self, front: usize, panel: FrontFactor) -> Result<Option<Vec<f64>>, FactorError> {
         self.bytes.fetch_add(panel.bytes(), std::sync::atomic::Ordering::Relaxed);
         let mut s = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
         let slot = s.get_mut(front).ok_or_else(|| FactorError::Store(format!("front {front} out of range")))?;
         *slot = Some(Arc::new(panel));
-        Ok(())
+        Ok(None)
     }
     fn get(&self, front: usize) -> Result<Arc<FrontFactor>, FactorError> {
         let s = self.slots.lock().map_err(|_| FactorError::Store("poisoned lock".into()))?;
