@@ -125,7 +125,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         ((x >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     });
     let t = Instant::now();
-    let _x0 = factor.solve(comm, &b)?;
+    drop(factor.solve(comm, &b)?);
     let t_solve = util::secs(t);
     let t = Instant::now();
     let (_, rep) = factor.solve_refined(comm, &mat, &b, &RefineOptions { max_steps: a.refine, ..Default::default() })?;

@@ -65,15 +65,15 @@ const READ_PEAK: f64 = 1.65;
 /// Rank 0's extra memory during the analysis, bytes per stored lower entry of A: the
 /// gathered pattern, the graph, METIS, the tree with its index maps; on several ranks
 /// also the plans it scatters.
-const ANALYSIS_PEAK_ONE: f64 = 42.0;
+const ANALYSIS_PEAK_ONE: f64 = 32.0;
 const ANALYSIS_PEAK_MANY: f64 = 58.0;
-/// What one rank keeps of the analysis, bytes per lower entry: the whole tree and the
-/// pattern (for the equilibration) on one rank, its share of the index maps on several.
-const ANALYSIS_KEEP_ONE: f64 = 25.0;
+/// What one rank keeps of the analysis, bytes per lower entry: the tree and its row lists
+/// on one rank (which reads A's rows in place and keeps no map of A's entries), its share
+/// of the index maps of A's entries on several.
+const ANALYSIS_KEEP_ONE: f64 = 3.0;
 const ANALYSIS_KEEP_SHARE: f64 = 16.0;
-/// A's values on their way into the fronts, bytes per (local) lower entry: taken and
-/// scaled in place on one rank, routed from the row distribution on several.
-const VALUES_ONE: f64 = 8.0;
+/// A's values on their way into the fronts, bytes per (local) lower entry, on several
+/// ranks: routed from the row distribution (one rank reads A's rows in place).
 const VALUES_SHARE: f64 = 16.0;
 /// One rank factors independent subtrees on several threads at once: more fronts and
 /// contribution blocks are alive than in the sequential traversal the analysis counts.
@@ -125,14 +125,17 @@ pub fn predict_rank(
         Some(b) => r.factor_bytes.min(b),
     };
     let (active, values) = if p == 1 {
-        (THREADED_ACTIVE * r.active_bytes as f64, VALUES_ONE * lower)
+        (THREADED_ACTIVE * r.active_bytes as f64, 0.0)
     } else {
         (r.active_bytes as f64, VALUES_SHARE * lower * share)
     };
     let transit = if ooc_budget.is_some() { OOC_TRANSIT * r.factor_bytes as f64 } else { 0.0 };
     let factor = resident + keep + in_core as f64 + active + values + transit;
     let k = nrhs as f64;
-    let rhs = if p == 1 { 16.0 * n * k } else { 8.0 * n * k } + 48.0 * n * share * k;
+    // one rank: the right-hand sides, the solution, the residual (then the correction in
+    // its place) and the solve's permuted copy; several ranks: each keeps a full-length
+    // block during a solve, and its rows of the others
+    let rhs = if p == 1 { 32.0 * n * k } else { 8.0 * n * k + 48.0 * n * share * k };
     let solve = resident + keep + in_core as f64 + rhs;
     let peak = read.max(analysis).max(factor).max(solve);
     RankMemory {

@@ -213,10 +213,12 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, peer_inputs: Option<&Path>)
         let dir = peer_inputs.map(|d| d.join(format!("model-{q}")));
         if let Some(d) = &dir {
             write_peer_inputs(d, &apd, &aind, spd_shift, sigma)?;
+            // the model itself, for `femor factor` in its own process beside the peers
+            femor_io::h5store::write_model(comm, m, &d.join("model.h5"))?;
         }
         let spd = measure(comm, &apd, false, reps)?;
         let ind = measure(comm, &aind, true, reps)?;
-        out.push(json!({"model": name, "shift_hz": hz, "spd": spd, "indefinite": ind,
+        out.push(json!({"model": name, "shift_hz": hz, "spd_shift": spd_shift, "sigma": sigma, "spd": spd, "indefinite": ind,
             "peer_inputs": dir.map(|d| d.display().to_string())}));
     }
     Ok(json!({"ranks": comm.size(), "threads": rayon::current_num_threads(), "gemm_gflops": gemm_rate(2000, 3), "models": out,
@@ -274,6 +276,20 @@ fn run_peers(dir: &Path, reps: usize) -> Value {
     v
 }
 
+/// `femor factor` in its own process on the model of `dir` at shift λ, like a peer: read,
+/// analyse, factor, solve the 24 right-hand sides and refine; its JSON (peak RSS and the
+/// times of every phase), or the error.
+fn femor_alone(dir: &Path, lambda: f64) -> Value {
+    let run = || -> Result<Value> {
+        let mut cmd = super::femor_command(Layout { ranks: 1, threads: 2 })?;
+        cmd.arg("factor").arg(dir.join("model.h5")).arg(format!("--shift={lambda:e}")).args(["--nrhs", "24", "--json"]);
+        let out = cmd.output().context("starting femor factor")?;
+        anyhow::ensure!(out.status.success(), "femor factor failed: {}", String::from_utf8_lossy(&out.stderr));
+        Ok(serde_json::from_slice(&out.stdout)?)
+    };
+    run().unwrap_or_else(|e| json!({"error": format!("{e:#}")}))
+}
+
 /// Median of a peer's runs of `key` (None when every run failed).
 fn peer_median(runs: &Value, key: &str) -> Option<(f64, f64, f64)> {
     let x: Vec<f64> = runs.as_array()?.iter().filter_map(|r| r[key].as_f64()).collect();
@@ -295,6 +311,10 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             if let Some(d) = m["peer_inputs"].as_str().map(PathBuf::from) {
                 eprintln!("femor bench factor: peers on {}", m["model"].as_str().unwrap_or(""));
                 m["peers"] = run_peers(&d, reps);
+                m["femor_alone"] = json!({
+                    "spd": femor_alone(&d, m["spd_shift"].as_f64().context("spd_shift")?),
+                    "indefinite": femor_alone(&d, m["sigma"].as_f64().context("sigma")?),
+                });
                 let _ = std::fs::remove_dir_all(&d);
             }
         }
@@ -344,7 +364,7 @@ fn peers_table(v: &Value, md: &mut String) {
     if models.is_empty() {
         return;
     }
-    md.push_str("\nPeers on the same matrices and the same 24 right-hand sides (`../shared/peers/`, each its own process after femor's worker, 2 threads, METIS; MUMPS 5.5.1 sequential with METIS_NodeND on the uncompressed graph (its analysis column includes that call), femor METIS on the compressed one; medians of the repetitions). *femor / peer* compares femor's numeric factorization and solve above with the peer's; entries are the factor's stored entries (MUMPS INFOG(29), CHOLMOD nnz(L), PARDISO iparm(18)); the peer's peak RSS includes reading its input.\n\n| model | case | peer | analysis (s) | factor (s) | 24-RHS solve (s) | femor / peer: factor | solve | factor entries | femor / peer: entries | peer peak RSS | residual |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    md.push_str("\nPeers on the same matrices and the same 24 right-hand sides (`../shared/peers/`, each its own process after femor's worker, 2 threads, METIS; MUMPS 5.5.1 sequential with METIS_NodeND on the uncompressed graph (its analysis column includes that call), femor METIS on the compressed one; medians of the repetitions). *femor / peer* compares femor's numeric factorization and solve above with the peer's; entries are the factor's stored entries (MUMPS INFOG(29), CHOLMOD nnz(L), PARDISO iparm(18)); the peer's peak RSS includes reading its input, and so does femor's: `femor factor` in its own process on the same model (reading K and M from HDF5, forming A, analysis, factorization, the 24-RHS solve and refinement).\n\n| model | case | peer | analysis (s) | factor (s) | 24-RHS solve (s) | femor / peer: factor | solve | factor entries | femor / peer: entries | peer peak RSS | femor peak RSS | femor / peer: peak | residual |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in models {
         for (case, key, peer, label) in [
             ("indefinite", "indefinite", "mumps_indefinite", "MUMPS LDLᵀ (SYM = 2)"),
@@ -357,7 +377,7 @@ fn peers_table(v: &Value, md: &mut String) {
             let Some((pf, pflo, pfhi)) = peer_median(runs, "factor_s") else {
                 let err = m["peers"]["mumps_error"].as_str().or_else(|| runs[0]["error"].as_str()).unwrap_or("no result");
                 md.push_str(&format!(
-                    "| {} | {case} | {label} | — | — | — | — | — | — | — | — | {err} |\n",
+                    "| {} | {case} | {label} | — | — | — | — | — | — | — | — | — | — | {err} |\n",
                     m["model"].as_str().unwrap_or("")
                 ));
                 continue;
@@ -367,8 +387,9 @@ fn peers_table(v: &Value, md: &mut String) {
             let analysis = med("analysis_s") + peer_median(runs, "metis_s").map(|x| x.0).unwrap_or(0.0);
             let entries = runs[0]["factor_entries"].as_f64().unwrap_or(f64::NAN);
             let fe = f["factor_entries"].as_f64().unwrap_or(f64::NAN);
+            let femor_peak = m["femor_alone"][key]["peak_rss_bytes"][0].as_f64().map(|b| b / (1u64 << 30) as f64);
             md.push_str(&format!(
-                "| {} | {case} | {label} | {:.3} | {:.3} ({:.3}–{:.3}) | {:.3} | {:.2} | {:.2} | {:.0} | {:.2} | {:.2} GiB | {:.1e} |\n",
+                "| {} | {case} | {label} | {:.3} | {:.3} ({:.3}–{:.3}) | {:.3} | {:.2} | {:.2} | {:.0} | {:.2} | {:.2} GiB | {} | {} | {:.1e} |\n",
                 m["model"].as_str().unwrap_or(""),
                 analysis,
                 pf,
@@ -380,6 +401,8 @@ fn peers_table(v: &Value, md: &mut String) {
                 entries,
                 fe / entries,
                 med("rss_peak_GiB"),
+                femor_peak.map(|g| format!("{g:.2} GiB")).unwrap_or_else(|| "—".into()),
+                femor_peak.map(|g| format!("{:.2}", g / med("rss_peak_GiB"))).unwrap_or_else(|| "—".into()),
                 med("residual")
             ));
         }

@@ -57,7 +57,7 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec, Outbox, ReduceOp};
 
 use crate::dense::{factor_panel, Pivot};
 use crate::error::FactorError;
-use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia};
+use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia, Values};
 use crate::store::{FactorStore, FrontFactor};
 use crate::symbolic::{front_flops, trapezoid_entries, Front, Prediction, Symbolic};
 
@@ -764,7 +764,7 @@ pub fn factor(
     }
     let amax = comm.allreduce(values.iter().fold(0.0f64, |m, v| m.max(v.abs())), ReduceOp::Max);
     let private = comm.split(0, me as i32);
-    let ctx = Ctx::new(&plan.sym, &values, opts, store.as_ref(), amax);
+    let ctx = Ctx::new(&plan.sym, Values::Entries(&values), opts, store.as_ref(), amax);
     let mut stash = HashMap::new();
     let mut mb = Mailbox { comm: &private, me, epoch: 0, out: Outbox::default(), stash: &mut stash };
     let mut outcome = FrontOutcome::default();
@@ -972,8 +972,9 @@ fn master_front(
     let mut panel = alloc_large(m * nfs);
     panel.resize(m * nfs, 0.0);
     if ok {
+        let Values::Entries(values) = ctx.values else { unreachable!("several ranks route A's values to their fronts") };
         for &(lr, lc, src) in &fr.a_entries {
-            panel[shift(lr as usize) + lc as usize * m] += ctx.values[src as usize];
+            panel[shift(lr as usize) + lc as usize * m] += values[src as usize];
         }
         let mut off = ncol;
         for (ci, w) in delayed_msgs.iter().enumerate() {
@@ -1067,7 +1068,7 @@ fn master_front(
     crate::store::pack_panel_in_place(&mut panel, m, ne);
     ctx.free(bytes);
     if let Some(spent) = ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: res.pivots })? {
-        crate::numeric::give_cb_buffer(spent);
+        ctx.buffers.give_block(spent);
     }
     Ok(out)
 }

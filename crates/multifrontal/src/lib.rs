@@ -63,10 +63,24 @@ fn local_lower_pattern(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>) {
     (counts, rows)
 }
 
-/// The values of [`local_lower_pattern`]'s entries, in the same order.
-fn local_lower_values(a: &DistCsr, rank: usize) -> Vec<f64> {
-    let start = a.row_map().start(rank);
-    (0..a.local_nrows()).flat_map(|i| a.row(i).filter(move |&(j, _)| j >= start + i).map(|(_, v)| v)).collect()
+/// A fingerprint of this rank's CSR structure (row pointers and column indices): the
+/// factorization reads values by their position in the analysed layout, so a matrix with
+/// another layout must be refused, not silently misread.
+fn layout_fingerprint(a: &DistCsr) -> u64 {
+    // FNV-1a over the words, enough to tell layouts apart (not a cryptographic check)
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |w: u64| {
+        h ^= w;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    };
+    eat(a.nrows() as u64);
+    for &p in a.indptr() {
+        eat(p as u64);
+    }
+    for &c in a.local_cols() {
+        eat(c as u64);
+    }
+    h
 }
 
 /// The number of [`local_lower_pattern`]'s entries.
@@ -106,8 +120,8 @@ pub struct Analysis {
     sym: Option<Arc<Symbolic>>,
     /// more than one rank: this rank's part of the tree and the placement of every front
     dist: Option<Arc<dist::DistPlan>>,
-    /// the lower pattern A's values arrive in (rank 0), for the scaling
-    pattern: Option<Arc<symbolic::LowerPattern>>,
+    /// this rank's CSR layout the analysis was made for (see [`layout_fingerprint`])
+    layout: u64,
     prediction: Prediction,
     n: usize,
     local_nnz: usize,
@@ -129,7 +143,6 @@ impl Analysis {
         let all_counts = gather_concat(comm, counts);
         let all_rows = gather_concat(comm, rows);
         let mut result: Result<Option<Symbolic>, FactorError> = Ok(None);
-        let mut pattern = None;
         if let (Some(c), Some(r)) = (all_counts, all_rows) {
             let n = a.nrows();
             let mut colptr = Vec::with_capacity(n + 1);
@@ -140,12 +153,9 @@ impl Analysis {
             // usize and u64 have the same layout on the 64-bit targets femor builds for
             let rowidx: Vec<usize> = bytemuck::allocation::cast_vec(r);
             let p = symbolic::LowerPattern { n, colptr, rowidx };
-            result = symbolic::analyze_pattern(&p, opts).map(Some);
-            // the pattern serves the one-rank equilibration; several ranks let it go before
-            // the plans are scattered (rank 0's peak)
-            if comm.size() == 1 {
-                pattern = Some(Arc::new(p));
-            }
+            // one rank reads A's rows in place and needs no map of A's entries; several
+            // ranks route the values to the fronts by those maps
+            result = symbolic::analyze_pattern_with(&p, opts, comm.size() > 1).map(Some);
         }
         // agree on the outcome and share the prediction
         let ok = comm.all_ok(result.is_ok());
@@ -169,7 +179,7 @@ impl Analysis {
             return Ok(Analysis {
                 sym: None,
                 dist: Some(Arc::new(plan)),
-                pattern: None,
+                layout: layout_fingerprint(a),
                 prediction,
                 n: a.nrows(),
                 local_nnz,
@@ -179,7 +189,7 @@ impl Analysis {
         Ok(Analysis {
             sym: sym.map(Arc::new),
             dist: None,
-            pattern,
+            layout: layout_fingerprint(a),
             prediction,
             n: a.nrows(),
             local_nnz,
@@ -254,7 +264,8 @@ impl Factor {
     /// on every rank (unless `opts.allow_singular`).
     pub fn new(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions) -> Result<Factor, FactorError> {
         check_square(a)?;
-        if a.nrows() != analysis.n || !comm.all_ok(local_lower_count(a, comm.rank()) == analysis.local_nnz) {
+        let same = local_lower_count(a, comm.rank()) == analysis.local_nnz && layout_fingerprint(a) == analysis.layout;
+        if a.nrows() != analysis.n || !comm.all_ok(same) {
             return Err(FactorError::PatternMismatch("the matrix does not have the analysed pattern".into()));
         }
         if let Some(plan) = &analysis.dist {
@@ -274,16 +285,14 @@ impl Factor {
             let (df, stats) = dist::factor(comm, Arc::clone(plan), a, opts, store)?;
             return Ok(Factor { sym: None, num: None, dist: Some(df), scale: Vec::new(), stats, n: a.nrows() });
         }
-        let all_vals = gather_concat(comm, local_lower_values(a, comm.rank()));
+        // one rank: the values are read from A's rows where they are, scaled on the way in
         let mut outcome: Result<Option<NumericFactor>, FactorError> = Ok(None);
         let mut scale = Vec::new();
-        if let (Some(mut values), Some(sym)) = (all_vals, analysis.sym.as_ref()) {
+        if let Some(sym) = analysis.sym.as_ref() {
             if opts.scaling {
-                let p = analysis.pattern.as_ref().expect("the pattern is kept with the analysis on rank 0");
-                scale = scaling::equilibrate(p, &values);
-                scaling::apply(p, &scale, &mut values);
+                scale = dist::distributed_equilibration(comm, a);
             }
-            outcome = numeric::factor_values(sym, &values, opts).map(Some);
+            outcome = numeric::factor_rows(sym, a, &scale, opts).map(Some);
         }
         // share the outcome: 0 ok, 1 singular, 2 other error (message on rank 0)
         let (code, msg, stats) = match &outcome {
@@ -349,17 +358,28 @@ impl Factor {
 
     /// X = A⁻¹ B for a block of right-hand sides in their row distribution. Collective.
     pub fn solve(&self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, FactorError> {
-        if b.nrows() != self.n {
-            return Err(FactorError::DimMismatch(format!("right-hand side has {} rows, the matrix {}", b.nrows(), self.n)));
+        let mut x = b.clone();
+        self.solve_into(comm, &mut x)?;
+        Ok(x)
+    }
+
+    /// Overwrites the block of right-hand sides `x` with A⁻¹ x, in its row distribution.
+    /// One rank solves in x's own storage (besides it only the permuted copy the solve
+    /// works on): a block of right-hand sides is as large as a tenth of some factors.
+    /// Collective.
+    pub fn solve_into(&self, comm: &Comm, x: &mut DistMultiVec) -> Result<(), FactorError> {
+        if x.nrows() != self.n {
+            return Err(FactorError::DimMismatch(format!("right-hand side has {} rows, the matrix {}", x.nrows(), self.n)));
         }
         if let Some(d) = &self.dist {
-            return d.solve(comm, b);
+            *x = d.solve(comm, x)?;
+            return Ok(());
         }
-        let k = b.ncols();
-        let full = b.gather(comm, 0);
-        let mut result = Ok(None);
-        if let (Some(fm), Some(num), Some(sym)) = (full, self.num.as_ref(), self.sym.as_ref()) {
-            let mut x: Vec<f64> = (0..k).flat_map(|c| (0..self.n).map(move |i| (i, c))).map(|(i, c)| fm[(i, c)]).collect();
+        let k = x.ncols();
+        let mut result = Ok(());
+        if let (Some(num), Some(sym)) = (self.num.as_ref(), self.sym.as_ref()) {
+            // one rank holds every row, column by column
+            let data = x.local_data_mut();
             // A⁻¹ = S (S A S)⁻¹ S
             let scale = |x: &mut [f64]| {
                 if !self.scale.is_empty() {
@@ -370,19 +390,15 @@ impl Factor {
                     }
                 }
             };
-            scale(&mut x);
-            result = num.solve_in_place(sym, &mut x, k).map(|_| {
-                scale(&mut x);
-                Some(x)
-            });
+            scale(data);
+            result = num.solve_in_place(sym, data, k);
+            scale(data);
         }
         if !comm.all_ok(result.is_ok()) {
             result?;
             return Err(FactorError::Store("the solve failed on rank 0".into()));
         }
-        let x = result?;
-        let m = x.map(|x| faer::Mat::from_fn(self.n, k, |i, c| x[i + c * self.n]));
-        Ok(DistMultiVec::scatter(comm, b.map().clone(), 0, m.as_ref().map(|m| m.as_ref()))?)
+        Ok(())
     }
 
     /// Solves with iterative refinement on the distributed residual until the normwise
@@ -397,15 +413,18 @@ impl Factor {
         let k = b.ncols();
         let anorm = a.norm_inf(comm);
         let mut x = self.solve(comm, b)?;
-        let mut ax = DistMultiVec::zeros(comm, b.map().clone(), k);
+        // one block beside x and b: A x, then the residual b − A x in its place, then the
+        // correction in the residual's place
+        let mut r = DistMultiVec::zeros(comm, b.map().clone(), k);
         let mut ws = femor_distmat::SpmmWorkspace::default();
         let bnorm = col_inf_norms(comm, b);
         let mut report = RefinementReport { steps: vec![0; k], ..Default::default() };
         let mut err = Vec::new();
         for step in 0..=opts.max_steps {
-            a.spmm_with(comm, &x, &mut ax, &mut ws)?;
-            let mut r = b.clone();
-            r.axpy(-1.0, &ax)?;
+            a.spmm_with(comm, &x, &mut r, &mut ws)?;
+            for (ri, bi) in r.local_data_mut().iter_mut().zip(b.local_data()) {
+                *ri = bi - *ri;
+            }
             let rn = col_inf_norms(comm, &r);
             let xn = col_inf_norms(comm, &x);
             let new_err: Vec<f64> = (0..k)
@@ -430,12 +449,11 @@ impl Factor {
             if err.iter().all(|&e| e <= opts.tol) || step == opts.max_steps {
                 break;
             }
-            let d = self.solve(comm, &r)?;
+            self.solve_into(comm, &mut r)?;
             // columns already converged keep their solution
             for c in 0..k {
                 if err[c] > opts.tol {
-                    let dc = d.col(c).to_vec();
-                    for (xv, dv) in x.col_mut(c).iter_mut().zip(dc) {
+                    for (xv, dv) in x.col_mut(c).iter_mut().zip(r.col(c)) {
                         *xv += dv;
                     }
                     report.steps[c] += 1;

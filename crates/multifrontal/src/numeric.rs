@@ -18,8 +18,8 @@
 //! pivoting ([`crate::dense`]); its panel goes to the [`FactorStore`], its contribution
 //! block — delayed variables first — to the parent.
 
-use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering as AtomicOrdering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use faer::Par;
@@ -28,7 +28,9 @@ use rayon::prelude::*;
 use crate::dense::{factor_front, Pivot, PivotParams};
 use crate::error::FactorError;
 use crate::store::{FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
-use crate::symbolic::{front_flops, trapezoid_entries, Symbolic};
+use femor_distmat::DistCsr;
+
+use crate::symbolic::{front_flops, trapezoid_entries, Front, Symbolic};
 
 /// Options of the numeric phase.
 #[derive(Clone, Debug, PartialEq)]
@@ -194,10 +196,48 @@ impl ContributionBlock {
     }
 }
 
+/// Where a factorization reads A's values.
+#[derive(Clone, Copy)]
+pub(crate) enum Values<'a> {
+    /// indexed by the fronts' `a_entries` (already scaled)
+    Entries(&'a [f64]),
+    /// one rank: A's CSR rows (both triangles) where they are, scaled by `scale` (original
+    /// numbering; empty: not scaled) on their way into the fronts — no copy of A's values
+    /// and no per-entry index map (12 bytes per lower entry) beside them
+    Rows { a: &'a DistCsr, scale: &'a [f64] },
+}
+
+impl Values<'_> {
+    /// The largest magnitude of the (scaled) values.
+    fn max_abs(&self) -> f64 {
+        match *self {
+            Values::Entries(v) => v.iter().fold(0.0f64, |m, x| m.max(x.abs())),
+            Values::Rows { a, scale } => {
+                let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+                (0..a.local_nrows())
+                    .into_par_iter()
+                    .map(|i| {
+                        (indptr[i]..indptr[i + 1])
+                            .map(|k| {
+                                let v = vals[k].abs();
+                                if scale.is_empty() {
+                                    v
+                                } else {
+                                    v * scale[i] * scale[a.global_col(cols[k])]
+                                }
+                            })
+                            .fold(0.0f64, f64::max)
+                    })
+                    .reduce(|| 0.0, f64::max)
+            }
+        }
+    }
+}
+
 /// Shared state of one factorization.
 pub(crate) struct Ctx<'a> {
     pub(crate) sym: &'a Symbolic,
-    pub(crate) values: &'a [f64],
+    pub(crate) values: Values<'a>,
     pub(crate) opts: &'a FactorOptions,
     pub(crate) params_inner: PivotParams,
     pub(crate) params_root: PivotParams,
@@ -213,6 +253,7 @@ pub(crate) struct Ctx<'a> {
     pub(crate) delayed_remote: AtomicU64,
     /// pivots at most this large (and nonzero) are counted as tiny
     pub(crate) tiny_abs: f64,
+    pub(crate) buffers: Buffers,
 }
 
 impl<'a> Ctx<'a> {
@@ -220,7 +261,7 @@ impl<'a> Ctx<'a> {
     /// ranks) is `amax`: the pivot tests are relative to it.
     pub(crate) fn new(
         sym: &'a Symbolic,
-        values: &'a [f64],
+        values: Values<'a>,
         opts: &'a FactorOptions,
         store: &'a dyn FactorStore,
         amax: f64,
@@ -249,6 +290,7 @@ impl<'a> Ctx<'a> {
             t_copy: AtomicU64::new(0),
             delayed_remote: AtomicU64::new(0),
             tiny_abs: opts.tiny_pivot_tol * amax,
+            buffers: Buffers::new(rayon::current_num_threads()),
         }
     }
 }
@@ -319,8 +361,21 @@ impl FrontOutcome {
 /// large sizes: first-touch page faults on 4 KiB pages cost more than copying a panel.
 pub(crate) fn alloc_large(len: usize) -> Vec<f64> {
     let v: Vec<f64> = Vec::with_capacity(len);
+    advise_huge(&v);
+    v
+}
+
+/// Grows `v` to room for `len` entries in place where the allocator can (glibc moves a
+/// mapped block with mremap: the pages already touched stay), with huge pages requested.
+fn grow_large(v: &mut Vec<f64>, len: usize) {
+    v.reserve_exact(len.saturating_sub(v.len()));
+    advise_huge(v);
+}
+
+/// Asks for transparent huge pages over the whole 2 MiB pages of `v`'s allocation.
+fn advise_huge(v: &Vec<f64>) {
     const HUGE: usize = 2 << 20;
-    let bytes = len * 8;
+    let bytes = v.capacity() * 8;
     if bytes >= 2 * HUGE {
         let start = v.as_ptr() as usize;
         let aligned = (start + HUGE - 1) & !(HUGE - 1);
@@ -333,48 +388,108 @@ pub(crate) fn alloc_large(len: usize) -> Vec<f64> {
             }
         }
     }
-    v
 }
 
-thread_local! {
-    /// The reusable frontal-matrix buffer of this thread.
-    static FRONT_BUFFER: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
-    /// Contribution-block buffers returned after their extend-add, for reuse.
-    static CB_POOL: std::cell::RefCell<Vec<Vec<f64>>> = const { std::cell::RefCell::new(Vec::new()) };
+/// The frontal-matrix and contribution-block buffers of one factorization, shared by its
+/// threads for reuse: fresh pages cost this machine more (page faults, zeroing by the
+/// kernel) than the arithmetic of most fronts, and a buffer left with a thread that has
+/// gone idle near the root would only add to the peak.
+pub(crate) struct Buffers {
+    fronts: Mutex<Vec<Vec<f64>>>,
+    blocks: Mutex<Vec<Vec<f64>>>,
+    /// fronts being worked on now
+    busy: AtomicUsize,
+    /// bytes the block pool may keep
+    block_bytes: usize,
 }
 
-/// An empty buffer with room for `len` entries from this thread's pool, or a new one.
-pub(crate) fn take_cb_buffer(len: usize) -> Vec<f64> {
-    let found = CB_POOL.with(|p| {
-        let mut p = p.borrow_mut();
-        let best = p.iter().enumerate().filter(|(_, b)| b.capacity() >= len).min_by_key(|(_, b)| b.capacity()).map(|(i, _)| i);
-        best.map(|i| p.swap_remove(i))
-    });
-    let mut v = found.unwrap_or_else(|| alloc_large(len));
-    v.clear();
-    v
-}
+impl Buffers {
+    pub(crate) fn new(threads: usize) -> Buffers {
+        Buffers {
+            fronts: Mutex::new(Vec::new()),
+            blocks: Mutex::new(Vec::new()),
+            busy: AtomicUsize::new(0),
+            block_bytes: POOL_BYTES * threads.max(1),
+        }
+    }
 
-/// Returns a buffer to this thread's pool (bounded, so the pool never hoards memory).
-pub(crate) fn give_cb_buffer(v: Vec<f64>) {
-    CB_POOL.with(|p| {
-        let mut p = p.borrow_mut();
+    /// A buffer with room for a frontal matrix of `len` entries (its contents are
+    /// whatever was there): the smallest that fits, else the largest, grown. A front that
+    /// starts while no other is being worked on (the top of the tree) lets the other idle
+    /// buffers go.
+    pub(crate) fn take_front(&self, len: usize) -> Vec<f64> {
+        let alone = self.busy.fetch_add(1, AtomicOrdering::SeqCst) == 0;
+        let mut pool = lock(&self.fronts);
+        let fit = pool.iter().enumerate().filter(|(_, b)| b.capacity() >= len).min_by_key(|(_, b)| b.capacity());
+        let pick = fit.or_else(|| pool.iter().enumerate().max_by_key(|(_, b)| b.capacity())).map(|(i, _)| i);
+        let mut v = pick.map(|i| pool.swap_remove(i)).unwrap_or_default();
+        if alone {
+            pool.clear();
+        }
+        drop(pool);
+        if alone {
+            self.trim_blocks(POOL_BYTES);
+        }
+        if v.capacity() == 0 {
+            v = alloc_large(len);
+        } else if v.capacity() < len {
+            grow_large(&mut v, len);
+        }
+        v
+    }
+
+    /// Gives back a frontal-matrix buffer from [`Buffers::take_front`].
+    pub(crate) fn give_front(&self, v: Vec<f64>) {
+        lock(&self.fronts).push(v);
+        self.busy.fetch_sub(1, AtomicOrdering::SeqCst);
+    }
+
+    /// An empty buffer with room for `len` entries from the block pool, or a new one.
+    pub(crate) fn take_block(&self, len: usize) -> Vec<f64> {
+        let found = {
+            let mut p = lock(&self.blocks);
+            let best =
+                p.iter().enumerate().filter(|(_, b)| b.capacity() >= len).min_by_key(|(_, b)| b.capacity()).map(|(i, _)| i);
+            best.map(|i| p.swap_remove(i))
+        };
+        let mut v = found.unwrap_or_else(|| alloc_large(len));
+        v.clear();
+        v
+    }
+
+    /// Returns a buffer to the block pool (bounded, so the pool never hoards memory).
+    pub(crate) fn give_block(&self, v: Vec<f64>) {
+        let mut p = lock(&self.blocks);
         let held: usize = p.iter().map(|b| b.capacity()).sum();
-        if p.len() < 32 && (held + v.capacity()) * 8 <= POOL_BYTES {
+        if p.len() < 64 && (held + v.capacity()) * 8 <= self.block_bytes {
             p.push(v);
         }
-    });
+    }
+
+    /// Lets the smallest pooled blocks go until the pool holds at most `bytes`.
+    fn trim_blocks(&self, bytes: usize) {
+        let mut p = lock(&self.blocks);
+        p.sort_unstable_by_key(|b| std::cmp::Reverse(b.capacity()));
+        let mut held = 0;
+        p.retain(|b| {
+            held += b.capacity() * 8;
+            held <= bytes
+        });
+    }
 }
 
-/// Bytes of contribution-block buffers one thread keeps for reuse.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Bytes of contribution-block buffers kept for reuse, per thread.
 const POOL_BYTES: usize = 64 << 20;
 
-/// Frees every thread's front buffer and block pool (after a factorization: the solves and
-/// everything after them should not carry the largest front of each thread).
+/// Frees every thread's scratch (after a factorization: the solves and everything after
+/// them should not carry it).
 pub(crate) fn release_thread_buffers() {
     let clear = || {
-        FRONT_BUFFER.with(|b| drop(std::mem::take(&mut *b.borrow_mut())));
-        CB_POOL.with(|p| p.borrow_mut().clear());
+        POSITION.with(|p| drop(std::mem::take(&mut *p.borrow_mut())));
         crate::dense::release_work();
     };
     rayon::broadcast(|_| clear());
@@ -415,12 +530,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     let t_start = Instant::now();
     let front_bytes = (8 * m * m) as u64;
     ctx.alloc(front_bytes);
-    // one front buffer per thread, reused: fresh pages for every front cost more (page
-    // faults and zeroing by the kernel) than the arithmetic of most fronts
-    let mut fm = FRONT_BUFFER.with(|b| std::mem::take(&mut *b.borrow_mut()));
-    if fm.capacity() < m * m {
-        fm = alloc_large(m * m);
-    }
+    let mut fm = ctx.buffers.take_front(m * m);
     // only the lower triangle is ever read: zero just that
     if fm.len() < m * m {
         fm.resize(m * m, 0.0);
@@ -436,9 +546,14 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
             p + ndel
         }
     };
-    for &(lr, lc, src) in &f.a_entries {
-        let (r, c) = (shift(lr), lc as usize);
-        fm[r + c * m] += ctx.values[src as usize];
+    match ctx.values {
+        Values::Entries(values) => {
+            for &(lr, lc, src) in &f.a_entries {
+                let (r, c) = (shift(lr), lc as usize);
+                fm[r + c * m] += values[src as usize];
+            }
+        }
+        Values::Rows { a, scale } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
     }
     // extend-add
     let mut del_off = ncol;
@@ -469,7 +584,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
         ctx.free(cb.bytes());
     }
     for cb in cbs {
-        give_cb_buffer(cb.data);
+        ctx.buffers.give_block(cb.data);
     }
     let root = f.parent.is_none();
     let params = if root { &ctx.params_root } else { &ctx.params_inner };
@@ -496,7 +611,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     let cb = if root {
         None
     } else {
-        let mut data = take_cb_buffer(packed_len(k));
+        let mut data = ctx.buffers.take_block(packed_len(k));
         for b in 0..k {
             data.extend_from_slice(&fm[(ne + b) + (ne + b) * m..(ne + b) * m + m]);
         }
@@ -508,16 +623,53 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     // out of core the panel is on its way to disk: its buffer comes back from the store
     // into this thread's pool; in core it stays, so it gets its own pages
     let len = crate::store::panel_len(m, ne);
-    let mut panel = if ctx.opts.ooc.is_some() { take_cb_buffer(len) } else { alloc_large(len) };
+    let mut panel = if ctx.opts.ooc.is_some() { ctx.buffers.take_block(len) } else { alloc_large(len) };
     crate::store::pack_panel(&mut panel, &fm, m, ne);
     fm.truncate(m * m);
-    FRONT_BUFFER.with(|b| *b.borrow_mut() = fm);
+    ctx.buffers.give_front(fm);
     if let Some(spent) = ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: r.pivots })? {
-        give_cb_buffer(spent);
+        ctx.buffers.give_block(spent);
     }
     ctx.free(front_bytes);
     ctx.t_copy.fetch_add(t_copy.elapsed().as_nanos() as u64, AtomicOrdering::Relaxed);
     Ok((cb, outcome))
+}
+
+/// Adds A's entries of the front's own columns, read from A's rows (column c of the
+/// permuted lower triangle is row perm[c] of A from position c on), into the front `fm`
+/// of order m whose variables are `index`.
+fn assemble_rows(sym: &Symbolic, f: &Front, a: &DistCsr, scale: &[f64], index: &[usize], fm: &mut [f64], m: usize) {
+    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+    POSITION.with(|pos| {
+        let mut pos = pos.borrow_mut();
+        if pos.len() < sym.n {
+            pos.resize(sym.n, 0);
+        }
+        // every row of an entry of this front's columns is one of its variables, so the
+        // entries left from earlier fronts are never read
+        for (t, &v) in index.iter().enumerate() {
+            pos[v] = t as u32;
+        }
+        for c in f.col_start..f.col_end {
+            let o = sym.perm[c];
+            let dst = &mut fm[pos[c] as usize * m..][..m];
+            let so = if scale.is_empty() { 1.0 } else { scale[o] };
+            for k in indptr[o]..indptr[o + 1] {
+                let j = a.global_col(cols[k]);
+                let r = sym.iperm[j];
+                if r < c {
+                    continue;
+                }
+                let v = if scale.is_empty() { vals[k] } else { vals[k] * so * scale[j] };
+                dst[pos[r] as usize] += v;
+            }
+        }
+    });
+}
+
+thread_local! {
+    /// Position in the current front of each variable (final numbering), of this thread.
+    static POSITION: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// Inertia of D.
@@ -548,8 +700,31 @@ pub(crate) fn inertia_of(pivots: &[Pivot], out: &mut Inertia) {
     }
 }
 
-/// Factors A (its lower entries in the analysis's order) into an in-core store.
+/// Factors A (its lower entries in the analysis's order) into the store the options ask for.
 pub fn factor_values(sym: &Symbolic, values: &[f64], opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
+    if values.len() != sym.a_nnz {
+        return Err(FactorError::PatternMismatch(format!("{} values for {} analysed entries", values.len(), sym.a_nnz)));
+    }
+    factor_from(sym, Values::Entries(values), opts)
+}
+
+/// Factors S A S with A read from the rows of `a` on one rank (the pattern the analysis
+/// was made from, which may keep no per-entry maps) and S = diag(`scale`) in A's
+/// numbering (empty: S = I).
+pub fn factor_rows(sym: &Symbolic, a: &DistCsr, scale: &[f64], opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
+    if a.nrows() != sym.n || a.local_nrows() != sym.n || !(scale.is_empty() || scale.len() == sym.n) {
+        return Err(FactorError::DimMismatch(format!(
+            "{} of {} rows on this rank and {} scale factors for {} unknowns",
+            a.local_nrows(),
+            a.nrows(),
+            scale.len(),
+            sym.n
+        )));
+    }
+    factor_from(sym, Values::Rows { a, scale }, opts)
+}
+
+fn factor_from(sym: &Symbolic, values: Values<'_>, opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
     let store: Box<dyn FactorStore> = match &opts.ooc {
         None => Box::new(InCoreStore::new(sym.fronts.len())),
         Some(o) => {
@@ -587,17 +762,14 @@ pub(crate) fn check_disk_space(o: &OocOptions, factor_bytes: u64) -> Result<(), 
 }
 
 /// Factors A into the given store.
-pub fn factor_values_into(
+pub(crate) fn factor_values_into(
     sym: &Symbolic,
-    values: &[f64],
+    values: Values<'_>,
     opts: &FactorOptions,
     store: Box<dyn FactorStore>,
 ) -> Result<NumericFactor, FactorError> {
-    if values.len() != sym.a_nnz {
-        return Err(FactorError::PatternMismatch(format!("{} values for {} analysed entries", values.len(), sym.a_nnz)));
-    }
     let t = Instant::now();
-    let amax = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let amax = values.max_abs();
     let ctx = Ctx::new(sym, values, opts, store.as_ref(), amax);
     let roots: Vec<usize> = (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none()).collect();
     let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> = if opts.parallel {

@@ -362,6 +362,12 @@ pub fn amalgamate(sn_parent: &[usize], cols: &[usize], rows: &[usize], rule: &Am
 
 /// The whole analysis from a lower pattern.
 pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbolic, FactorError> {
+    analyze_pattern_with(p, opts, true)
+}
+
+/// [`analyze_pattern`], with the fronts' maps of A's entries (`Front::a_entries`) only when
+/// `entry_maps`: a factorization that reads A's rows in place (one rank) needs none.
+pub fn analyze_pattern_with(p: &LowerPattern, opts: &AnalysisOptions, entry_maps: bool) -> Result<Symbolic, FactorError> {
     let n = p.n;
     let g = symmetric_graph(p);
     // 1–2: supervariables and their order
@@ -464,6 +470,7 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
         let top = groups[gq];
         let mut rows: Vec<usize> = structs[top].iter().flat_map(|&sv| sv_new_start[sv]..sv_new_start[sv] + lweight[sv]).collect();
         rows.sort_unstable();
+        rows.shrink_to_fit();
         let parent = if gparent[gq] == usize::MAX { None } else { Some(fpos[gparent[gq]]) };
         fronts.push(Front {
             col_start: col_ranges[k].0,
@@ -499,6 +506,16 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
         }
     }
     // A's lower entries, by the front owning their column
+    if entry_maps {
+        front_entry_maps(p, &iperm, &mut fronts)?;
+    }
+    let prediction = predict(&fronts, ns);
+    Ok(Symbolic { n, perm, iperm, fronts, a_nnz: p.rowidx.len(), prediction })
+}
+
+/// Each front's list of A's lower entries it assembles (`Front::a_entries`).
+fn front_entry_maps(p: &LowerPattern, iperm: &[usize], fronts: &mut [Front]) -> Result<(), FactorError> {
+    let (n, nf) = (p.n, fronts.len());
     let mut front_of_col = vec![0usize; n];
     for (k, f) in fronts.iter().enumerate() {
         for c in f.col_start..f.col_end {
@@ -507,6 +524,16 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
     }
     if p.rowidx.len() > u32::MAX as usize {
         return Err(FactorError::DimMismatch("more than 2^32 stored entries in the lower triangle".into()));
+    }
+    // exact capacities: these lists are the largest part of what the analysis keeps
+    let mut count = vec![0usize; nf];
+    for j in 0..n {
+        for &i in &p.rowidx[p.colptr[j]..p.colptr[j + 1]] {
+            count[front_of_col[iperm[i].min(iperm[j])]] += 1;
+        }
+    }
+    for (f, &c) in fronts.iter_mut().zip(&count) {
+        f.a_entries.reserve_exact(c);
     }
     let mut src = 0u32;
     for j in 0..n {
@@ -524,8 +551,7 @@ pub fn analyze_pattern(p: &LowerPattern, opts: &AnalysisOptions) -> Result<Symbo
             src += 1;
         }
     }
-    let prediction = predict(&fronts, ns);
-    Ok(Symbolic { n, perm, iperm, fronts, a_nnz: p.rowidx.len(), prediction })
+    Ok(())
 }
 
 /// Factor size, flops and the active memory of a sequential postorder traversal.

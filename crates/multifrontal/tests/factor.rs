@@ -379,3 +379,61 @@ fn out_of_core_equals_in_core_bit_for_bit_and_leaves_no_file() {
     let e = Factor::new(&comm, &an, &d, &opts).err().expect("a missing directory must fail").to_string();
     assert!(e.contains("femor-no-such-dir"), "{e}");
 }
+
+/// One rank reads A's values from its CSR rows in place (no copy, no per-entry maps): the
+/// factor and the solution equal those of the analysis's entry maps bit for bit.
+#[test]
+fn rows_read_in_place_equal_the_entry_maps_bit_for_bit() {
+    use femor_multifrontal::numeric::factor_values;
+    use femor_multifrontal::symbolic::{analyze_pattern, LowerPattern};
+    let comm = Comm::single();
+    let a = grid_kkt(40, 30, 0.37);
+    let n = a.nrows();
+    let d = to_dist(&comm, &a);
+    let fopts = FactorOptions { scaling: false, ..Default::default() };
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    let f = Factor::new(&comm, &an, &d, &fopts).unwrap();
+    assert!(f.stats().two_by_two_pivots + f.stats().delayed_pivots > 0, "the case needs 2×2 or delayed pivots");
+    // the same lower triangle by columns, as the analysis of a bare pattern takes it
+    let (mut colptr, mut rowidx, mut vals) = (vec![0usize], vec![], vec![]);
+    for j in 0..n {
+        for i in j..n {
+            if a[(i, j)] != 0.0 || i == j {
+                rowidx.push(i);
+                vals.push(a[(i, j)]);
+            }
+        }
+        colptr.push(rowidx.len());
+    }
+    let sym = analyze_pattern(&LowerPattern { n, colptr, rowidx }, &AnalysisOptions::default()).unwrap();
+    let g = factor_values(&sym, &vals, &fopts).unwrap();
+    assert_eq!(an.symbolic().unwrap().perm, sym.perm);
+    assert_eq!(f.stats().factor_entries, g.stats.factor_entries);
+    let b = DistMultiVec::from_fn(&comm, d.row_map().clone(), 2, |i, c| ((i * 5 + c) % 7) as f64 - 3.0);
+    let x = f.solve(&comm, &b).unwrap();
+    let mut y = b.local_data().to_vec();
+    g.solve_in_place(&sym, &mut y, 2).unwrap();
+    assert!(x.local_data().iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()), "solutions differ");
+}
+
+/// The values are read by their position in the analysed layout: a matrix with as many
+/// lower entries but another pattern is refused, not silently misread.
+#[test]
+fn a_matrix_with_another_layout_is_refused() {
+    let comm = Comm::single();
+    let mut a = random_sym(30, 0.2, 4.0, 11);
+    let an = Analysis::new(&comm, &to_dist(&comm, &a), &AnalysisOptions::default()).unwrap();
+    // move one coupling: same count of stored entries, another pattern
+    let (i, j) = (0..30).flat_map(|i| (0..i).map(move |j| (i, j))).find(|&(i, j)| a[(i, j)] != 0.0).unwrap();
+    let (p, q) = (0..30).flat_map(|i| (0..i).map(move |j| (i, j))).find(|&(p, q)| a[(p, q)] == 0.0).unwrap();
+    let v = a[(i, j)];
+    a[(i, j)] = 0.0;
+    a[(j, i)] = 0.0;
+    a[(p, q)] = v;
+    a[(q, p)] = v;
+    match Factor::new(&comm, &an, &to_dist(&comm, &a), &FactorOptions::default()) {
+        Err(FactorError::PatternMismatch(_)) => {}
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("a matrix of another pattern was factored"),
+    }
+}
