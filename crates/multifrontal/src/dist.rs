@@ -676,9 +676,9 @@ pub struct RankStats {
     pub delayed_from_other_ranks: usize,
 }
 
-/// Largest |aᵢⱼ s_i s_j| by Ruiz's iteration on the distributed rows, exactly as
-/// [`crate::scaling::equilibrate`] computes it on one rank (same passes, same powers of
-/// two): the scaling of this rank's rows.
+/// Largest |aᵢⱼ s_i s_j| by Ruiz's iteration on the distributed rows (the same passes and
+/// powers of two as [`crate::scaling::equilibrate`] on a bare lower pattern): the scaling
+/// of this rank's rows, on one rank and on several.
 pub fn distributed_equilibration(comm: &Comm, a: &DistCsr) -> Vec<f64> {
     let nl = a.local_nrows();
     let n_own = a.n_owned_cols();
