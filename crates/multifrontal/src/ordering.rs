@@ -100,6 +100,9 @@ pub fn compress(g: &Graph) -> Compressed {
     Compressed { sv_ptr, graph: Graph { n: ns, ptr, adj } }
 }
 
+/// Serializes the calls into METIS (see [`metis_nd`]).
+static METIS_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// METIS nested dissection of `g` (no self loops) with vertex weights; returns
 /// `perm[new] = old`. The one place femor calls METIS.
 pub fn metis_nd(g: &Graph, weights: &[i32]) -> Result<Vec<usize>, FactorError> {
@@ -118,6 +121,10 @@ pub fn metis_nd(g: &Graph, weights: &[i32]) -> Result<Vec<usize>, FactorError> {
     let mut options = vec![0i32; metis_sys::METIS_NOPTIONS as usize];
     let mut perm = vec![0i32; n];
     let mut iperm = vec![0i32; n];
+    // METIS seeds and draws from one process-wide random state (GKlib's): two orderings at
+    // once in one process (threads of a test harness, of an application) would race on it
+    // and order the same graph differently from run to run
+    let _one_at_a_time = METIS_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     // SAFETY: all arrays have the lengths METIS expects (n + 1, nnz, n, NOPTIONS, n, n)
     // and live across the call; METIS does not keep pointers.
     let status = unsafe {
