@@ -292,8 +292,19 @@ fn factor_columns(
         let mut pend = (p0 + params.block.max(2)).min(nfs);
         let mut active_end = pend;
         let mut panel_pivots: Vec<Pivot> = Vec::new();
+        // Inside the panel, pivots update the columns [j, sub_end) at once (rank 1); the
+        // columns [sub_end, pend) get the pivots [sub_start, j) as one GEMM when j reaches
+        // sub_end (a pivot rank-1-updating all 64 columns over every row ran at a fraction
+        // of the GEMM rate). Any step that reads or swaps beyond sub_end (a 2×2 pivot, a
+        // rejected or deferred candidate, forced mode) first brings the whole panel up to
+        // date and goes on unblocked.
+        let mut sub = SubBlock { start: j, piv: 0, end: (j + SUB).min(pend) };
         loop {
             while j < active_end {
+                if j >= sub.end {
+                    sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
+                    sub.end = (j + SUB).min(pend);
+                }
                 if let Some(sp) = params.static_pivot {
                     // static pivoting: 1×1 always, tiny pivots replaced by ±sp
                     let d = f[at(m, j, j)];
@@ -306,11 +317,12 @@ fn factor_columns(
                         res.statics.push((j, null));
                     }
                     panel_pivots.push(Pivot::One(f[at(m, j, j)]));
-                    eliminate_1x1(f, m, j, pend);
+                    eliminate_1x1(f, m, j, sub.end);
                     j += 1;
                     continue;
                 }
                 if forced_mode {
+                    sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
                     // rank-revealing complete pivoting on the remaining block: the largest
                     // diagonal when it is within u of the largest entry, else a 2×2 pivot on
                     // the largest entry; everything null when the block is below null_tol
@@ -361,10 +373,11 @@ fn factor_columns(
                 let small = params.force && a.abs() <= params.defer_tol;
                 if !small && a != 0.0 && a.abs() >= u * gamma {
                     panel_pivots.push(Pivot::One(a));
-                    eliminate_1x1(f, m, j, pend);
+                    eliminate_1x1(f, m, j, sub.end);
                     j += 1;
                     continue;
                 }
+                sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
                 // 2×2 with the largest off-diagonal entry among the active candidates (not
                 // for deferred small root candidates: they wait for the final pass)
                 let mut r = usize::MAX;
@@ -400,6 +413,8 @@ fn factor_columns(
                 active_end -= 1;
                 swap_sym(f, m, j, active_end, perm);
             }
+            // the failed candidates [j, pend) up to date for the next panel
+            sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
             // made progress, or nothing left to try in this panel
             let e_panel = j - p0;
             if e_panel > 0 || pend == nfs {
@@ -431,6 +446,29 @@ fn factor_columns(
     res
 }
 
+/// Width of the rank-1 sub-blocks inside a panel.
+const SUB: usize = 16;
+
+/// The columns of a panel that are behind: [end, pend) lack the updates of the pivots
+/// [start, j) (`piv` indexes the panel's pivots at `start`).
+struct SubBlock {
+    start: usize,
+    piv: usize,
+    end: usize,
+}
+
+impl SubBlock {
+    /// Applies the missing updates to the columns [end, pend) (one GEMM) and leaves every
+    /// column of the panel up to date: from here pivots update up to `pend`.
+    #[allow(clippy::too_many_arguments)]
+    fn catch_up(&mut self, f: &mut [f64], m: usize, j: usize, pivots: &[Pivot], pend: usize, work: &mut Vec<f64>, par: Par) {
+        if j > self.start && self.end < pend {
+            trailing_update(f, m, self.start, &pivots[self.piv..], self.end, pend, work, par);
+        }
+        *self = SubBlock { start: j, piv: pivots.len(), end: pend };
+    }
+}
+
 thread_local! {
     /// The trailing updates' scratch block L₂₁D of this thread (see `factor_columns`).
     static WORK: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
@@ -447,48 +485,59 @@ mod tests {
 
     /// Reconstructs P A Pᵀ from a complete factorization and compares with A.
     fn check_full(a: &[f64], n: usize, params: &PivotParams) -> PartialResult {
-        let mut f = a.to_vec();
-        let mut perm: Vec<usize> = (0..n).collect();
-        let r = factor_front(&mut f, n, n, &mut perm, params, Par::Seq);
+        let r = check_partial(a, n, n, params);
         assert_eq!(r.ne, n);
-        // L (unit lower) and D
-        let mut l = vec![0.0; n * n];
-        let mut d = vec![0.0; n * n];
-        for j in 0..n {
-            l[at(n, j, j)] = 1.0;
-            for i in j + 1..n {
-                l[at(n, i, j)] = f[at(n, i, j)];
+        r
+    }
+
+    /// Reconstructs P A Pᵀ from a partial factorization of an m × m front with `nfs` fully
+    /// summed columns: L D Lᵀ over the eliminated columns plus the updated trailing block
+    /// left in the front (the contribution block and the delayed columns).
+    fn check_partial(a: &[f64], m: usize, nfs: usize, params: &PivotParams) -> PartialResult {
+        let mut f = a.to_vec();
+        let mut perm: Vec<usize> = (0..m).collect();
+        let r = factor_front(&mut f, m, nfs, &mut perm, params, Par::Seq);
+        let ne = r.ne;
+        assert!(ne <= nfs);
+        // L (m × ne, unit lower) and D (ne × ne)
+        let mut l = vec![0.0; m * ne];
+        let mut d = vec![0.0; ne * ne];
+        for j in 0..ne {
+            l[at(m, j, j)] = 1.0;
+            for i in j + 1..m {
+                l[at(m, i, j)] = f[at(m, i, j)];
             }
         }
         let mut k = 0;
         for p in &r.pivots {
             match *p {
                 Pivot::One(x) => {
-                    d[at(n, k, k)] = x;
+                    d[at(ne, k, k)] = x;
                     k += 1;
                 }
                 Pivot::Two([x, y, z]) => {
-                    d[at(n, k, k)] = x;
-                    d[at(n, k + 1, k)] = y;
-                    d[at(n, k, k + 1)] = y;
-                    d[at(n, k + 1, k + 1)] = z;
-                    l[at(n, k + 1, k)] = 0.0;
+                    d[at(ne, k, k)] = x;
+                    d[at(ne, k + 1, k)] = y;
+                    d[at(ne, k, k + 1)] = y;
+                    d[at(ne, k + 1, k + 1)] = z;
+                    l[at(m, k + 1, k)] = 0.0;
                     k += 2;
                 }
             }
         }
+        assert_eq!(k, ne);
         let scale = a.iter().fold(0.0f64, |s, v| s.max(v.abs()));
-        for i in 0..n {
-            for j in 0..=i {
-                let mut s = 0.0;
-                for p in 0..n {
-                    for q in 0..n {
-                        s += l[at(n, i, p)] * d[at(n, p, q)] * l[at(n, j, q)];
+        for j in 0..m {
+            for i in j..m {
+                let mut s = if j >= ne { f[at(m, i, j)] } else { 0.0 };
+                for p in 0..ne {
+                    for q in 0..ne {
+                        s += l[at(m, i, p)] * d[at(ne, p, q)] * l[at(m, j, q)];
                     }
                 }
                 let (pi, pj) = (perm[i].max(perm[j]), perm[i].min(perm[j]));
-                let want = a[at(n, pi, pj)];
-                assert!((s - want).abs() <= 1e-12 * scale * n as f64, "({i},{j}): {s} vs {want}");
+                let want = a[at(m, pi, pj)];
+                assert!((s - want).abs() <= 1e-12 * scale * m as f64, "({i},{j}): {s} vs {want}");
             }
         }
         r
@@ -529,7 +578,7 @@ mod tests {
             _ => 0.0,
         });
         check_full(&kkt, 6, &PivotParams::default());
-        let swap = sym(4, |i, j| if i == j + 1 && j % 2 == 0 { 1.0 } else { 0.0 });
+        let swap = sym(4, |i, j| if i == j + 1 { 1.0 } else { 0.0 });
         let r = check_full(&swap, 4, &PivotParams::default());
         assert_eq!(r.n2x2, 2);
     }
@@ -540,6 +589,36 @@ mod tests {
         let a = sym(n, |i, j| if i == j { ((i % 5) as f64) - 2.0 } else { (((i * 7 + j * 13) % 17) as f64 - 8.0) / 40.0 });
         for block in [1, 8, 64, 200] {
             check_full(&a, n, &PivotParams { block, ..Default::default() });
+        }
+    }
+
+    #[test]
+    fn delayed_columns_inside_rank_one_sub_blocks_leave_a_consistent_front() {
+        // candidates that fail after more than a sub-block of accepted pivots in a 64-wide
+        // panel: the columns behind the sub-block must be brought up to date before they
+        // are swapped, tested or handed to the parent
+        // (special columns: zero inside the fully summed block, coupled to the other rows)
+        let (m, nfs) = (130, 100);
+        let special = |k: usize| k < nfs && (k % 23 == 19 || k % 37 == 30);
+        let a = sym(m, |i, j| {
+            if i == j {
+                if special(i) {
+                    0.0
+                } else {
+                    3.0 + (i % 4) as f64
+                }
+            } else if (special(i) || special(j)) && i < nfs {
+                0.0
+            } else {
+                (((i * 7 + j * 13) % 17) as f64 - 8.0) / 30.0
+            }
+        });
+        for block in [4, 16, 64, 200] {
+            let r = check_partial(&a, m, nfs, &PivotParams { force: false, block, ..Default::default() });
+            assert!(r.ne < nfs, "block {block}: the case needs delayed columns");
+            // a root (all columns fully summed): 2×2 pivots with the coupled rows
+            let r = check_full(&a, m, &PivotParams { block, ..Default::default() });
+            assert!(r.n2x2 > 0, "block {block}: the root needs 2×2 pivots");
         }
     }
 

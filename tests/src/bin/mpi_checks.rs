@@ -717,10 +717,21 @@ reference_modes = 14
     for (j, (a, b)) in rp.reference_hz.iter().zip(&r1.reference_hz).enumerate() {
         ensure!(close_f(j, *a, *b, f7), "reference frequency {j}: {a} vs {b} on one rank");
     }
+    // Inside the transfer function's band a reduced frequency approximates an eigenfrequency
+    // and is as stable as the factorization. Above it, it is set by the basis vectors'
+    // high-frequency content, which a solve with A = K − σM delivers only to a relative
+    // ε·λ_max(A)/λ (the forward error of a backward-stable solve in the directions that
+    // A⁻¹ damps): moment matching's frequencies there move by up to 2e-9 between one rank
+    // and several with the same ordering, modal and Craig–Bampton ones by 1e-11.
+    let band_hz = r1.full_tf.as_ref().unwrap().frequencies_hz.last().copied().unwrap_or(0.0);
+    ensure!(band_hz > 0.0, "the transfer function has no frequency points");
     for (mp_, m1_) in rp.methods.iter().zip(&r1.methods) {
         ensure!(mp_.frequencies_hz.len() == m1_.frequencies_hz.len(), "{}: reduced sizes differ", mp_.label);
-        for (j, (a, b)) in mp_.frequencies_hz.iter().zip(&m1_.frequencies_hz).enumerate().take(20) {
-            ensure!(close_f(j, *a, *b, f7), "{}: reduced frequency {j}: {a} vs {b}", mp_.label);
+        let in_band = m1_.frequencies_hz.iter().filter(|f| **f <= band_hz).count();
+        ensure!(in_band > 6, "{}: {in_band} reduced frequencies below {band_hz} Hz", mp_.label);
+        for (j, (a, b)) in mp_.frequencies_hz.iter().zip(&m1_.frequencies_hz).enumerate() {
+            let ok = if *b <= band_hz { close_f(j, *a, *b, f7) } else { (a - b).abs() <= 1e-8 * b };
+            ensure!(ok, "{}: reduced frequency {j}: {a} vs {b} (band up to {band_hz} Hz)", mp_.label);
         }
         let (tp, t1) = (mp_.reduced_tf.as_ref().unwrap().norms(), m1_.reduced_tf.as_ref().unwrap().norms());
         for (a, b) in tp.iter().zip(&t1) {

@@ -1,0 +1,67 @@
+//! The dense kernel of a front alone: the partial LDLᵀ of an m × m symmetric frontal matrix
+//! with `nfs` fully summed columns, against faer's GEMM in the same process — the part of the
+//! numeric phase's distance to the GEMM rate that lies in the front kernel itself.
+//!
+//! ```text
+//! cargo run --release -p femor-multifrontal --example dense_front -- [m nfs threads reps]
+//! ```
+
+use faer::{Mat, Par};
+use femor_multifrontal::dense::{factor_front, PivotParams};
+use std::time::Instant;
+
+fn main() {
+    let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("integer arguments")).collect();
+    let m = args.first().copied().unwrap_or(3000);
+    let nfs = args.get(1).copied().unwrap_or(m / 2).min(m);
+    let threads = args.get(2).copied().unwrap_or(2);
+    let reps = args.get(3).copied().unwrap_or(3);
+    let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().ok();
+
+    // a diagonally dominant symmetric matrix (1×1 pivots only), deterministic
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let mut a = vec![0.0; m * m];
+    for j in 0..m {
+        for i in j..m {
+            a[i + j * m] = if i == j { m as f64 } else { next() };
+        }
+    }
+    // flops of the partial factorization: column k's scaling and its rank-1 update of the
+    // lower triangle of the m − k − 1 trailing rows and columns
+    let flops: f64 = (0..nfs)
+        .map(|k| {
+            let r = (m - k - 1) as f64;
+            r + r * (r + 1.0)
+        })
+        .sum();
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let mut f = a.clone();
+        let mut perm: Vec<usize> = (0..m).collect();
+        let t = Instant::now();
+        let res = factor_front(&mut f, m, nfs, &mut perm, &PivotParams::default(), par);
+        best = best.min(t.elapsed().as_secs_f64());
+        assert_eq!(res.ne, nfs);
+    }
+    let n = 2000;
+    let (x, y) = (Mat::<f64>::from_fn(n, n, |i, j| (i + j) as f64 * 1e-3), Mat::<f64>::from_fn(n, n, |i, j| (i * j % 7) as f64));
+    let mut z = Mat::<f64>::zeros(n, n);
+    let mut gemm = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        faer::linalg::matmul::matmul(z.as_mut(), faer::Accum::Replace, x.as_ref(), y.as_ref(), 1.0, par);
+        gemm = gemm.min(t.elapsed().as_secs_f64());
+    }
+    let (rate, peak) = (flops / best * 1e-9, 2.0 * (n as f64).powi(3) / gemm * 1e-9);
+    println!(
+        "m {m} nfs {nfs} threads {threads}: front {best:.3} s, {rate:.1} GFLOP/s; GEMM {peak:.1} GFLOP/s; front / GEMM {:.0} %",
+        100.0 * rate / peak
+    );
+}
