@@ -140,8 +140,10 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let s = factor.stats();
     let p = analysis.prediction();
     let worst = rep.backward_error.iter().copied().fold(0.0, f64::max);
+    // collective: every rank, whichever output follows
+    let nnz = mat.global_nnz(comm);
     let v = json!({
-        "n": mat.nrows(), "nnz": mat.global_nnz(comm), "shift": lambda, "ordering": format!("{:?}", a.ordering).to_lowercase(),
+        "n": mat.nrows(), "nnz": nnz, "shift": lambda, "ordering": format!("{:?}", a.ordering).to_lowercase(),
         "ranks": comm.size(), "threads": rayon::current_num_threads(),
         "factor_entries": s.factor_entries, "predicted_factor_entries": p.factor_entries, "factor_bytes": s.factor_bytes + s.factor_bytes_on_disk,
         "factor_bytes_in_core": s.factor_bytes, "factor_bytes_on_disk": s.factor_bytes_on_disk,
@@ -167,7 +169,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     if a.json {
         util::print_json(comm, &v);
     } else if comm.is_root() {
-        println!("A = K − {lambda:.6e}·M: n = {}, {} nonzeros", mat.nrows(), mat.global_nnz(comm));
+        println!("A = K − {lambda:.6e}·M: n = {}, {nnz} nonzeros", mat.nrows());
         println!(
             "analysis   {t_an:.3} s  ({} fronts, largest {}, predicted {} entries, {:.3e} flops)",
             p.n_fronts, p.max_front, p.factor_entries, p.flops

@@ -41,11 +41,20 @@ fn which(prog: &str) -> bool {
     std::env::var_os("PATH").map(|p| std::env::split_paths(&p).any(|d| d.join(prog).is_file())).unwrap_or(false)
 }
 
-/// Runs `bin args…` on `ranks` ranks; `Ok(stdout)` when every rank reported OK.
-pub fn run_mpi(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Result<String, String> {
+/// What a launched program left: `None` for the status when it ran past the timeout (and
+/// was killed), with everything it printed.
+pub struct Launched {
+    pub status: Option<std::process::ExitStatus>,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Runs `bin args…` under the launcher on `ranks` ranks (one thread each), killing it after
+/// `timeout`: the harness of the check binary and of the command-line tests.
+pub fn launch(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Result<Launched, String> {
     let (prog, flags) = launcher();
     let mut cmd = Command::new(&prog);
-    cmd.args(&flags).arg("-n").arg(ranks.to_string()).arg(bin).args(args).arg("--expect-ranks").arg(ranks.to_string());
+    cmd.args(&flags).arg("-n").arg(ranks.to_string()).arg(bin).args(args);
     cmd.env("RAYON_NUM_THREADS", "1").stdout(Stdio::piped()).stderr(Stdio::piped());
     let mut child = cmd.spawn().map_err(|e| format!("cannot start {prog}: {e} (run scripts/bootstrap, or set FEMOR_MPIEXEC)"))?;
     let mut out = child.stdout.take().unwrap();
@@ -72,8 +81,15 @@ pub fn run_mpi(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Res
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    let stdout = t_out.join().unwrap_or_default();
-    let stderr = t_err.join().unwrap_or_default();
+    Ok(Launched { status, stdout: t_out.join().unwrap_or_default(), stderr: t_err.join().unwrap_or_default() })
+}
+
+/// Runs `bin args…` on `ranks` ranks; `Ok(stdout)` when every rank reported OK.
+pub fn run_mpi(bin: &str, ranks: usize, args: &[&str], timeout: Duration) -> Result<String, String> {
+    let rank_arg = ranks.to_string();
+    let mut all: Vec<&str> = args.to_vec();
+    all.extend(["--expect-ranks", &rank_arg]);
+    let Launched { status, stdout, stderr } = launch(bin, ranks, &all, timeout)?;
     let case = args.first().copied().unwrap_or("");
     let Some(status) = status else {
         return Err(format!(

@@ -1,0 +1,70 @@
+//! The `femor` commands (factor, eigen, info; plan refuses) under `mpiexec -n 2` and `-n 3`, in their human and their JSON
+//! output: every rank must take part in every collective step, whichever output rank 0
+//! prints (a collective called on rank 0 alone hangs the run, which the timeout turns into
+//! a failure here).
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use femor_tests::{launch, Launched};
+
+const FEMOR: &str = env!("CARGO_BIN_EXE_femor");
+
+/// `femor args…` on `ranks` ranks: its stdout, or a failure that quotes what it printed.
+fn femor(ranks: usize, args: &[&str]) -> String {
+    let Launched { status, stdout, stderr } = launch(FEMOR, ranks, args, Duration::from_secs(120)).unwrap();
+    let what = format!("femor {} on {ranks} ranks", args.join(" "));
+    match status {
+        None => panic!("{what} did not finish in 120 s (hang?)\nstdout:\n{stdout}\nstderr:\n{stderr}"),
+        Some(s) if !s.success() => panic!("{what}: exit {s}\nstdout:\n{stdout}\nstderr:\n{stderr}"),
+        Some(_) => stdout,
+    }
+}
+
+fn json(ranks: usize, args: &[&str]) -> serde_json::Value {
+    let out = femor(ranks, args);
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("femor {}: not one JSON object ({e}):\n{out}", args.join(" ")))
+}
+
+fn model(dir: &Path) -> String {
+    let path = dir.join("bar.h5");
+    let out = Command::new(FEMOR)
+        .args(["generate", "--shape", "bar", "--element", "hex20", "--dofs", "3000", "-o"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "generate: {}", String::from_utf8_lossy(&out.stderr));
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn factor_plan_eigen_and_info_finish_on_every_rank_in_both_outputs() {
+    let dir = std::env::temp_dir().join(format!("femor-cli-mpi-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = model(&dir);
+    for ranks in [2, 3] {
+        let human = femor(ranks, &["factor", &m, "--shift=-100", "--nrhs", "3"]);
+        assert!(human.contains("inertia") && human.contains("backward error"), "{human}");
+        let v = json(ranks, &["factor", &m, "--shift=-100", "--nrhs", "3", "--json"]);
+        assert_eq!(v["ranks"].as_u64(), Some(ranks as u64));
+        assert_eq!(v["peak_rss_bytes"].as_array().map(|a| a.len()), Some(ranks));
+        assert_eq!(v["inertia"]["positive"].as_u64(), v["n"].as_u64(), "K + 100 M is positive definite");
+        assert!(v["backward_error"].as_f64().unwrap() <= 1e-14, "{v}");
+
+        // plan predicts any rank count from one process: under mpiexec a clear refusal
+        let Launched { status, stderr, .. } = launch(FEMOR, ranks, &["plan", &m], Duration::from_secs(60)).unwrap();
+        assert!(status.is_some_and(|s| !s.success()) && stderr.contains("without mpiexec"), "{stderr}");
+
+        let e = json(ranks, &["eigen", &m, "--nev", "8", "--json"]);
+        assert_eq!(e["ranks"].as_u64().unwrap_or(ranks as u64), ranks as u64);
+        assert!(!femor(ranks, &["eigen", &m, "--nev", "8"]).is_empty());
+
+        assert!(!femor(ranks, &["info", &m]).is_empty());
+        assert!(json(ranks, &["info", &m, "--json"]).is_object());
+    }
+    let out = Command::new(FEMOR).args(["plan", &m, "--ranks", "1,2", "--json"]).output().unwrap();
+    let p: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(p["prediction"].as_array().map(|a| a.len()), Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
