@@ -57,8 +57,8 @@ pub struct ModelSize {
 }
 
 /// Process baseline: code, MPI and HDF5 buffers, thread stacks (measured on `femor
-/// factor` of generated and shared models) …
-const BASE: f64 = 60e6;
+/// factor` of the shared 33 k-DOF model on 1, 2 and 4 ranks, where it dominates) …
+const BASE: f64 = 45e6;
 /// Peak while reading and forming A = K − σM, per byte of the rank's K and M (lower
 /// triangles expanded to both, then A beside them), A itself counted apart.
 const READ_PEAK: f64 = 1.65;
@@ -66,7 +66,14 @@ const READ_PEAK: f64 = 1.65;
 /// gathered pattern, the graph, METIS, the tree with its index maps; on several ranks
 /// also the plans it scatters.
 const ANALYSIS_PEAK_ONE: f64 = 32.0;
-const ANALYSIS_PEAK_MANY: f64 = 58.0;
+const ANALYSIS_PEAK_MANY: f64 = 47.0;
+/// The other ranks during the analysis, bytes per local lower entry: their pattern on its
+/// way to rank 0, then their part of the tree and its maps as they arrive.
+const ANALYSIS_PEAK_SHARE: f64 = 40.0;
+/// Rank 0 on several ranks after the analysis, bytes per lower entry: the heap the gathered
+/// pattern and the whole tree leave in small pieces between live allocations, which the
+/// factorization's small allocations touch again (glibc cannot give such pages back).
+const ANALYSIS_HEAP_LEFT: f64 = 6.0;
 /// What one rank keeps of the analysis, bytes per lower entry: the tree and its row lists
 /// on one rank (which reads A's rows in place and keeps no map of A's entries), its share
 /// of the index maps of A's entries on several.
@@ -118,8 +125,9 @@ pub fn predict_rank(
     let analysis = match (q, p) {
         (0, 1) => resident + ANALYSIS_PEAK_ONE * lower,
         (0, _) => resident + ANALYSIS_PEAK_MANY * lower,
-        _ => resident + keep,
+        _ => resident + ANALYSIS_PEAK_SHARE * lower * share,
     };
+    let heap_left = if q == 0 && p > 1 { ANALYSIS_HEAP_LEFT * lower } else { 0.0 };
     let in_core = match ooc_budget {
         None => r.factor_bytes,
         Some(b) => r.factor_bytes.min(b),
@@ -130,13 +138,13 @@ pub fn predict_rank(
         (r.active_bytes as f64, VALUES_SHARE * lower * share)
     };
     let transit = if ooc_budget.is_some() { OOC_TRANSIT * r.factor_bytes as f64 } else { 0.0 };
-    let factor = resident + keep + in_core as f64 + active + values + transit;
+    let factor = resident + keep + heap_left + in_core as f64 + active + values + transit;
     let k = nrhs as f64;
     // one rank: the right-hand sides, the solution, the residual (then the correction in
     // its place) and the solve's permuted copy; several ranks: each keeps a full-length
     // block during a solve, and its rows of the others
     let rhs = if p == 1 { 32.0 * n * k } else { 8.0 * n * k + 48.0 * n * share * k };
-    let solve = resident + keep + in_core as f64 + rhs;
+    let solve = resident + keep + heap_left + in_core as f64 + rhs;
     let peak = read.max(analysis).max(factor).max(solve);
     RankMemory {
         rank: q,
