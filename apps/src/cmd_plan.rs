@@ -132,18 +132,24 @@ pub fn predict_rank(
         None => r.factor_bytes,
         Some(b) => r.factor_bytes.min(b),
     };
-    let (active, values) = if p == 1 {
-        (THREADED_ACTIVE * r.active_bytes as f64, 0.0)
-    } else {
-        (r.active_bytes as f64, VALUES_SHARE * lower * share)
-    };
     let transit = if ooc_budget.is_some() { OOC_TRANSIT * r.factor_bytes as f64 } else { 0.0 };
-    let factor = resident + keep + heap_left + in_core as f64 + active + values + transit;
+    let work = if p == 1 {
+        in_core as f64 + THREADED_ACTIVE * r.active_bytes as f64
+    } else {
+        // several ranks: first the subtrees, beside all of A's values routed to this rank;
+        // then the shared fronts, beside their own values only
+        let sub_in_core = ooc_budget.map_or(r.subtree_factor_bytes, |b| r.subtree_factor_bytes.min(b));
+        let subtrees = sub_in_core as f64 + r.subtree_active_bytes as f64 + VALUES_SHARE * lower * share;
+        let shared_values = VALUES_SHARE * lower * r.shared_cols as f64 / n.max(1.0);
+        let shared = in_core as f64 + r.shared_active_bytes as f64 + shared_values;
+        subtrees.max(shared)
+    };
+    let factor = resident + keep + heap_left + work + transit;
     let k = nrhs as f64;
     // one rank: the right-hand sides, the solution, the residual (then the correction in
-    // its place) and the solve's permuted copy; several ranks: each keeps a full-length
-    // block during a solve, and its rows of the others
-    let rhs = if p == 1 { 32.0 * n * k } else { 8.0 * n * k + 48.0 * n * share * k };
+    // its place) and the solve's permuted copy; several ranks: the rows its fronts touch,
+    // and its rows of the right-hand sides, solution, residual and their messages
+    let rhs = if p == 1 { 32.0 * n * k } else { 8.0 * r.touched_rows as f64 * k + 32.0 * n * share * k };
     let solve = resident + keep + heap_left + in_core as f64 + rhs;
     let peak = read.max(analysis).max(factor).max(solve);
     RankMemory {

@@ -110,6 +110,51 @@ pub(crate) fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
     w
 }
 
+/// Subtree work for the mapping: its share of the tree's flops plus its share of the
+/// factor's bytes, so that dealt subtrees balance both time and memory.
+fn subtree_work(sym: &Symbolic) -> Vec<f64> {
+    let flops = subtree_flops(sym);
+    let mut bytes = vec![0.0; sym.fronts.len()];
+    for (s, f) in sym.fronts.iter().enumerate() {
+        bytes[s] += crate::store::panel_len(f.ncols() + f.rows.len(), f.ncols()) as f64;
+        if let Some(p) = f.parent {
+            let v = bytes[s];
+            bytes[p] += v;
+        }
+    }
+    let roots = || (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none());
+    let (tf, tb) = (roots().map(|s| flops[s]).sum::<f64>().max(1.0), roots().map(|s| bytes[s]).sum::<f64>().max(1.0));
+    flops.iter().zip(&bytes).map(|(f, b)| f / tf + b / tb).collect()
+}
+
+/// Rank `me`'s subtree tops in the order it factors them, each with the stack peak of
+/// its subtree and the bytes of the contribution block it leaves for a shared front:
+/// by decreasing (peak − block), so that the blocks waiting for the shared fronts lie
+/// under the smaller subtrees (Liu's rule, as for the children of a front).
+pub(crate) fn subtree_schedule(sym: &Symbolic, place: &[Placement], me: usize) -> Vec<(usize, u64, u64)> {
+    let nf = sym.fronts.len();
+    let mut first: Vec<usize> = (0..nf).collect();
+    for s in 0..nf {
+        if let Some(p) = sym.fronts[s].parent {
+            first[p] = first[p].min(first[s]);
+        }
+    }
+    let mut tops: Vec<(usize, u64, u64)> = (0..nf)
+        .filter(|&s| {
+            let p = &place[s];
+            !p.shared() && p.lo as usize == me && sym.fronts[s].parent.is_none_or(|q| place[q].shared())
+        })
+        .map(|s| {
+            let f = &sym.fronts[s];
+            let r = f.rows.len();
+            let cb = if f.parent.is_some() { (4 * r * (r + 1)) as u64 } else { 0 };
+            (s, crate::symbolic::active_peak(&sym.fronts[first[s]..=s]), cb)
+        })
+        .collect();
+    tops.sort_by_key(|&(s, peak, cb)| (std::cmp::Reverse(peak.saturating_sub(cb)), s));
+    tops
+}
+
 /// Subtree-to-rank mapping (Geist and Ng): the heaviest subtree is opened into its
 /// children until the subtrees can be dealt to the ranks with flops within 3 % of the mean; each subtree
 /// is then factored by one rank, the opened fronts above them are shared by all ranks
@@ -123,12 +168,13 @@ pub fn proportional_mapping(sym: &Symbolic, nranks: usize, min_shared_flops: f64
 /// The rank range lo..hi of every front (see [`proportional_mapping`]).
 pub fn map_groups(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<(u32, u32)> {
     let nf = sym.fronts.len();
-    let work = subtree_flops(sym);
+    let work = subtree_work(sym);
+    let flops = subtree_flops(sym);
     let mut group: Vec<(u32, u32)> = vec![(u32::MAX, 0); nf];
     let roots: Vec<usize> = (0..nf).filter(|&s| sym.fronts[s].parent.is_none()).collect();
     let g = nranks.max(1);
     let mut single: Vec<(usize, usize)> = Vec::new();
-    let total: f64 = roots.iter().map(|&s| work[s]).sum();
+    let total: f64 = roots.iter().map(|&s| flops[s]).sum();
     if g == 1 || total < min_shared_flops {
         single.extend(roots.iter().map(|&s| (s, 0)));
     } else {
@@ -145,7 +191,7 @@ pub fn map_groups(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<(
             let mean: f64 = set.iter().map(|&s| work[s]).sum::<f64>() / g as f64;
             let (i, &heaviest) =
                 set.iter().enumerate().max_by(|a, b| work[*a.1].total_cmp(&work[*b.1])).expect("a non-empty set");
-            if max <= 1.03 * mean || sym.fronts[heaviest].children.is_empty() || work[heaviest] < min_shared_flops {
+            if max <= 1.03 * mean || sym.fronts[heaviest].children.is_empty() || flops[heaviest] < min_shared_flops {
                 break bins;
             }
             set.swap_remove(i);
@@ -293,8 +339,10 @@ pub struct DistPlan {
     /// the fronts this rank works on (others keep their columns and parent only)
     pub sym: Symbolic,
     pub place: Vec<Placement>,
-    /// for each rank t: offsets into this rank's lower entries that t's fronts need
+    /// for each rank t: offsets into this rank's lower entries that t's fronts need, those
+    /// of t's subtrees first (`send_split[t]` of them), then those of its shared fronts
     pub send_lists: Vec<Vec<u32>>,
+    pub send_split: Vec<usize>,
     /// fronts whose panels this rank holds, in postorder
     pub order: Vec<usize>,
     /// the rank that eliminates each variable, by final position (delayed pivots aside)
@@ -309,33 +357,44 @@ fn relevant(sym: &Symbolic, place: &[Placement], s: usize, t: usize) -> bool {
 /// per source rank). `lower_offsets[q]`: the first global lower entry of rank q.
 fn encode_plans(sym: &Symbolic, place: &[Placement], nranks: usize, lower_offsets: &[usize]) -> (Vec<Vec<u64>>, Vec<Vec<u64>>) {
     let nf = sym.fronts.len();
-    // new value positions: rank t receives its entries grouped by source rank
+    // new value positions: rank t receives the entries of its subtrees' fronts in one
+    // block and those of its shared fronts in another (freed at different times), each
+    // grouped by source rank
     let mut new_src: Vec<Vec<u32>> = vec![Vec::new(); nf];
     let mut sends: Vec<Vec<Vec<u32>>> = vec![vec![Vec::new(); nranks]; nranks]; // [q][t]
+    let mut split: Vec<Vec<usize>> = vec![vec![0; nranks]; nranks]; // [q][t]: subtree entries
+    let owner = |src: usize| lower_offsets.partition_point(|&o| o <= src) - 1;
     for t in 0..nranks {
-        let mut counts = vec![0usize; nranks];
-        let owner = |src: usize| lower_offsets.partition_point(|&o| o <= src) - 1;
-        for s in (0..nf).filter(|&s| place[s].master as usize == t) {
-            for &(_, _, src) in &sym.fronts[s].a_entries {
-                counts[owner(src as usize)] += 1;
+        for shared in [false, true] {
+            let fronts = || (0..nf).filter(|&s| place[s].master as usize == t && place[s].shared() == shared);
+            let mut counts = vec![0usize; nranks];
+            for s in fronts() {
+                for &(_, _, src) in &sym.fronts[s].a_entries {
+                    counts[owner(src as usize)] += 1;
+                }
             }
-        }
-        let mut base = vec![0usize; nranks];
-        for q in 1..nranks {
-            base[q] = base[q - 1] + counts[q - 1];
-        }
-        for s in (0..nf).filter(|&s| place[s].master as usize == t) {
-            new_src[s] = sym.fronts[s]
-                .a_entries
-                .iter()
-                .map(|&(_, _, src)| {
-                    let q = owner(src as usize);
-                    sends[q][t].push((src as usize - lower_offsets[q]) as u32);
-                    let v = base[q] as u32;
-                    base[q] += 1;
-                    v
-                })
-                .collect();
+            let mut base = vec![0usize; nranks];
+            for q in 1..nranks {
+                base[q] = base[q - 1] + counts[q - 1];
+            }
+            for s in fronts() {
+                new_src[s] = sym.fronts[s]
+                    .a_entries
+                    .iter()
+                    .map(|&(_, _, src)| {
+                        let q = owner(src as usize);
+                        sends[q][t].push((src as usize - lower_offsets[q]) as u32);
+                        let v = base[q] as u32;
+                        base[q] += 1;
+                        v
+                    })
+                    .collect();
+            }
+            if !shared {
+                for q in 0..nranks {
+                    split[q][t] = sends[q][t].len();
+                }
+            }
         }
     }
     let mut plans = Vec::with_capacity(nranks);
@@ -370,10 +429,11 @@ fn encode_plans(sym: &Symbolic, place: &[Placement], nranks: usize, lower_offset
     }
     let send_words = sends
         .into_iter()
-        .map(|per_t| {
+        .zip(split)
+        .map(|(per_t, split)| {
             let mut w = Vec::new();
-            for list in per_t {
-                w.push(list.len() as u64);
+            for (list, k) in per_t.into_iter().zip(split) {
+                w.extend([list.len() as u64, k as u64]);
                 w.extend(list.into_iter().map(|x| x as u64));
             }
             w
@@ -441,47 +501,55 @@ fn decode_plan(w: &[u64], sends: &[u64], me: usize, nranks: usize, prediction: P
     }
     let order: Vec<usize> = (0..nf).filter(|&s| place[s].master as usize == me).collect();
     let mut send_lists = Vec::with_capacity(nranks);
+    let mut send_split = Vec::with_capacity(nranks);
     let mut at = 0usize;
     for _ in 0..nranks {
-        let len = sends[at] as usize;
-        send_lists.push(sends[at + 1..at + 1 + len].iter().map(|&x| x as u32).collect());
-        at += 1 + len;
+        let (len, k) = (sends[at] as usize, sends[at + 1] as usize);
+        send_lists.push(sends[at + 2..at + 2 + len].iter().map(|&x| x as u32).collect());
+        send_split.push(k);
+        at += 2 + len;
     }
     let sym = Symbolic { n, perm, iperm, fronts, a_nnz: local_values, prediction };
-    DistPlan { sym, place, send_lists, order, home }
+    DistPlan { sym, place, send_lists, send_split, order, home }
+}
+
+/// Every rank's plan and send lists, encoded by rank 0 for [`DistPlan::scatter`].
+pub struct EncodedPlans {
+    plans: Vec<Vec<u64>>,
+    sends: Vec<Vec<u64>>,
+}
+
+impl EncodedPlans {
+    /// Rank 0: maps the whole analysis `full` to `nranks` ranks (whose lower entries of A
+    /// number `lower_counts`) and encodes what each rank keeps.
+    pub fn new(full: Symbolic, lower_counts: &[u64], nranks: usize, min_shared_flops: f64, split_cols: usize) -> EncodedPlans {
+        let p = nranks;
+        let groups = map_groups(&full, p, min_shared_flops);
+        let (split, groups) = split_shared_fronts(full, &groups, split_cols);
+        // the mapping is computed: the plans are encoded from the split tree alone
+        let sym = &split;
+        let place = place_fronts(sym, &groups, p);
+        let mut offsets = vec![0usize; p + 1];
+        for q in 0..p {
+            offsets[q + 1] = offsets[q] + lower_counts[q] as usize;
+        }
+        let (plans, sends) = encode_plans(sym, &place, p, &offsets[..p]);
+        EncodedPlans { plans, sends }
+    }
 }
 
 impl DistPlan {
-    /// Rank 0 passes the whole analysis; every rank gets its plan. Collective.
-    pub fn scatter(
-        comm: &Comm,
-        full: Option<Symbolic>,
-        lower_counts: &[u64],
-        prediction: Prediction,
-        min_shared_flops: f64,
-        split_cols: usize,
-    ) -> DistPlan {
-        let p = comm.size();
-        let parts = full.map(|sym| {
-            let groups = map_groups(&sym, p, min_shared_flops);
-            let (split, groups) = split_shared_fronts(sym, &groups, split_cols);
-            // the mapping is computed: the plans are encoded from the split tree alone
-            let sym = &split;
-            let place = place_fronts(sym, &groups, p);
-            let mut offsets = vec![0usize; p + 1];
-            for q in 0..p {
-                offsets[q + 1] = offsets[q] + lower_counts[q] as usize;
-            }
-            encode_plans(sym, &place, p, &offsets[..p])
-        });
-        let (plans, sends) = match parts {
-            Some((a, b)) => (Some(a), Some(b)),
+    /// Rank 0 passes every rank's encoded plan; every rank gets its own. Collective.
+    pub fn scatter(comm: &Comm, encoded: Option<EncodedPlans>, prediction: Prediction) -> DistPlan {
+        let (plans, sends) = match encoded {
+            Some(e) => (Some(e.plans), Some(e.sends)),
             None => (None, None),
         };
         let mine = comm.scatterv(plans.as_deref(), 0);
         drop(plans);
         let my_sends = comm.scatterv(sends.as_deref(), 0);
-        decode_plan(&mine, &my_sends, comm.rank(), p, prediction)
+        drop(sends);
+        decode_plan(&mine, &my_sends, comm.rank(), comm.size(), prediction)
     }
 
     fn holders(&self, c: usize) -> Vec<(usize, usize, usize)> {
@@ -653,6 +721,34 @@ fn send_delayed(
 // factorization
 
 /// This rank's part of a distributed factorization.
+/// A factor store that marks the rows of every panel put into it: the rows a rank's
+/// solves touch (its panels' indices, delayed pivots included).
+struct RowRecorder<'a> {
+    inner: &'a dyn FactorStore,
+    rows: Mutex<Vec<u64>>,
+}
+
+impl FactorStore for RowRecorder<'_> {
+    fn put(&self, front: usize, panel: FrontFactor) -> Result<Option<Vec<f64>>, FactorError> {
+        {
+            let mut bits = self.rows.lock().unwrap_or_else(|e| e.into_inner());
+            for &r in &panel.index {
+                bits[r / 64] |= 1 << (r % 64);
+            }
+        }
+        self.inner.put(front, panel)
+    }
+    fn get(&self, front: usize) -> Result<Arc<FrontFactor>, FactorError> {
+        self.inner.get(front)
+    }
+    fn bytes_in_core(&self) -> u64 {
+        self.inner.bytes_in_core()
+    }
+    fn bytes_on_disk(&self) -> u64 {
+        self.inner.bytes_on_disk()
+    }
+}
+
 pub struct DistFactor {
     /// a private communicator: the factor's messages never meet anyone else's
     comm: Comm,
@@ -665,6 +761,10 @@ pub struct DistFactor {
     /// per front: the rows a remote child sent in the forward pass (the backward pass
     /// answers with their values)
     child_rows: Mutex<HashMap<usize, Vec<usize>>>,
+    /// the rows this rank's solves touch, numbered: row r of the permuted system is row
+    /// `slot[r]` of the solve's block (`u32::MAX`: not here), `touched` of them
+    slot: Vec<u32>,
+    touched: usize,
 }
 
 /// Per-rank figures gathered on every rank.
@@ -755,33 +855,42 @@ pub fn factor(
     let me = comm.rank();
     let scale = if opts.scaling { distributed_equilibration(comm, a) } else { Vec::new() };
     let lower = local_lower_values(comm, a, &scale);
-    let sends: Vec<Vec<f64>> = plan.send_lists.iter().map(|l| l.iter().map(|&k| lower[k as usize]).collect()).collect();
+    // the values of the subtrees' fronts and of the shared fronts travel apart: the first
+    // are freed before the shared fronts, where the factor is largest
+    let route = |shared: bool| -> Vec<f64> {
+        let sends: Vec<Vec<f64>> = plan
+            .send_lists
+            .iter()
+            .zip(&plan.send_split)
+            .map(|(l, &k)| if shared { &l[k..] } else { &l[..k] }.iter().map(|&i| lower[i as usize]).collect())
+            .collect();
+        let parts = comm.alltoallv(&sends);
+        drop(sends);
+        parts.into_iter().flatten().collect()
+    };
+    let (subtree_values, shared_values) = (route(false), route(true));
     drop(lower);
-    let values: Vec<f64> = comm.alltoallv(&sends).into_iter().flatten().collect();
-    drop(sends);
-    if values.len() != plan.sym.a_nnz {
+    if subtree_values.len() + shared_values.len() != plan.sym.a_nnz {
         return Err(FactorError::PatternMismatch(format!(
             "{} values arrived for {} analysed entries",
-            values.len(),
+            subtree_values.len() + shared_values.len(),
             plan.sym.a_nnz
         )));
     }
-    let amax = comm.allreduce(values.iter().fold(0.0f64, |m, v| m.max(v.abs())), ReduceOp::Max);
+    let local_max = subtree_values.iter().chain(&shared_values).fold(0.0f64, |m, v| m.max(v.abs()));
+    let amax = comm.allreduce(local_max, ReduceOp::Max);
     let private = comm.split(0, me as i32);
-    let ctx = Ctx::new(&plan.sym, Values::Entries(&values), opts, store.as_ref(), amax);
+    let n = plan.sym.n;
+    let recorder = RowRecorder { inner: store.as_ref(), rows: Mutex::new(vec![0u64; n.div_ceil(64)]) };
+    let ctx = Ctx::new(&plan.sym, Values::Entries(&subtree_values), opts, &recorder, amax);
     let mut stash = HashMap::new();
     let mut mb = Mailbox { comm: &private, me, epoch: 0, out: Outbox::default(), stash: &mut stash };
     let mut outcome = FrontOutcome::default();
     let mut failure: Option<FactorError> = None;
     let sym = &plan.sym;
     let nf = sym.fronts.len();
-    // 1. this rank's subtrees
-    for s in 0..nf {
-        let p = &plan.place[s];
-        let top_of_subtree = !p.shared() && p.lo as usize == me && sym.fronts[s].parent.is_none_or(|q| plan.place[q].shared());
-        if !top_of_subtree {
-            continue;
-        }
+    // 1. this rank's subtrees, the largest stack peaks first
+    for (s, _, _) in subtree_schedule(sym, &plan.place, me) {
         let result = if failure.is_none() { process(&ctx, s) } else { Err(FactorError::Store("skipped".into())) };
         let (cb, o) = match result {
             Ok(x) => (x.0, x.1),
@@ -807,7 +916,12 @@ pub fn factor(
             }
         }
     }
-    // 2. the shared fronts, in postorder
+    // 2. the shared fronts, in postorder, with their own values
+    let step1 = ctx;
+    let ctx = Ctx::new(&plan.sym, Values::Entries(&shared_values), opts, &recorder, amax);
+    ctx.carry(&step1);
+    drop(step1);
+    drop(subtree_values);
     for s in 0..nf {
         let p = &plan.place[s];
         if !p.shared() || !p.contains(me) {
@@ -916,6 +1030,22 @@ pub fn factor(
             negative: inertia.negative,
         });
     }
+    // the rows of this rank's panels and the right-hand-side rows it receives
+    let mut bits = recorder.rows.into_inner().unwrap_or_else(|e| e.into_inner());
+    for (r, &h) in plan.home.iter().enumerate() {
+        if h as usize == me {
+            bits[r / 64] |= 1 << (r % 64);
+        }
+    }
+    let mut slot = vec![u32::MAX; n];
+    let mut touched = 0usize;
+    for (r, v) in slot.iter_mut().enumerate() {
+        if bits[r / 64] >> (r % 64) & 1 == 1 {
+            *v = touched as u32;
+            touched += 1;
+        }
+    }
+    drop(bits);
     let df = DistFactor {
         comm: private,
         store,
@@ -924,6 +1054,8 @@ pub fn factor(
         stash: Mutex::new(stash),
         epoch: AtomicU64::new(1),
         child_rows: Mutex::new(HashMap::new()),
+        slot,
+        touched,
     };
     Ok((df, stats))
 }
@@ -1182,7 +1314,7 @@ impl DistFactor {
     pub fn solve(&self, comm: &Comm, b: &DistMultiVec) -> Result<DistMultiVec, FactorError> {
         let plan = &self.plan;
         let sym = &plan.sym;
-        let (n, k, me, np) = (sym.n, b.ncols(), comm.rank(), comm.size());
+        let (k, me, np) = (b.ncols(), comm.rank(), comm.size());
         let epoch = self.epoch.fetch_add(1, AtomicOrdering::Relaxed);
         let start = b.local_start();
         let nl = b.local_len();
@@ -1196,16 +1328,20 @@ impl DistFactor {
             sends[dest].push(new as u64);
             sends[dest].extend((0..k).map(|c| (bl[(i, c)] * si).to_bits()));
         }
-        let mut xp = vec![0.0f64; n * k];
-        for part in comm.alltoallv(&sends) {
+        // the rows this rank touches only (the others' are never read here)
+        let slot = &self.slot;
+        let at = |r: usize| slot[r] as usize * k;
+        let mut xp = vec![0.0f64; self.touched * k];
+        let parts = comm.alltoallv(&sends);
+        drop(sends);
+        for part in parts {
             for row in part.chunks_exact(k + 1) {
                 let new = row[0] as usize;
                 for c in 0..k {
-                    xp[new * k + c] = f(row[1 + c]);
+                    xp[at(new) + c] = f(row[1 + c]);
                 }
             }
         }
-        drop(sends);
         let mut stash = self.stash.lock().unwrap_or_else(|e| e.into_inner());
         let mut child_rows = self.child_rows.lock().unwrap_or_else(|e| e.into_inner());
         let mut mb = Mailbox { comm: &self.comm, me, epoch, out: Outbox::default(), stash: &mut stash };
@@ -1222,7 +1358,7 @@ impl DistFactor {
                     let vals = &w[HEAD + 1 + cnt..];
                     for (t, &r) in rows.iter().enumerate() {
                         for c in 0..k {
-                            xp[r * k + c] += f(vals[t * k + c]);
+                            xp[at(r) + c] += f(vals[t * k + c]);
                         }
                     }
                     child_rows.insert(c, rows);
@@ -1235,15 +1371,15 @@ impl DistFactor {
                     continue;
                 }
             };
-            crate::solve::forward_on(&p, &mut xp, k, &mut buf);
+            crate::solve::forward_on(&p, &mut xp, slot, k, &mut buf);
             if let Some(q) = sym.fronts[s].parent.filter(|&q| master(q) != me) {
                 let rows = &p.index[p.ne..];
                 let mut w = head(true);
                 w.push(rows.len() as u64);
                 w.extend(rows.iter().map(|&r| r as u64));
                 for &r in rows {
-                    w.extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
-                    xp[r * k..(r + 1) * k].fill(0.0);
+                    w.extend(xp[at(r)..at(r) + k].iter().map(|x| x.to_bits()));
+                    xp[at(r)..at(r) + k].fill(0.0);
                 }
                 mb.send(master(q), K_FWD, s, w);
             }
@@ -1264,24 +1400,24 @@ impl DistFactor {
                 let w = mb.recv(master(q), K_BWD, s);
                 for (t, &r) in p.index[p.ne..].iter().enumerate() {
                     for c in 0..k {
-                        xp[r * k + c] = f(w[HEAD + t * k + c]);
+                        xp[at(r) + c] = f(w[HEAD + t * k + c]);
                     }
                 }
             }
-            crate::solve::backward_on(&p, &mut xp, k, &mut buf);
+            crate::solve::backward_on(&p, &mut xp, slot, k, &mut buf);
             // this front's variables are final: their values go home with step 4
             for &r in &p.index[..p.ne] {
                 let old = sym.perm[r];
                 let dest = map.owner(old);
                 back[dest].push(old as u64);
-                back[dest].extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
+                back[dest].extend(xp[at(r)..at(r) + k].iter().map(|x| x.to_bits()));
             }
             for &c in &sym.fronts[s].children {
                 if master(c) != me {
                     let rows = child_rows.remove(&c).unwrap_or_default();
                     let mut w = head(true);
                     for &r in &rows {
-                        w.extend(xp[r * k..(r + 1) * k].iter().map(|x| x.to_bits()));
+                        w.extend(xp[at(r)..at(r) + k].iter().map(|x| x.to_bits()));
                     }
                     mb.send(master(c), K_BWD, c, w);
                 }
@@ -1295,8 +1431,10 @@ impl DistFactor {
         }
         // 4. the solution back to the row distribution
         drop(xp);
+        let parts = comm.alltoallv(&back);
+        drop(back);
         let mut data = vec![0.0; nl * k];
-        for part in comm.alltoallv(&back) {
+        for part in parts {
             for row in part.chunks_exact(k + 1) {
                 let i = row[0] as usize - start;
                 let si = if self.scale.is_empty() { 1.0 } else { self.scale[i] };
@@ -1318,12 +1456,23 @@ impl DistFactor {
 pub struct RankPrediction {
     /// panels this rank keeps (its subtrees' and the shared fronts it is master of)
     pub factor_bytes: u64,
+    /// of them, its subtrees' (all there is before the shared fronts start)
+    pub subtree_factor_bytes: u64,
     /// frontal matrices and contribution blocks at the busiest moment, with the
     /// contribution blocks of its subtrees waiting to be received
     pub active_bytes: u64,
+    /// the busiest moment among its subtrees (with the blocks they left waiting), and
+    /// among the shared fronts (all those blocks waiting, the largest part of one)
+    pub subtree_active_bytes: u64,
+    pub shared_active_bytes: u64,
     pub flops: f64,
     /// fronts it is master of
     pub fronts: usize,
+    /// fully summed columns of the shared fronts it is master of (their A entries arrive
+    /// apart from its subtrees')
+    pub shared_cols: usize,
+    /// rows of the permuted system its solves touch (its fronts' indices)
+    pub touched_rows: usize,
 }
 
 /// The per-rank prediction of the factorization of `sym` (the whole analysis) on
@@ -1338,44 +1487,55 @@ pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split
         None => (sym, groups),
     };
     let place = place_fronts(sym, &groups, g);
-    let mut first: Vec<usize> = (0..sym.fronts.len()).collect();
-    for s in 0..sym.fronts.len() {
-        if let Some(p) = sym.fronts[s].parent {
-            first[p] = first[p].min(first[s]);
-        }
-    }
-    let mut peak_front = vec![0u64; g];
-    let mut pending = vec![0u64; g];
+    // the largest part of a shared front each rank holds
+    let mut shared_part = vec![0u64; g];
     for (s, f) in sym.fronts.iter().enumerate() {
         let p = &place[s];
         let (c, r) = (f.ncols(), f.rows.len());
         let m = c + r;
         let q = p.master as usize;
-        out[q].factor_bytes += (8 * crate::store::panel_len(m, c) + 8 * m) as u64;
+        let panel = (8 * crate::store::panel_len(m, c) + 8 * m) as u64;
+        out[q].factor_bytes += panel;
         out[q].fronts += 1;
         if !p.shared() {
+            out[q].subtree_factor_bytes += panel;
             out[q].flops += front_flops(m, c);
-            let top = f.parent.is_none_or(|t| place[t].shared());
-            if top {
-                peak_front[q] = peak_front[q].max(crate::symbolic::active_peak(&sym.fronts[first[s]..=s]));
-                if f.parent.is_some() {
-                    pending[q] += (8 * r * (r + 1) / 2) as u64;
-                }
-            }
             continue;
         }
+        out[q].shared_cols += c;
         let trailing = (r * r * c) as f64;
         out[q].flops += front_flops(m, c) - trailing;
-        peak_front[q] = peak_front[q].max((8 * m * c) as u64);
+        shared_part[q] = shared_part[q].max((8 * m * c) as u64);
         for &(d, lo, hi) in &p.owners {
             let (lo, hi) = (lo as usize, hi as usize);
             let d = d as usize;
             out[d].flops += ((hi * hi - lo * lo) * c) as f64;
-            peak_front[d] = peak_front[d].max((8 * (hi - lo) * hi) as u64);
+            shared_part[d] = shared_part[d].max((8 * (hi - lo) * hi) as u64);
         }
     }
     for q in 0..g {
-        out[q].active_bytes = peak_front[q] + pending[q];
+        // the subtrees in their schedule, each on the blocks its predecessors left; then
+        // the shared fronts, while those blocks wait to be received
+        let (mut waiting, mut subtrees) = (0u64, 0u64);
+        for (_, peak, cb) in subtree_schedule(sym, &place, q) {
+            subtrees = subtrees.max(waiting + peak);
+            waiting += cb;
+        }
+        out[q].subtree_active_bytes = subtrees;
+        out[q].shared_active_bytes = waiting + shared_part[q];
+        out[q].active_bytes = subtrees.max(waiting + shared_part[q]);
+    }
+    // the rows of each rank's fronts
+    let mut mark = vec![u32::MAX; sym.n];
+    for q in 0..g {
+        for (_, f) in sym.fronts.iter().enumerate().filter(|&(s, _)| place[s].master as usize == q) {
+            for r in (f.col_start..f.col_end).chain(f.rows.iter().copied()) {
+                if mark[r] != q as u32 {
+                    mark[r] = q as u32;
+                    out[q].touched_rows += 1;
+                }
+            }
+        }
     }
     out
 }

@@ -114,6 +114,12 @@ fn check_square(a: &DistCsr) -> Result<(), FactorError> {
     Ok(())
 }
 
+/// What rank 0's analysis hands on: the whole tree (one rank) or every rank's plan.
+enum RootWork {
+    Whole(Symbolic),
+    Plans(Prediction, dist::EncodedPlans),
+}
+
 /// The symbolic analysis, held on rank 0 (one rank) or as each rank's [`dist::DistPlan`];
 /// the prediction is known on every rank.
 pub struct Analysis {
@@ -142,7 +148,8 @@ impl Analysis {
         let lower_counts: Vec<u64> = comm.gatherv(&[local_nnz as u64], 0).unwrap_or_default().concat();
         let all_counts = gather_concat(comm, counts);
         let all_rows = gather_concat(comm, rows);
-        let mut result: Result<Option<Symbolic>, FactorError> = Ok(None);
+        let nranks = comm.size();
+        let mut result: Result<Option<RootWork>, FactorError> = Ok(None);
         if let (Some(c), Some(r)) = (all_counts, all_rows) {
             let n = a.nrows();
             let mut colptr = Vec::with_capacity(n + 1);
@@ -153,23 +160,52 @@ impl Analysis {
             // usize and u64 have the same layout on the 64-bit targets femor builds for
             let rowidx: Vec<usize> = bytemuck::allocation::cast_vec(r);
             let p = symbolic::LowerPattern { n, colptr, rowidx };
-            // one rank reads A's rows in place and needs no map of A's entries; several
-            // ranks route the values to the fronts by those maps
-            result = symbolic::analyze_pattern_with(&p, opts, comm.size() > 1).map(Some);
+            result = if nranks == 1 {
+                // one rank reads A's rows in place and needs no map of A's entries
+                symbolic::analyze_pattern_with(&p, opts, false).map(|s| Some(RootWork::Whole(s)))
+            } else {
+                // several ranks route the values to the fronts by those maps. The analysis
+                // runs on a thread of its own: its many small pieces live in that thread's
+                // malloc arena, so the heap of the main thread (where the factorization's
+                // small allocations go) is not left full of holes the factorization would
+                // scatter over (on 4 ranks that cost rank 0 some 6 bytes per entry of A)
+                let counts = &lower_counts;
+                let work = move || -> Result<Option<RootWork>, FactorError> {
+                    let sym = symbolic::analyze_pattern_with(&p, opts, true)?;
+                    drop(p);
+                    let prediction = sym.prediction.clone();
+                    let plans = dist::EncodedPlans::new(sym, counts, nranks, opts.min_shared_flops, opts.split_cols);
+                    Ok(Some(RootWork::Plans(prediction, plans)))
+                };
+                std::thread::scope(|sc| {
+                    match std::thread::Builder::new().name("analysis".into()).stack_size(64 << 20).spawn_scoped(sc, work) {
+                        Ok(h) => h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)),
+                        Err(e) => Err(FactorError::Store(format!("cannot start the analysis thread: {e}"))),
+                    }
+                })
+            };
         }
         // agree on the outcome and share the prediction
         let ok = comm.all_ok(result.is_ok());
-        let sym = result?;
+        let work = result?;
         if !ok {
             return Err(FactorError::DimMismatch("the analysis failed on rank 0".into()));
         }
-        let mut bytes = sym.as_ref().map(|s| serde_json::to_vec(&s.prediction).expect("serializable")).unwrap_or_default();
+        let mut bytes = match &work {
+            Some(RootWork::Whole(s)) => serde_json::to_vec(&s.prediction).expect("serializable"),
+            Some(RootWork::Plans(p, _)) => serde_json::to_vec(p).expect("serializable"),
+            None => Vec::new(),
+        };
         comm.broadcast_vec(&mut bytes, 0);
         let prediction: Prediction = serde_json::from_slice(&bytes).map_err(|e| FactorError::Store(e.to_string()))?;
-        if comm.size() > 1 {
-            // every rank keeps its part of the tree; rank 0 lets go of the whole
-            let plan =
-                dist::DistPlan::scatter(comm, sym, &lower_counts, prediction.clone(), opts.min_shared_flops, opts.split_cols);
+        let (sym, plans) = match work {
+            Some(RootWork::Whole(s)) => (Some(s), None),
+            Some(RootWork::Plans(_, e)) => (None, Some(e)),
+            None => (None, None),
+        };
+        if nranks > 1 {
+            // every rank keeps its part of the tree; rank 0 lets go of the plans
+            let plan = dist::DistPlan::scatter(comm, plans, prediction.clone());
             // the gathered pattern and the whole tree are gone: give their pages back, so
             // that rank 0's peak is its share of the factorization, not the analysis plus it
             // SAFETY: malloc_trim only releases free heap pages to the system

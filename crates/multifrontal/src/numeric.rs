@@ -296,6 +296,17 @@ impl<'a> Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// Continues the counters of `before`, a context of the same factorization that
+    /// worked on other values (several ranks: the subtrees' before the shared fronts').
+    pub(crate) fn carry(&self, before: &Ctx<'_>) {
+        let take = |a: &AtomicU64, b: &AtomicU64| a.fetch_add(b.load(AtomicOrdering::Relaxed), AtomicOrdering::Relaxed);
+        take(&self.active, &before.active);
+        take(&self.t_assemble, &before.t_assemble);
+        take(&self.t_dense, &before.t_dense);
+        take(&self.t_copy, &before.t_copy);
+        take(&self.delayed_remote, &before.delayed_remote);
+        self.peak.fetch_max(before.peak.load(AtomicOrdering::Relaxed), AtomicOrdering::Relaxed);
+    }
     pub(crate) fn alloc(&self, bytes: u64) {
         let now = self.active.fetch_add(bytes, AtomicOrdering::Relaxed) + bytes;
         self.peak.fetch_max(now, AtomicOrdering::Relaxed);

@@ -246,16 +246,15 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
     x.scatter(&p.index[..ne], buf, m);
 }
 
-/// Forward step of one front on the whole permuted row-major block `xp` (n × k).
-pub(crate) fn forward_on(p: &FrontFactor, xp: &mut [f64], k: usize, buf: &mut Vec<f64>) {
-    let n = xp.len() / k.max(1);
-    forward_front(p, &mut Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] }, buf);
+/// Forward step of one front on the row-major block `xl` of the rows a rank touches:
+/// row r of the permuted system is row `slot[r]` of `xl`.
+pub(crate) fn forward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Vec<f64>) {
+    forward_front(p, &mut Rows { own: &mut [], lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
-/// Backward step of one front on the whole permuted row-major block `xp` (n × k).
-pub(crate) fn backward_on(p: &FrontFactor, xp: &mut [f64], k: usize, buf: &mut Vec<f64>) {
-    let n = xp.len() / k.max(1);
-    backward_front(p, &mut Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] }, buf);
+/// Backward step of one front on the block `xl` (see [`forward_on`]).
+pub(crate) fn backward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Vec<f64>) {
+    backward_front(p, &mut Rows { own: &mut [], lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
 /// The subtrees' own row ranges of the row-major block as disjoint slices, in row order.

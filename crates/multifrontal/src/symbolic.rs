@@ -237,6 +237,48 @@ pub fn postorder(parent: &[usize]) -> Vec<usize> {
     post
 }
 
+/// A postorder of the assembly tree that visits each node's children in decreasing order
+/// of (subtree stack peak − contribution block): the order that minimizes the peak of the
+/// contribution-block stack of a sequential traversal (Liu, 1986). `front[j]` and `cb[j]`
+/// are the bytes of node j's frontal matrix and of the contribution block it leaves.
+pub fn stack_postorder(parent: &[usize], front: &[u64], cb: &[u64]) -> Vec<usize> {
+    let n = parent.len();
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for j in 0..n {
+        if parent[j] != usize::MAX {
+            children[parent[j]].push(j);
+        }
+    }
+    // subtree peaks bottom-up, children sorted as they will be visited
+    let mut peak = vec![0u64; n];
+    for j in postorder(parent) {
+        let kids = &mut children[j];
+        kids.sort_by_key(|&c| std::cmp::Reverse(peak[c].saturating_sub(cb[c])));
+        let (mut below, mut p) = (0u64, 0u64);
+        for &c in kids.iter() {
+            p = p.max(below + peak[c]);
+            below += cb[c];
+        }
+        peak[j] = p.max(below + front[j]);
+    }
+    let mut post = Vec::with_capacity(n);
+    let mut stack: Vec<(usize, usize)> = Vec::new();
+    for root in (0..n).filter(|&j| parent[j] == usize::MAX) {
+        stack.push((root, 0));
+        while let Some(top) = stack.last_mut() {
+            let (j, k) = *top;
+            if k < children[j].len() {
+                top.1 += 1;
+                stack.push((children[j][k], 0));
+            } else {
+                stack.pop();
+                post.push(j);
+            }
+        }
+    }
+    post
+}
+
 /// Column counts of L by row subtrees: for each column k, the number of (super)rows below
 /// the diagonal and their total weight. `g` is labelled in elimination order.
 pub fn column_counts(g: &Graph, parent: &[usize], weight: &[usize]) -> (Vec<usize>, Vec<usize>) {
@@ -441,7 +483,11 @@ pub fn analyze_pattern_with(p: &LowerPattern, opts: &AnalysisOptions, entry_maps
     }
     let gparent: Vec<usize> =
         groups.iter().map(|&s| sn_parent[s]).map(|p| if p == usize::MAX { p } else { gid[into[p]] }).collect();
-    let gpost = postorder(&gparent);
+    // front and contribution-block bytes of each group, as `active_peak` counts them
+    let gcols: Vec<usize> = (0..nf).map(|g| members[g].iter().map(|&s| scol[s]).sum()).collect();
+    let gfront: Vec<u64> = (0..nf).map(|g| (8 * (gcols[g] + srow[groups[g]]).pow(2)) as u64).collect();
+    let gcb: Vec<u64> = (0..nf).map(|g| (4 * srow[groups[g]] * (srow[groups[g]] + 1)) as u64).collect();
+    let gpost = stack_postorder(&gparent, &gfront, &gcb);
     let mut fpos = vec![0usize; nf];
     for (k, &gq) in gpost.iter().enumerate() {
         fpos[gq] = k;
