@@ -1602,6 +1602,29 @@ mod tests {
     }
 
     #[test]
+    fn subtree_schedule_lists_each_top_once_largest_stack_peak_first() {
+        let sym = grid(14);
+        for p in [2usize, 3, 4] {
+            let place = proportional_mapping(&sym, p, 0.0);
+            let mut tops = 0;
+            for q in 0..p {
+                let sched = subtree_schedule(&sym, &place, q);
+                assert!(sched.windows(2).all(|w| w[0].1.saturating_sub(w[0].2) >= w[1].1.saturating_sub(w[1].2)));
+                for &(s, peak, _) in &sched {
+                    assert!(place[s].master as usize == q && !place[s].shared());
+                    assert!(sym.fronts[s].parent.is_none_or(|t| place[t].shared()));
+                    assert!(peak >= (8 * (sym.fronts[s].ncols() + sym.fronts[s].rows.len()).pow(2)) as u64);
+                }
+                tops += sched.len();
+            }
+            let expected = (0..sym.fronts.len())
+                .filter(|&s| !place[s].shared() && sym.fronts[s].parent.is_none_or(|t| place[t].shared()))
+                .count();
+            assert_eq!(tops, expected, "{p} ranks");
+        }
+    }
+
+    #[test]
     fn splitting_keeps_columns_entries_and_factor_size() {
         let sym = grid(12);
         let groups = vec![(0u32, 2u32); sym.fronts.len()];
