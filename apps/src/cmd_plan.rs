@@ -5,10 +5,13 @@
 //! The peak resident memory of a rank is the largest of its phases (see [`predict_rank`]):
 //! reading the model and forming A, the analysis (rank 0 holds the gathered pattern and
 //! the whole tree), the factorization (A, the panels it keeps, its fronts and the
-//! contribution blocks waiting to be received; `femor factor` lets K and M go once A is
-//! formed) and the solve (right-hand sides, solution, refinement vectors). The per-rank factor bytes and fronts come from the same mapping the
-//! factorization uses; the constants per entry were measured on this code
-//! (`femor bench scaling` compares every prediction with the measured peaks).
+//! contribution blocks waiting to be received; on several ranks the larger of two steps,
+//! the subtrees beside all of A's routed values and the shared fronts beside their own;
+//! `femor factor` lets K and M go once A is formed) and the solve (right-hand sides,
+//! solution, refinement vectors, and on several ranks the rows its fronts touch). The
+//! per-rank factor bytes and fronts come from the same mapping the factorization uses;
+//! the constants per entry were measured on this code (`femor bench scaling` compares
+//! every prediction with the measured peaks).
 
 use std::path::PathBuf;
 
@@ -85,6 +88,10 @@ const VALUES_SHARE: f64 = 16.0;
 /// One rank factors independent subtrees on several threads at once: more fronts and
 /// contribution blocks are alive than in the sequential traversal the analysis counts.
 const THREADED_ACTIVE: f64 = 1.25;
+/// Several ranks: what a rank's solves hold beyond their blocks of rows — the outbox of
+/// posted messages, the stash of early ones, the buffers of the exchanges (measured on
+/// the 33 k-DOF shared model on 2 and 4 ranks, where it is most of the solve's growth).
+const SOLVE_MESSAGES: f64 = 12e6;
 /// Out of core: panels on their way to the file and heap left by them, as a fraction of
 /// the rank's factor.
 const OOC_TRANSIT: f64 = 0.1;
@@ -149,7 +156,7 @@ pub fn predict_rank(
     // one rank: the right-hand sides, the solution, the residual (then the correction in
     // its place) and the solve's permuted copy; several ranks: the rows its fronts touch,
     // and its rows of the right-hand sides, solution, residual and their messages
-    let rhs = if p == 1 { 32.0 * n * k } else { 8.0 * r.touched_rows as f64 * k + 32.0 * n * share * k };
+    let rhs = if p == 1 { 32.0 * n * k } else { SOLVE_MESSAGES + 8.0 * r.touched_rows as f64 * k + 32.0 * n * share * k };
     let solve = resident + keep + heap_left + in_core as f64 + rhs;
     let peak = read.max(analysis).max(factor).max(solve);
     RankMemory {

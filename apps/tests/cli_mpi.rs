@@ -42,6 +42,14 @@ fn model(dir: &Path) -> String {
 fn factor_plan_eigen_and_info_finish_on_every_rank_in_both_outputs() {
     let dir = std::env::temp_dir().join(format!("femor-cli-mpi-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    // removes the directory also when an assertion fails (the panic unwinds through it)
+    struct Cleanup<'a>(&'a Path);
+    impl Drop for Cleanup<'_> {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(self.0);
+        }
+    }
+    let _cleanup = Cleanup(&dir);
     let m = model(&dir);
     for ranks in [2, 3] {
         let human = femor(ranks, &["factor", &m, "--shift=-100", "--nrhs", "3"]);
@@ -66,5 +74,4 @@ fn factor_plan_eigen_and_info_finish_on_every_rank_in_both_outputs() {
     let out = Command::new(FEMOR).args(["plan", &m, "--ranks", "1,2", "--json"]).output().unwrap();
     let p: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(p["prediction"].as_array().map(|a| a.len()), Some(2));
-    let _ = std::fs::remove_dir_all(&dir);
 }

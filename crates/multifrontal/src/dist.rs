@@ -155,12 +155,20 @@ pub(crate) fn subtree_schedule(sym: &Symbolic, place: &[Placement], me: usize) -
     tops
 }
 
+/// How far above the mean load the most loaded rank may be when the subtrees are dealt:
+/// 1.10 left the 383 k-DOF model's 2 ranks with 1.12 and 0.97 GB of factor and the largest
+/// rank at 0.66 × the one-rank peak; 1.03 gave 1.05 and 1.04 GB, 0.61 ×, at the same time
+/// for factor and solve (more shared fronts make the solve slower, the factorization
+/// faster; measured when the loads were flops alone).
+pub const DEAL_TOLERANCE: f64 = 1.03;
+
 /// Subtree-to-rank mapping (Geist and Ng): the heaviest subtree is opened into its
-/// children until the subtrees can be dealt to the ranks with flops within 3 % of the mean; each subtree
-/// is then factored by one rank, the opened fronts above them are shared by all ranks
-/// (below `min_shared_flops` of work, everything stays on rank 0). Masters of shared fronts are chosen by the least factor bytes so far, and
-/// the contribution rows are split so that master and owners hold similar bytes
-/// ([`place_fronts`]).
+/// children until the subtrees can be dealt to the ranks with loads (flops and factor
+/// bytes, `subtree_work`) within [`DEAL_TOLERANCE`] of the mean; each subtree is then
+/// factored by one rank, the opened fronts above them are shared by all ranks (below
+/// `min_shared_flops` of work, everything stays on rank 0). Masters of shared fronts are
+/// chosen by the least factor bytes so far, and the contribution rows are split so that
+/// master and owners hold similar bytes ([`place_fronts`]).
 pub fn proportional_mapping(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<Placement> {
     place_fronts(sym, &map_groups(sym, nranks, min_shared_flops), nranks)
 }
@@ -179,11 +187,7 @@ pub fn map_groups(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<(
         single.extend(roots.iter().map(|&s| (s, 0)));
     } else {
         // Geist–Ng: open the heaviest subtree (its root becomes shared by all ranks) until
-        // the subtrees can be dealt to the ranks with loads within 3 % of the mean (10 %
-        // left the 383 k-DOF model's 2 ranks with 1.12 and 0.97 GB of factor, and the
-        // largest rank at 0.66 × the one-rank peak; 3 %: 1.05 and 1.04 GB, 0.61 ×, the
-        // same factor + solve time — more shared fronts make the solve slower, the
-        // factorization faster)
+        // the subtrees can be dealt to the ranks with loads within the tolerance
         let mut set = roots;
         let bins = loop {
             let bins = deal(&set, &work, g);
@@ -191,7 +195,7 @@ pub fn map_groups(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<(
             let mean: f64 = set.iter().map(|&s| work[s]).sum::<f64>() / g as f64;
             let (i, &heaviest) =
                 set.iter().enumerate().max_by(|a, b| work[*a.1].total_cmp(&work[*b.1])).expect("a non-empty set");
-            if max <= 1.03 * mean || sym.fronts[heaviest].children.is_empty() || flops[heaviest] < min_shared_flops {
+            if max <= DEAL_TOLERANCE * mean || sym.fronts[heaviest].children.is_empty() || flops[heaviest] < min_shared_flops {
                 break bins;
             }
             set.swap_remove(i);
