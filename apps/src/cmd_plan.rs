@@ -73,9 +73,11 @@ const ANALYSIS_PEAK_MANY: f64 = 47.0;
 /// The other ranks during the analysis, bytes per local lower entry: their pattern on its
 /// way to rank 0, then their part of the tree and its maps as they arrive.
 const ANALYSIS_PEAK_SHARE: f64 = 40.0;
-/// Rank 0 on several ranks after the analysis, bytes per lower entry: the heap the gathered
-/// pattern and the whole tree leave in small pieces between live allocations, which the
-/// factorization's small allocations touch again (glibc cannot give such pages back).
+/// Rank 0 on several ranks after the analysis, bytes per lower entry: what the gathered
+/// pattern and the whole tree leave behind (the analysis thread's arena, pieces of the
+/// heap the factorization touches again). Fitted before the analysis moved to its own
+/// thread; still within 3 % of rank 0's peak on 2 and 4 ranks of the 383 k and 1.56 M
+/// models after it (it may now count a little too much).
 const ANALYSIS_HEAP_LEFT: f64 = 6.0;
 /// What one rank keeps of the analysis, bytes per lower entry: the tree and its row lists
 /// on one rank (which reads A's rows in place and keeps no map of A's entries), its share
