@@ -97,11 +97,12 @@ fn deal(set: &[usize], work: &[f64], g: usize) -> Vec<Vec<usize>> {
     bins
 }
 
-/// Subtree flops: the front's own elimination plus all its descendants'.
-pub(crate) fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
+/// Sums of a per-front quantity over each front's subtree (the front and all its
+/// descendants; fronts are in postorder).
+fn subtree_sums(sym: &Symbolic, own: impl Fn(&Front) -> f64) -> Vec<f64> {
     let mut w = vec![0.0; sym.fronts.len()];
     for (s, f) in sym.fronts.iter().enumerate() {
-        w[s] += front_flops(f.ncols() + f.rows.len(), f.ncols());
+        w[s] += own(f);
         if let Some(p) = f.parent {
             let v = w[s];
             w[p] += v;
@@ -110,18 +111,17 @@ pub(crate) fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
     w
 }
 
+/// Subtree flops: the front's own elimination plus all its descendants'.
+pub(crate) fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
+    subtree_sums(sym, |f| front_flops(f.ncols() + f.rows.len(), f.ncols()))
+}
+
 /// Subtree work for the mapping: its share of the tree's flops plus its share of the
 /// factor's bytes, so that dealt subtrees balance both time and memory.
 fn subtree_work(sym: &Symbolic) -> Vec<f64> {
     let flops = subtree_flops(sym);
-    let mut bytes = vec![0.0; sym.fronts.len()];
-    for (s, f) in sym.fronts.iter().enumerate() {
-        bytes[s] += crate::store::panel_len(f.ncols() + f.rows.len(), f.ncols()) as f64;
-        if let Some(p) = f.parent {
-            let v = bytes[s];
-            bytes[p] += v;
-        }
-    }
+    let bytes = subtree_sums(sym, |f| crate::store::panel_len(f.ncols() + f.rows.len(), f.ncols()) as f64);
+    // the whole tree's totals are the sums over its roots
     let roots = || (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none());
     let (tf, tb) = (roots().map(|s| flops[s]).sum::<f64>().max(1.0), roots().map(|s| bytes[s]).sum::<f64>().max(1.0));
     flops.iter().zip(&bytes).map(|(f, b)| f / tf + b / tb).collect()
@@ -133,12 +133,7 @@ fn subtree_work(sym: &Symbolic) -> Vec<f64> {
 /// under the smaller subtrees (Liu's rule, as for the children of a front).
 pub(crate) fn subtree_schedule(sym: &Symbolic, place: &[Placement], me: usize) -> Vec<(usize, u64, u64)> {
     let nf = sym.fronts.len();
-    let mut first: Vec<usize> = (0..nf).collect();
-    for s in 0..nf {
-        if let Some(p) = sym.fronts[s].parent {
-            first[p] = first[p].min(first[s]);
-        }
-    }
+    let first = crate::symbolic::subtree_first(&sym.fronts);
     let mut tops: Vec<(usize, u64, u64)> = (0..nf)
         .filter(|&s| {
             let p = &place[s];
@@ -146,8 +141,7 @@ pub(crate) fn subtree_schedule(sym: &Symbolic, place: &[Placement], me: usize) -
         })
         .map(|s| {
             let f = &sym.fronts[s];
-            let r = f.rows.len();
-            let cb = if f.parent.is_some() { (4 * r * (r + 1)) as u64 } else { 0 };
+            let cb = if f.parent.is_some() { crate::symbolic::cb_bytes(f.rows.len()) } else { 0 };
             (s, crate::symbolic::active_peak(&sym.fronts[first[s]..=s]), cb)
         })
         .collect();
@@ -207,12 +201,7 @@ pub fn map_groups(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<(
         }
     }
     // whole subtrees on one rank: in postorder a subtree is the range first..=root
-    let mut first: Vec<usize> = (0..nf).collect();
-    for s in 0..nf {
-        if let Some(p) = sym.fronts[s].parent {
-            first[p] = first[p].min(first[s]);
-        }
-    }
+    let first = crate::symbolic::subtree_first(&sym.fronts);
     for (s, r) in single {
         for t in first[s]..=s {
             group[t] = (r as u32, r as u32 + 1);
@@ -724,7 +713,6 @@ fn send_delayed(
 // ---------------------------------------------------------------------------------------
 // factorization
 
-/// This rank's part of a distributed factorization.
 /// A factor store that marks the rows of every panel put into it: the rows a rank's
 /// solves touch (its panels' indices, delayed pivots included).
 struct RowRecorder<'a> {
@@ -753,6 +741,7 @@ impl FactorStore for RowRecorder<'_> {
     }
 }
 
+/// This rank's part of a distributed factorization.
 pub struct DistFactor {
     /// a private communicator: the factor's messages never meet anyone else's
     comm: Comm,

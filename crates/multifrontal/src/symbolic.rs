@@ -485,8 +485,8 @@ pub fn analyze_pattern_with(p: &LowerPattern, opts: &AnalysisOptions, entry_maps
         groups.iter().map(|&s| sn_parent[s]).map(|p| if p == usize::MAX { p } else { gid[into[p]] }).collect();
     // front and contribution-block bytes of each group, as `active_peak` counts them
     let gcols: Vec<usize> = (0..nf).map(|g| members[g].iter().map(|&s| scol[s]).sum()).collect();
-    let gfront: Vec<u64> = (0..nf).map(|g| (8 * (gcols[g] + srow[groups[g]]).pow(2)) as u64).collect();
-    let gcb: Vec<u64> = (0..nf).map(|g| (4 * srow[groups[g]] * (srow[groups[g]] + 1)) as u64).collect();
+    let gfront: Vec<u64> = (0..nf).map(|g| front_bytes(gcols[g] + srow[groups[g]])).collect();
+    let gcb: Vec<u64> = (0..nf).map(|g| cb_bytes(srow[groups[g]])).collect();
     let gpost = stack_postorder(&gparent, &gfront, &gcb);
     let mut fpos = vec![0usize; nf];
     for (k, &gq) in gpost.iter().enumerate() {
@@ -615,6 +615,27 @@ fn predict(fronts: &[Front], nsv: usize) -> Prediction {
     p
 }
 
+/// Bytes of the dense frontal matrix of a front of order m, as the numeric phase holds it.
+pub(crate) fn front_bytes(m: usize) -> u64 {
+    (8 * m * m) as u64
+}
+
+/// Bytes of the contribution block of r rows a front leaves (packed lower triangle).
+pub(crate) fn cb_bytes(r: usize) -> u64 {
+    (4 * r * (r + 1)) as u64
+}
+
+/// The first front of each front's subtree: in postorder a subtree is `first[s]..=s`.
+pub(crate) fn subtree_first(fronts: &[Front]) -> Vec<usize> {
+    let mut first: Vec<usize> = (0..fronts.len()).collect();
+    for s in 0..fronts.len() {
+        if let Some(p) = fronts[s].parent {
+            first[p] = first[p].min(first[s]);
+        }
+    }
+    first
+}
+
 /// The peak bytes of one frontal matrix plus the contribution blocks stacked under it in a
 /// sequential traversal of postordered fronts: a whole forest, or one subtree (its
 /// descendants precede it contiguously).
@@ -623,13 +644,13 @@ pub(crate) fn active_peak(fronts: &[Front]) -> u64 {
     let (mut on_stack, mut peak) = (0u64, 0u64);
     for f in fronts {
         let (c, r) = (f.ncols(), f.nrows_below());
-        let front_bytes = (8 * (c + r) * (c + r)) as u64;
-        peak = peak.max(on_stack + front_bytes);
+        let front = front_bytes(c + r);
+        peak = peak.max(on_stack + front);
         for _ in &f.children {
             on_stack -= stack.pop().unwrap_or(0);
         }
-        let cb = (4 * r * (r + 1)) as u64; // packed lower triangle
-        peak = peak.max(on_stack + front_bytes.max(cb));
+        let cb = cb_bytes(r);
+        peak = peak.max(on_stack + front.max(cb));
         if f.parent.is_some() {
             stack.push(cb);
             on_stack += cb;
