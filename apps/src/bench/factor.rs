@@ -13,6 +13,7 @@ use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, CholeskySymbol
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Mat, Par, Side};
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
+use femor_eigen::{nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
 use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions, RefinementReport};
 use serde_json::{json, Value};
@@ -189,6 +190,25 @@ fn write_peer_inputs(dir: &Path, apd: &DistCsr, aind: &DistCsr, sigma_pd: f64, s
     Ok(())
 }
 
+/// Halfway between the 10th and 11th elastic eigenfrequencies (modes 16 and 17 of the free
+/// body, six rigid-body modes first) by femor's shift-invert Krylov–Schur: the generated
+/// model has no reference frequencies, and the indefinite case's inertia (16 negative)
+/// then confirms where σ lies.
+fn tenth_eleventh_hz(comm: &Comm, model: &femor_io::FeModel) -> Result<f64> {
+    let (k, m) = (&model.k, &model.m);
+    let sigma = femor_eigen::default_shift(comm, k, m);
+    let mut shifted = ShiftedMatrix::new(comm, k, m, sigma)?;
+    let analysis = Analysis::new(comm, &shifted.a, &AnalysisOptions::default())?;
+    let fopts = FactorOptions::default();
+    let factor = shifted.factor(comm, &analysis, &fopts)?;
+    let ks = KrylovSchurOptions { nev: 17, ..Default::default() };
+    let dopts = DriverOptions { ks, check: false, factor: fopts, ..Default::default() };
+    let r = nearest_eigenpairs(comm, k, m, &analysis, &mut shifted, &factor, sigma, None, &dopts)?;
+    let f: Vec<f64> = r.solution.eigenvalues.iter().map(|&l| femor_mor::dense::hz(l)).collect();
+    anyhow::ensure!(f.len() >= 17, "the eigensolver found {} of the 17 lowest modes", f.len());
+    Ok(0.5 * (f[15] + f[16]))
+}
+
 pub fn worker(comm: &Comm, dofs: usize, reps: usize, peer_inputs: Option<&Path>) -> Result<Value> {
     // the largest shared model when present, plus a generated 3D elasticity model
     let mut models: Vec<(String, femor_io::FeModel, f64)> = Vec::new();
@@ -203,7 +223,8 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, peer_inputs: Option<&Path>)
         models.push(("crankshaft-s (shared, CalculiX)".into(), m, hz));
     }
     let g = generate(comm, &GeneratorSpec::new(Shape::Crankshaft, ElementKind::Tet10, dofs))?;
-    models.push((format!("generated tet10 crankshaft {}", g.n()), g, 3000.0));
+    let hz = tenth_eleventh_hz(comm, &g)?;
+    models.push((format!("generated tet10 crankshaft {}", g.n()), g, hz));
     let mut out = Vec::new();
     for (q, (name, m, hz)) in models.iter().enumerate() {
         let sigma = (2.0 * std::f64::consts::PI * hz).powi(2);
@@ -297,7 +318,8 @@ fn peer_median(runs: &Value, key: &str) -> Option<(f64, f64, f64)> {
 }
 
 pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
-    let dofs = if quick { 20_000 } else { 400_000 };
+    // 420 000 requested: the generator's nearest mesh has 421 425 DOF (the issue asks ≥ 400 k)
+    let dofs = if quick { 20_000 } else { 420_000 };
     let mut extra = vec!["--dofs".to_string(), dofs.to_string(), "--reps".into(), reps.to_string()];
     let peer_dir = std::env::temp_dir().join("femor-bench-factor-peers");
     let with_peers = !quick && Path::new("../shared/peers/py_peers.py").is_file();
@@ -321,7 +343,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     }
     let gemm = v["gemm_gflops"].as_f64().unwrap_or(0.0);
     let mut md = format!(
-        "Numeric factorization of A = K + (2π·1 Hz)²M (SPD) and A = K − σM (indefinite; σ halfway between the 10th and 11th elastic eigenfrequency for the shared model, (2π·3000 Hz)² for the generated one), 1 rank × 2 threads. faer runs in the same process with femor's METIS permutation: sparse LLᵀ for the SPD case, sparse intranode LBLᵀ for the indefinite one. faer's dense GEMM (n = 2000) reaches {gemm:.1} GFLOP/s in the same run.\n\n"
+        "Numeric factorization of A = K + (2π·1 Hz)²M (SPD) and A = K − σM (indefinite; σ halfway between the 10th and 11th elastic eigenfrequency: CalculiX's for the shared model, femor's Krylov–Schur's for the generated one), 1 rank × 2 threads. faer runs in the same process with femor's METIS permutation: sparse LLᵀ for the SPD case, sparse intranode LBLᵀ for the indefinite one. faer's dense GEMM (n = 2000) reaches {gemm:.1} GFLOP/s in the same run.\n\n"
     );
     md.push_str("| model | case | n | femor factor (s) | faer factor (s) | femor / faer | femor GFLOP/s | % of GEMM | 24-RHS solve (s) | factor entries (pred.) | delayed | 2×2 | inertia −/+ | backward error |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|\n");
     for m in v["models"].as_array().unwrap() {

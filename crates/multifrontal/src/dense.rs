@@ -15,8 +15,10 @@
 //! |a_qq| ≥ u·max_{i≠q} |a_iq| over its *whole* column (fully summed and not), a 2×2 pivot
 //! (q, r) when |D⁻¹|·(γ_q, γ_r)ᵀ ≤ (1/u, 1/u)ᵀ (Duff–Reid); a candidate that fails is
 //! rotated to the back of the panel and retried with the next panel. Inside a panel the
-//! updates are rank-1/rank-2 on the panel's columns; the rest of the front gets one
-//! symmetric GEMM (lower triangle only) per panel. Columns that never pass are left
+//! updates are rank-1/rank-2 on the panel's columns; the other fully summed columns get
+//! one GEMM per panel, and the contribution block (rows and columns beyond the fully
+//! summed ones) is updated once at the end with all the pivots, a few hundred pivot columns
+//! per symmetric GEMM (lower triangle only). Columns that never pass are left
 //! uneliminated: the caller delays them to the parent front. With `force` (a root) they
 //! are eliminated anyway, the largest available pivot first, and pivots below `null_tol`
 //! are recorded as null pivots (D = 0).
@@ -48,11 +50,15 @@ pub struct PivotParams {
     pub defer_tol: f64,
     /// panel width
     pub block: usize,
+    /// pivot columns per GEMM of the contribution block's update: wide enough for the
+    /// GEMM rate (a rank-64 update runs 10–20 % below a rank-256 one here), with a scratch
+    /// block L₂₁D of (m − nfs) × this many entries
+    pub cb_block: usize,
 }
 
 impl Default for PivotParams {
     fn default() -> Self {
-        PivotParams { u: 0.01, null_tol: 0.0, static_pivot: None, force: true, defer_tol: 0.0, block: 64 }
+        PivotParams { u: 0.01, null_tol: 0.0, static_pivot: None, force: true, defer_tol: 0.0, block: 64, cb_block: 256 }
     }
 }
 
@@ -187,8 +193,9 @@ fn take_2x2(
 
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
 /// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ (lower triangle), one GEMM.
-/// Only columns below `cols_end` are updated (m for a whole front, nfs for a panel whose
-/// trailing block lives elsewhere).
+/// Only columns below `cols_end` are updated: nfs while the fully summed columns are
+/// factored (the contribution block waits for [`update_contribution`], or another rank
+/// updates it), m for the contribution block itself.
 #[allow(clippy::too_many_arguments)]
 fn trailing_update(
     f: &mut [f64],
@@ -257,7 +264,32 @@ fn trailing_update(
 /// through the symmetric swaps.
 pub fn factor_front(f: &mut [f64], m: usize, nfs: usize, perm: &mut [usize], params: &PivotParams, par: Par) -> PartialResult {
     assert!(f.len() >= m * m);
-    factor_columns(f, m, nfs, m, perm, params, par)
+    // The panels update only the fully summed columns (all their rows); the contribution
+    // block gets every pivot afterwards in a few wide GEMMs: one rank-64 update of the
+    // whole trailing block per panel ran well below the GEMM rate of wide updates.
+    let r = factor_columns(f, m, nfs, nfs, perm, params, par);
+    update_contribution(f, m, nfs, &r.pivots, params.cb_block.max(1), par);
+    r
+}
+
+/// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ on the contribution block (rows and columns nfs..m) with all the
+/// eliminated pivots, `chunk` pivot columns per GEMM (a 2×2 pivot is never split).
+fn update_contribution(f: &mut [f64], m: usize, nfs: usize, pivots: &[Pivot], chunk: usize, par: Par) {
+    if nfs >= m || pivots.is_empty() {
+        return;
+    }
+    let mut work = WORK.with(|w| std::mem::take(&mut *w.borrow_mut()));
+    let (mut p0, mut first, mut width) = (0, 0, 0);
+    for (i, p) in pivots.iter().enumerate() {
+        width += if matches!(p, Pivot::Two(_)) { 2 } else { 1 };
+        if width >= chunk || i + 1 == pivots.len() {
+            trailing_update(f, m, p0, &pivots[first..=i], nfs, m, &mut work, par);
+            p0 += width;
+            first = i + 1;
+            width = 0;
+        }
+    }
+    WORK.with(|w| *w.borrow_mut() = work);
 }
 
 /// The same partial factorization on the fully summed columns alone: `f` holds the m × nfs
@@ -647,6 +679,57 @@ mod tests {
         assert_eq!((r1.ne, &r1.pivots, &p1), (r2.ne, &r2.pivots, &p2));
         for (x, y) in full[..m * nfs].iter().zip(&panel) {
             assert!((x - y).abs() <= 1e-13 * (1.0 + x.abs()), "{x} vs {y}");
+        }
+    }
+
+    /// The contribution block's update in several GEMMs (2×2 pivots among them, chunk
+    /// boundaries next to them) against A₂₂ − L₂₁ D L₂₁ᵀ summed entry by entry from the factored panel.
+    #[test]
+    fn contribution_block_in_chunks() {
+        let (m, nfs) = (330, 290);
+        let a = sym(m, |i, j| {
+            if i == j {
+                if i % 5 == 0 {
+                    0.0
+                } else {
+                    3.0 + (i % 7) as f64
+                }
+            } else {
+                (((i * 13 + j * 5) % 17) as f64 - 8.0) * 0.02
+            }
+        });
+        for cb_block in [1, 7, 64, 100] {
+            let params = PivotParams { force: false, cb_block, ..Default::default() };
+            let mut full = a.clone();
+            let mut perm: Vec<usize> = (0..m).collect();
+            let r = factor_front(&mut full, m, nfs, &mut perm, &params, Par::Seq);
+            assert!(r.ne > 2 * cb_block && r.n2x2 > 0, "ne = {}, 2×2 = {}", r.ne, r.n2x2);
+            // L₂₁ D, column by column of D's blocks
+            let mut ld = vec![0.0; m * r.ne];
+            let mut c = 0;
+            for p in &r.pivots {
+                match *p {
+                    Pivot::One(d) => {
+                        (nfs..m).for_each(|i| ld[at(m, i, c)] = full[at(m, i, c)] * d);
+                        c += 1;
+                    }
+                    Pivot::Two([x, y, z]) => {
+                        for i in nfs..m {
+                            let (l1, l2) = (full[at(m, i, c)], full[at(m, i, c + 1)]);
+                            ld[at(m, i, c)] = l1 * x + l2 * y;
+                            ld[at(m, i, c + 1)] = l1 * y + l2 * z;
+                        }
+                        c += 2;
+                    }
+                }
+            }
+            for j in nfs..m {
+                for i in j..m {
+                    let s: f64 = (0..r.ne).map(|p| ld[at(m, i, p)] * full[at(m, j, p)]).sum();
+                    let want = a[at(m, i, j)] - s;
+                    assert!((full[at(m, i, j)] - want).abs() <= 1e-11 * (1.0 + want.abs()), "({i},{j})");
+                }
+            }
         }
     }
 

@@ -49,6 +49,8 @@ pub struct FactorOptions {
     pub root_defer_tol: f64,
     /// panel width of the dense kernel
     pub block: usize,
+    /// pivot columns per GEMM of the contribution block's update (after the panels)
+    pub cb_block: usize,
     /// factor independent subtrees in parallel and use parallel dense kernels
     pub parallel: bool,
     /// keep at most this many panel bytes in memory and write the rest to disk
@@ -69,6 +71,7 @@ impl Default for FactorOptions {
             tiny_pivot_tol: 1e-7,
             root_defer_tol: 1e-5,
             block: 64,
+            cb_block: 256,
             parallel: true,
             ooc: None,
             scaling: true,
@@ -273,6 +276,7 @@ impl<'a> Ctx<'a> {
             force: false,
             defer_tol: opts.root_defer_tol * amax,
             block: opts.block,
+            cb_block: opts.cb_block,
         };
         let subtree_flops = crate::dist::subtree_flops(sym);
         Ctx {
