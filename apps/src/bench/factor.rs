@@ -202,8 +202,11 @@ fn tenth_eleventh_hz(comm: &Comm, model: &femor_io::FeModel) -> Result<f64> {
     let fopts = FactorOptions::default();
     let factor = shifted.factor(comm, &analysis, &fopts)?;
     let ks = KrylovSchurOptions { nev: 17, ..Default::default() };
-    let dopts = DriverOptions { ks, check: false, factor: fopts, ..Default::default() };
+    // with the inertia proof: without it a Krylov–Schur run that misses a close pair puts
+    // σ above the 11th elastic mode (18 eigenvalues below it instead of 16)
+    let dopts = DriverOptions { ks, check: true, factor: fopts, ..Default::default() };
     let r = nearest_eigenpairs(comm, k, m, &analysis, &mut shifted, &factor, sigma, None, &dopts)?;
+    anyhow::ensure!(r.completeness.as_ref().is_some_and(|c| c.complete), "the 17 lowest modes are not proved complete");
     let f: Vec<f64> = r.solution.eigenvalues.iter().map(|&l| femor_mor::dense::hz(l)).collect();
     anyhow::ensure!(f.len() >= 17, "the eigensolver found {} of the 17 lowest modes", f.len());
     Ok(0.5 * (f[15] + f[16]))
