@@ -117,6 +117,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let factor =
         Factor::new(comm, &analysis, &mat, &fopts).map_err(|e| anyhow::anyhow!("factorization of K − {lambda:.6e}·M: {e}"))?;
     let t_fac = util::secs(t);
+    // the fronts' and contribution blocks' buffers are free now: the solve need not sit on them
+    util::release_free_memory();
     pb.set_message("solve");
     trace.mark("solve");
     let b = DistMultiVec::from_fn(comm, mat.row_map().clone(), a.nrhs, |i, c| {

@@ -59,9 +59,14 @@ pub struct ModelSize {
     pub nnz_a: u64,
 }
 
-/// Process baseline: code, MPI and HDF5 buffers, thread stacks (measured on `femor
-/// factor` of the shared 33 k-DOF model on 1, 2 and 4 ranks, where it dominates) …
-const BASE: f64 = 45e6;
+/// Process baseline: code, MPI and HDF5 buffers, thread stacks (≈ 28-32 MB when `femor
+/// factor` starts reading; fitted with [`HEAP_LEFT`] on the shared 33 k-DOF model on 1, 2
+/// and 4 ranks, where the two dominate).
+const BASE: f64 = 30e6;
+/// Free heap that reading, the analysis and the factorization hold in their allocators'
+/// lists until `femor factor` hands it back after the factorization: counted in every
+/// phase but the solve.
+const HEAP_LEFT: f64 = 15e6;
 /// Peak while reading and forming A = K − σM, per byte of the rank's K and M (lower
 /// triangles expanded to both, then A beside them), A itself counted apart.
 const READ_PEAK: f64 = 1.65;
@@ -127,15 +132,16 @@ pub fn predict_rank(
     let lower = (size.nnz_a as f64 + n) / 2.0;
     let model = 12.0 * (size.nnz_k + size.nnz_m) as f64 * share + 16.0 * n * share;
     let a = 12.0 * size.nnz_a as f64 * share + 8.0 * n * share;
-    let read = BASE + READ_PEAK * model + a;
+    let read = BASE + HEAP_LEFT + READ_PEAK * model + a;
     // from the analysis on, `femor factor` holds A alone (K and M are dropped)
     let resident = BASE + a;
     let keep = if p == 1 { ANALYSIS_KEEP_ONE * lower } else { ANALYSIS_KEEP_SHARE * lower * share };
-    let analysis = match (q, p) {
-        (0, 1) => resident + ANALYSIS_PEAK_ONE * lower,
-        (0, _) => resident + ANALYSIS_PEAK_MANY * lower,
-        _ => resident + ANALYSIS_PEAK_SHARE * lower * share,
-    };
+    let analysis = HEAP_LEFT
+        + match (q, p) {
+            (0, 1) => resident + ANALYSIS_PEAK_ONE * lower,
+            (0, _) => resident + ANALYSIS_PEAK_MANY * lower,
+            _ => resident + ANALYSIS_PEAK_SHARE * lower * share,
+        };
     let heap_left = if q == 0 && p > 1 { ANALYSIS_HEAP_LEFT * lower } else { 0.0 };
     let in_core = match ooc_budget {
         None => r.factor_bytes,
@@ -153,7 +159,7 @@ pub fn predict_rank(
         let shared = in_core as f64 + r.shared_active_bytes as f64 + shared_values;
         subtrees.max(shared)
     };
-    let factor = resident + keep + heap_left + work + transit;
+    let factor = resident + HEAP_LEFT + keep + heap_left + work + transit;
     let k = nrhs as f64;
     // one rank: the right-hand sides, the solution, the residual (then the correction in
     // its place) and the solve's permuted copy; several ranks: the rows its fronts touch,

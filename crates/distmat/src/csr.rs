@@ -610,6 +610,24 @@ impl DistCsr {
         });
     }
 
+    /// For each stored entry of this matrix, the index of the same entry in `b` (or `NONE`);
+    /// `None` when `b` has an entry outside this matrix's pattern. Local (no messages).
+    fn places_of(&self, b: &DistCsr) -> Option<Vec<usize>> {
+        let mut pos = vec![NONE; self.local_nnz()];
+        let mut row: Vec<(usize, usize)> = Vec::new();
+        for i in 0..self.local_nrows() {
+            row.clear();
+            row.extend((self.indptr[i]..self.indptr[i + 1]).map(|k| (self.global_col(self.cols[k]), k)));
+            row.sort_unstable();
+            for kb in b.indptr[i]..b.indptr[i + 1] {
+                let g = b.global_col(b.cols[kb]);
+                let t = row.binary_search_by_key(&g, |e| e.0).ok()?;
+                pos[row[t].1] = kb;
+            }
+        }
+        Some(pos)
+    }
+
     /// αA + βB over the union of the patterns, and the plan that refills it for new α, β
     /// (how A = K − σM is formed once and updated for every shift). Collective.
     pub fn linear_combination(
@@ -621,6 +639,18 @@ impl DistCsr {
     ) -> Result<(DistCsr, CombinationPlan), DistError> {
         if a.row_map != b.row_map || a.col_map != b.col_map {
             return Err(DistError::MapMismatch { what: "αA + βB needs A and B distributed alike".into() });
+        }
+        // K and M of one mesh share their pattern, or M's lies inside K's: then C keeps A's
+        // pattern, and a map of places (one index per entry of C, more than C's own column
+        // index) is needed for B's entries at most
+        let b_in_a =
+            if a.indptr == b.indptr && a.cols == b.cols && a.ghosts == b.ghosts { Some(None) } else { a.places_of(b).map(Some) };
+        if comm.all_ok(b_in_a.is_some()) {
+            let b_pos = b_in_a.unwrap_or_default();
+            let plan = CombinationPlan { a_nnz: a.local_nnz(), b_nnz: b.local_nnz(), a_pos: None, b_pos };
+            let mut c = a.clone().with_symmetric(a.symmetric && b.symmetric);
+            plan.refill(alpha, a, beta, b, &mut c)?;
+            return Ok((c, plan));
         }
         let nloc = a.local_nrows();
         let mut indptr = vec![0usize; nloc + 1];
@@ -671,7 +701,7 @@ impl DistCsr {
                 }
             }
         }
-        let plan = CombinationPlan { a_nnz: a.local_nnz(), b_nnz: b.local_nnz(), a_pos, b_pos };
+        let plan = CombinationPlan { a_nnz: a.local_nnz(), b_nnz: b.local_nnz(), a_pos: Some(a_pos), b_pos: Some(b_pos) };
         let mut c = c.with_symmetric(a.symmetric && b.symmetric);
         plan.refill(alpha, a, beta, b, &mut c)?;
         Ok((c, plan))
@@ -919,24 +949,28 @@ fn check_triplets(row_map: &RowMap, col_map: &RowMap, rows: &[usize], cols: &[us
 pub struct CombinationPlan {
     a_nnz: usize,
     b_nnz: usize,
-    a_pos: Vec<usize>,
-    b_pos: Vec<usize>,
+    /// where each entry of C comes from in A and in B (`NONE`: not there); `None` where C
+    /// has that matrix's pattern (entry k of C is its entry k)
+    a_pos: Option<Vec<usize>>,
+    b_pos: Option<Vec<usize>>,
 }
 
 impl CombinationPlan {
     /// c ← αA + βB in place (A, B must be the matrices the plan was made from).
     pub fn refill(&self, alpha: f64, a: &DistCsr, beta: f64, b: &DistCsr, c: &mut DistCsr) -> Result<(), DistError> {
-        if a.local_nnz() != self.a_nnz || b.local_nnz() != self.b_nnz || c.local_nnz() != self.a_pos.len() {
+        let c_nnz = self.a_pos.as_ref().map_or(self.a_nnz, Vec::len);
+        if a.local_nnz() != self.a_nnz || b.local_nnz() != self.b_nnz || c.local_nnz() != c_nnz {
             return Err(DistError::DimMismatch {
                 what: "matrices differ from the ones the combination plan was built for".into(),
             });
         }
+        let term = |pos: &Option<Vec<usize>>, m: &DistCsr, k: usize| match pos {
+            None => m.vals[k],
+            Some(p) if p[k] == NONE => 0.0,
+            Some(p) => m.vals[p[k]],
+        };
         c.vals.par_iter_mut().enumerate().with_min_len(4096).for_each(|(k, v)| {
-            let pa = self.a_pos[k];
-            let pb = self.b_pos[k];
-            let va = if pa == NONE { 0.0 } else { alpha * a.vals[pa] };
-            let vb = if pb == NONE { 0.0 } else { beta * b.vals[pb] };
-            *v = va + vb;
+            *v = alpha * term(&self.a_pos, a, k) + beta * term(&self.b_pos, b, k);
         });
         Ok(())
     }
@@ -1122,6 +1156,47 @@ mod tests {
         plan.refill(1.0, &k, -2.0, &mm, &mut a).unwrap();
         assert_eq!(a.diagonal(), vec![0.0; 4]);
         assert_eq!(a.row(1).filter(|e| e.0 != 1).map(|e| e.1).collect::<Vec<_>>(), vec![-1.0, -1.0]);
+    }
+
+    #[test]
+    fn combination_of_one_pattern_keeps_it_and_refills() {
+        // K and M of one mesh: C takes their pattern, without position maps
+        let comm = Comm::single();
+        let (r, c, v) = lap(6);
+        let m = RowMap::uniform(6, 1);
+        let k = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &r, &c, &v).unwrap();
+        let w: Vec<f64> = (0..v.len()).map(|i| 0.25 + i as f64).collect();
+        let mm = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &r, &c, &w).unwrap();
+        let dense = |x: &DistCsr| -> Vec<f64> {
+            let mut d = vec![0.0; 36];
+            for i in 0..6 {
+                for (j, y) in x.row(i) {
+                    d[i * 6 + j] += y;
+                }
+            }
+            d
+        };
+        let want = |beta: f64| -> Vec<f64> { dense(&k).iter().zip(dense(&mm)).map(|(x, y)| 2.0 * x + beta * y).collect() };
+        let (mut a, plan) = DistCsr::linear_combination(&comm, 2.0, &k, -0.5, &mm).unwrap();
+        assert!(plan.a_pos.is_none() && plan.b_pos.is_none());
+        assert_eq!(a.local_nnz(), k.local_nnz());
+        assert_eq!(dense(&a), want(-0.5));
+        plan.refill(2.0, &k, 3.0, &mm, &mut a).unwrap();
+        assert_eq!(dense(&a), want(3.0));
+        // M's pattern inside K's (a lumped mass): K's pattern, a map of M's places alone
+        let d = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &[0, 1, 2, 3, 4, 5], &[0, 1, 2, 3, 4, 5], &[1.5; 6]).unwrap();
+        let (mut g, plan) = DistCsr::linear_combination(&comm, 1.0, &k, -1.0, &d).unwrap();
+        assert!(plan.a_pos.is_none() && plan.b_pos.as_ref().is_some_and(|p| p.len() == k.local_nnz()));
+        assert_eq!(g.local_nnz(), k.local_nnz());
+        assert_eq!(g.diagonal(), vec![0.5; 6]);
+        plan.refill(2.0, &k, 1.0, &d, &mut g).unwrap();
+        assert_eq!(g.diagonal(), vec![5.5; 6]);
+        assert!(plan.refill(1.0, &k, 1.0, &mm, &mut a).is_err());
+        // K's pattern inside M's: the union, both maps
+        let (u, plan) = DistCsr::linear_combination(&comm, 1.0, &d, 1.0, &k).unwrap();
+        assert!(plan.a_pos.is_some() && plan.b_pos.is_some());
+        assert_eq!(u.local_nnz(), k.local_nnz());
+        assert_eq!(u.diagonal(), vec![3.5; 6]);
     }
 
     #[test]

@@ -294,10 +294,11 @@ fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowM
     let ptr: Vec<u64> =
         grp.dataset("indptr").and_then(|d| d.read_slice_1d::<u64, _>(rows.start..rows.end + 1)).map_err(pe)?.to_vec();
     let (s, e) = (ptr[0] as usize, *ptr.last().unwrap() as usize);
+    // the arrays as read (no copies: on one rank they are the whole lower triangle)
     let (cols, vals): (Vec<u64>, Vec<f64>) = if e > s {
         (
-            grp.dataset("indices").and_then(|d| d.read_slice_1d::<u64, _>(s..e)).map_err(pe)?.to_vec(),
-            grp.dataset("data").and_then(|d| d.read_slice_1d::<f64, _>(s..e)).map_err(pe)?.to_vec(),
+            grp.dataset("indices").and_then(|d| d.read_slice_1d::<u64, _>(s..e)).map_err(pe)?.into_raw_vec_and_offset().0,
+            grp.dataset("data").and_then(|d| d.read_slice_1d::<f64, _>(s..e)).map_err(pe)?.into_raw_vec_and_offset().0,
         )
     } else {
         (vec![], vec![])

@@ -191,6 +191,35 @@ fn take_2x2(
     res.n2x2 += 1;
 }
 
+/// W = L D into `w` (column-major, `rows` × e): the `rows` × e block L whose column c
+/// starts at `l[c · stride]`, times the block diagonal D of its 1×1/2×2 `pivots`; the
+/// left factor of every symmetric update L D Lᵀ, in a front or in another rank's rows.
+pub(crate) fn times_d(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w: &mut Vec<f64>) {
+    let e: usize = pivots.iter().map(|p| if matches!(p, Pivot::Two(_)) { 2 } else { 1 }).sum();
+    w.clear();
+    w.resize(rows * e, 0.0);
+    let col = |c: usize| &l[c * stride..c * stride + rows];
+    let mut c = 0;
+    for p in pivots {
+        match *p {
+            Pivot::One(d) => {
+                for (wi, li) in w[c * rows..(c + 1) * rows].iter_mut().zip(col(c)) {
+                    *wi = li * d;
+                }
+                c += 1;
+            }
+            Pivot::Two([a, b, d]) => {
+                let (w1, w2) = w[c * rows..(c + 2) * rows].split_at_mut(rows);
+                for (i, (l1, l2)) in col(c).iter().zip(col(c + 1)).enumerate() {
+                    w1[i] = l1 * a + l2 * b;
+                    w2[i] = l1 * b + l2 * d;
+                }
+                c += 2;
+            }
+        }
+    }
+}
+
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
 /// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ (lower triangle), one GEMM.
 /// Only columns below `cols_end` are updated: nfs while the fully summed columns are
@@ -212,28 +241,7 @@ fn trailing_update(
     if e == 0 || m2 == 0 {
         return;
     }
-    // W = L₂₁ D (m2 × e)
-    work.clear();
-    work.resize(m2 * e, 0.0);
-    let mut c = 0;
-    for p in pivots {
-        match *p {
-            Pivot::One(d) => {
-                for i in 0..m2 {
-                    work[i + c * m2] = f[at(m, pend + i, p0 + c)] * d;
-                }
-                c += 1;
-            }
-            Pivot::Two([a, b, d]) => {
-                for i in 0..m2 {
-                    let (l1, l2) = (f[at(m, pend + i, p0 + c)], f[at(m, pend + i, p0 + c + 1)]);
-                    work[i + c * m2] = l1 * a + l2 * b;
-                    work[i + (c + 1) * m2] = l1 * b + l2 * d;
-                }
-                c += 2;
-            }
-        }
-    }
+    times_d(&f[at(m, pend, p0)..], m, m2, pivots, work);
     let c2 = cols_end.max(pend) - pend;
     if c2 == 0 {
         return;
@@ -558,14 +566,24 @@ mod tests {
             }
         }
         assert_eq!(k, ne);
+        // L D as a dense product (not through the factorization's own kernels)
+        let mut ld = vec![0.0; m * ne];
+        for q in 0..ne {
+            for p in 0..ne {
+                let dpq = d[at(ne, p, q)];
+                if dpq != 0.0 {
+                    for i in 0..m {
+                        ld[at(m, i, q)] += l[at(m, i, p)] * dpq;
+                    }
+                }
+            }
+        }
         let scale = a.iter().fold(0.0f64, |s, v| s.max(v.abs()));
         for j in 0..m {
             for i in j..m {
                 let mut s = if j >= ne { f[at(m, i, j)] } else { 0.0 };
                 for p in 0..ne {
-                    for q in 0..ne {
-                        s += l[at(m, i, p)] * d[at(ne, p, q)] * l[at(m, j, q)];
-                    }
+                    s += ld[at(m, i, p)] * l[at(m, j, p)];
                 }
                 let (pi, pj) = (perm[i].max(perm[j]), perm[i].min(perm[j]));
                 let want = a[at(m, pi, pj)];
@@ -683,7 +701,7 @@ mod tests {
     }
 
     /// The contribution block's update in several GEMMs (2×2 pivots among them, chunk
-    /// boundaries next to them) against A₂₂ − L₂₁ D L₂₁ᵀ summed entry by entry from the factored panel.
+    /// boundaries next to them): the front left behind reconstructs P A Pᵀ.
     #[test]
     fn contribution_block_in_chunks() {
         let (m, nfs) = (330, 290);
@@ -699,37 +717,8 @@ mod tests {
             }
         });
         for cb_block in [1, 7, 64, 100] {
-            let params = PivotParams { force: false, cb_block, ..Default::default() };
-            let mut full = a.clone();
-            let mut perm: Vec<usize> = (0..m).collect();
-            let r = factor_front(&mut full, m, nfs, &mut perm, &params, Par::Seq);
+            let r = check_partial(&a, m, nfs, &PivotParams { force: false, cb_block, ..Default::default() });
             assert!(r.ne > 2 * cb_block && r.n2x2 > 0, "ne = {}, 2×2 = {}", r.ne, r.n2x2);
-            // L₂₁ D, column by column of D's blocks
-            let mut ld = vec![0.0; m * r.ne];
-            let mut c = 0;
-            for p in &r.pivots {
-                match *p {
-                    Pivot::One(d) => {
-                        (nfs..m).for_each(|i| ld[at(m, i, c)] = full[at(m, i, c)] * d);
-                        c += 1;
-                    }
-                    Pivot::Two([x, y, z]) => {
-                        for i in nfs..m {
-                            let (l1, l2) = (full[at(m, i, c)], full[at(m, i, c + 1)]);
-                            ld[at(m, i, c)] = l1 * x + l2 * y;
-                            ld[at(m, i, c + 1)] = l1 * y + l2 * z;
-                        }
-                        c += 2;
-                    }
-                }
-            }
-            for j in nfs..m {
-                for i in j..m {
-                    let s: f64 = (0..r.ne).map(|p| ld[at(m, i, p)] * full[at(m, j, p)]).sum();
-                    let want = a[at(m, i, j)] - s;
-                    assert!((full[at(m, i, j)] - want).abs() <= 1e-11 * (1.0 + want.abs()), "({i},{j})");
-                }
-            }
         }
     }
 

@@ -55,7 +55,7 @@ use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
 use faer::{Accum, MatMut, MatRef, Par};
 use femor_distmat::{Comm, DistCsr, DistMultiVec, Outbox, ReduceOp};
 
-use crate::dense::{factor_panel, Pivot};
+use crate::dense::{factor_panel, times_d, Pivot};
 use crate::error::FactorError;
 use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia, Values};
 use crate::store::{FactorStore, FrontFactor};
@@ -1248,26 +1248,8 @@ fn owner_front(ctx: &Ctx<'_>, mb: &mut Mailbox<'_>, plan: &DistPlan, s: usize, l
         let l: &[f64] = bytemuck::cast_slice(&w[at..at + hi * ne]);
         let l21 = MatRef::from_column_major_slice(l, hi, ne);
         // W = L₂₁[lo..hi] D
-        let mut wd = vec![0.0; ld * ne];
-        let mut c = 0;
-        for p in &pivots {
-            match *p {
-                Pivot::One(d) => {
-                    for i in 0..ld {
-                        wd[i + c * ld] = l21[(lo + i, c)] * d;
-                    }
-                    c += 1;
-                }
-                Pivot::Two([a, b, d]) => {
-                    for i in 0..ld {
-                        let (x, y) = (l21[(lo + i, c)], l21[(lo + i, c + 1)]);
-                        wd[i + c * ld] = x * a + y * b;
-                        wd[i + (c + 1) * ld] = x * b + y * d;
-                    }
-                    c += 2;
-                }
-            }
-        }
+        let mut wd = Vec::new();
+        times_d(&l[lo..], hi, ld, &pivots, &mut wd);
         if ne > 0 {
             let wm = MatRef::from_column_major_slice(&wd, ld, ne);
             let par = if ctx.opts.parallel && ld * hi >= 384 * 384 { Par::rayon(0) } else { Par::Seq };
