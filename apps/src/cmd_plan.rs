@@ -132,15 +132,17 @@ pub fn predict_rank(
     let lower = (size.nnz_a as f64 + n) / 2.0;
     let model = 12.0 * (size.nnz_k + size.nnz_m) as f64 * share + 16.0 * n * share;
     let a = 12.0 * size.nnz_a as f64 * share + 8.0 * n * share;
-    let read = BASE + HEAP_LEFT + READ_PEAK * model + a;
     // from the analysis on, `femor factor` holds A alone (K and M are dropped)
     let resident = BASE + a;
+    // every phase before the solve also carries the free heap (handed back after the factor)
+    let before_solve = resident + HEAP_LEFT;
+    let read = before_solve + READ_PEAK * model;
     let keep = if p == 1 { ANALYSIS_KEEP_ONE * lower } else { ANALYSIS_KEEP_SHARE * lower * share };
-    let analysis = HEAP_LEFT
+    let analysis = before_solve
         + match (q, p) {
-            (0, 1) => resident + ANALYSIS_PEAK_ONE * lower,
-            (0, _) => resident + ANALYSIS_PEAK_MANY * lower,
-            _ => resident + ANALYSIS_PEAK_SHARE * lower * share,
+            (0, 1) => ANALYSIS_PEAK_ONE * lower,
+            (0, _) => ANALYSIS_PEAK_MANY * lower,
+            _ => ANALYSIS_PEAK_SHARE * lower * share,
         };
     let heap_left = if q == 0 && p > 1 { ANALYSIS_HEAP_LEFT * lower } else { 0.0 };
     let in_core = match ooc_budget {
@@ -159,7 +161,7 @@ pub fn predict_rank(
         let shared = in_core as f64 + r.shared_active_bytes as f64 + shared_values;
         subtrees.max(shared)
     };
-    let factor = resident + HEAP_LEFT + keep + heap_left + work + transit;
+    let factor = before_solve + keep + heap_left + work + transit;
     let k = nrhs as f64;
     // one rank: the right-hand sides, the solution, the residual (then the correction in
     // its place) and the solve's permuted copy; several ranks: the rows its fronts touch,

@@ -34,6 +34,16 @@ pub enum Pivot {
     Two([f64; 3]),
 }
 
+impl Pivot {
+    /// Columns this block of D eliminates (1 or 2).
+    pub fn order(&self) -> usize {
+        match self {
+            Pivot::One(_) => 1,
+            Pivot::Two(_) => 2,
+        }
+    }
+}
+
 /// Pivoting parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PivotParams {
@@ -194,8 +204,9 @@ fn take_2x2(
 /// W = L D into `w` (column-major, `rows` × e): the `rows` × e block L whose column c
 /// starts at `l[c · stride]`, times the block diagonal D of its 1×1/2×2 `pivots`; the
 /// left factor of every symmetric update L D Lᵀ, in a front or in another rank's rows.
-pub(crate) fn times_d(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w: &mut Vec<f64>) {
-    let e: usize = pivots.iter().map(|p| if matches!(p, Pivot::Two(_)) { 2 } else { 1 }).sum();
+/// Returns e, the number of columns.
+pub(crate) fn times_d(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w: &mut Vec<f64>) -> usize {
+    let e: usize = pivots.iter().map(Pivot::order).sum();
     w.clear();
     w.resize(rows * e, 0.0);
     let col = |c: usize| &l[c * stride..c * stride + rows];
@@ -218,6 +229,7 @@ pub(crate) fn times_d(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w
             }
         }
     }
+    e
 }
 
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
@@ -236,12 +248,11 @@ fn trailing_update(
     work: &mut Vec<f64>,
     par: Par,
 ) {
-    let e: usize = pivots.iter().map(|p| if matches!(p, Pivot::Two(_)) { 2 } else { 1 }).sum();
     let m2 = m - pend;
-    if e == 0 || m2 == 0 {
+    if pivots.is_empty() || m2 == 0 {
         return;
     }
-    times_d(&f[at(m, pend, p0)..], m, m2, pivots, work);
+    let e = times_d(&f[at(m, pend, p0)..], m, m2, pivots, work);
     let c2 = cols_end.max(pend) - pend;
     if c2 == 0 {
         return;
@@ -289,7 +300,7 @@ fn update_contribution(f: &mut [f64], m: usize, nfs: usize, pivots: &[Pivot], ch
     let mut work = WORK.with(|w| std::mem::take(&mut *w.borrow_mut()));
     let (mut p0, mut first, mut width) = (0, 0, 0);
     for (i, p) in pivots.iter().enumerate() {
-        width += if matches!(p, Pivot::Two(_)) { 2 } else { 1 };
+        width += p.order();
         if width >= chunk || i + 1 == pivots.len() {
             trailing_update(f, m, p0, &pivots[first..=i], nfs, m, &mut work, par);
             p0 += width;
