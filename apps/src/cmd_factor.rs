@@ -146,7 +146,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let nnz = mat.global_nnz(comm);
     let v = json!({
         "n": mat.nrows(), "nnz": nnz, "shift": lambda, "ordering": format!("{:?}", a.ordering).to_lowercase(),
-        "ranks": comm.size(), "threads": rayon::current_num_threads(),
+        "ranks": comm.size(), "mpi": comm.is_mpi(), "threads": rayon::current_num_threads(),
         "factor_entries": s.factor_entries, "predicted_factor_entries": p.factor_entries, "factor_bytes": s.factor_bytes + s.factor_bytes_on_disk,
         "factor_bytes_in_core": s.factor_bytes, "factor_bytes_on_disk": s.factor_bytes_on_disk,
         "ooc": a.ooc.as_ref().map(|d| json!({"dir": d.display().to_string(), "budget_bytes": a.ooc_budget})),

@@ -87,7 +87,7 @@ fn main() {
     let filter =
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
-    let rt = match Runtime::init() {
+    let rt = match mpi_wanted().and_then(|launched| Runtime::init_if(launched).map_err(|e| e.to_string())) {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("femor: {e}");
@@ -116,5 +116,23 @@ fn main() {
         drop(comm);
         drop(rt);
         std::process::exit(1);
+    }
+}
+
+/// Whether to initialize MPI: `FEMOR_MPI=auto` (the default) when an MPI launcher started
+/// this process, `always` or `never` to decide regardless.
+fn mpi_wanted() -> std::result::Result<bool, String> {
+    let launched = || femor_distmat::comm::started_by_mpi_launcher(|v| std::env::var(v).ok());
+    match std::env::var("FEMOR_MPI").as_deref().map(str::trim) {
+        Err(_) | Ok("auto") => Ok(launched()),
+        Ok("always") => Ok(true),
+        Ok("never") => {
+            if launched() {
+                Err("FEMOR_MPI=never, but an MPI launcher started this process (every rank would run alone)".into())
+            } else {
+                Ok(false)
+            }
+        }
+        Ok(v) => Err(format!("FEMOR_MPI={v:?} is not one of auto, always, never")),
     }
 }

@@ -75,3 +75,41 @@ fn factor_plan_eigen_and_info_finish_on_every_rank_in_both_outputs() {
     let p: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(p["prediction"].as_array().map(|a| a.len()), Some(2));
 }
+
+/// MPI is initialized under a launcher (even for one rank) and otherwise not, unless
+/// `FEMOR_MPI` says so; a value it does not know, or `never` under a launcher, is an error.
+#[test]
+fn mpi_is_initialized_exactly_when_launched_or_asked() {
+    let dir = std::env::temp_dir().join(format!("femor-cli-mpi-env-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = model(&dir);
+    let args = ["factor", &m, "--shift=-100", "--json"];
+    let direct = |mode: Option<&str>| {
+        let mut cmd = Command::new(FEMOR);
+        cmd.args(args).env_remove("FEMOR_MPI");
+        if let Some(v) = mode {
+            cmd.env("FEMOR_MPI", v);
+        }
+        cmd.output().unwrap()
+    };
+    let mpi_of = |out: &std::process::Output| -> bool {
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["mpi"].as_bool().unwrap()
+    };
+    assert!(!mpi_of(&direct(None)), "started on its own: the one-process communicator");
+    assert!(!mpi_of(&direct(Some("auto"))));
+    assert!(!mpi_of(&direct(Some("never"))));
+    assert!(mpi_of(&direct(Some("always"))), "FEMOR_MPI=always: a singleton MPI world");
+    let bad = direct(Some("sometimes"));
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("FEMOR_MPI=\"sometimes\""));
+
+    let v = json(1, &args);
+    assert_eq!(v["mpi"].as_bool(), Some(true), "mpiexec -n 1: MPI");
+    let mut never = vec![FEMOR];
+    never.extend(args);
+    let env_args: Vec<&str> = std::iter::once("FEMOR_MPI=never").chain(never).collect();
+    let Launched { status, stderr, .. } = launch("env", 1, &env_args, Duration::from_secs(60)).unwrap();
+    assert!(status.is_some_and(|s| !s.success()) && stderr.contains("FEMOR_MPI=never"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -54,22 +54,25 @@ fn lower_csc(a: &DistCsr) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
     (colptr, rows, vals)
 }
 
-/// faer's numeric factorization time (median of reps) with femor's permutation.
-fn faer_time(a: &DistCsr, perm: &[usize], lblt: bool, reps: usize) -> Result<Vec<f64>> {
+/// faer's sparse factorization of `a` with femor's permutation, symbolic phase done: each
+/// call of the returned closure times one numeric factorization (LBLᵀ or LLᵀ) from fresh
+/// buffers, dropped before it returns.
+fn faer_factorizer(a: &DistCsr, perm: &[usize], lblt: bool) -> Result<impl FnMut() -> Result<f64>> {
     let n = a.nrows();
     let (colptr, rows, vals) = lower_csc(a);
-    let sym = SymbolicSparseColMatRef::new_checked(n, n, &colptr, None, &rows);
-    let mat = SparseColMatRef::new(sym, &vals);
     let mut inv = vec![0usize; n];
     for (k, &p) in perm.iter().enumerate() {
         inv[p] = k;
     }
-    let ordering = SymmetricOrdering::Custom(PermRef::new_checked(perm, &inv, n));
-    let symbolic = factorize_symbolic_cholesky(mat.symbolic(), Side::Lower, ordering, CholeskySymbolicParams::default())
-        .map_err(|e| anyhow::anyhow!("faer symbolic: {e:?}"))?;
+    let symbolic = {
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, &colptr, None, &rows);
+        let ordering = SymmetricOrdering::Custom(PermRef::new_checked(perm, &inv, n));
+        factorize_symbolic_cholesky(sym, Side::Lower, ordering, CholeskySymbolicParams::default())
+            .map_err(|e| anyhow::anyhow!("faer symbolic: {e:?}"))?
+    };
     let par = Par::rayon(0);
-    let mut times = Vec::new();
-    for _ in 0..reps {
+    Ok(move || -> Result<f64> {
+        let mat = SparseColMatRef::new(SymbolicSparseColMatRef::new_checked(n, n, &colptr, None, &rows), &vals);
         let mut l = vec![0.0f64; symbolic.len_val()];
         let t = Instant::now();
         if lblt {
@@ -101,9 +104,8 @@ fn faer_time(a: &DistCsr, perm: &[usize], lblt: bool, reps: usize) -> Result<Vec
                 )
                 .map_err(|_| anyhow::anyhow!("faer LLᵀ: not positive definite"))?;
         }
-        times.push(t.elapsed().as_secs_f64());
-    }
-    Ok(times)
+        Ok(t.elapsed().as_secs_f64())
+    })
 }
 
 /// Seconds of `reps` solves with the benchmarks' 24 right-hand sides, and the refined
@@ -125,18 +127,29 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
     let t = Instant::now();
     let analysis = Analysis::new(comm, a, &AnalysisOptions::default())?;
     let t_an = t.elapsed().as_secs_f64();
-    let mut times = Vec::new();
+    let perm = analysis.symbolic().context("rank 0 holds the analysis")?.perm.clone();
+    let mut faer = faer_factorizer(a, &perm, lblt)?;
+    // femor's and faer's repetitions alternate, each from nothing (the previous factor
+    // dropped first), which of the two goes first alternating too: a drift of the
+    // machine's load then falls on both alike
+    let (mut times, mut ft) = (Vec::new(), Vec::new());
     let mut factor = None;
-    for _ in 0..reps {
+    for r in 0..reps {
+        if r % 2 == 1 {
+            ft.push(faer()?);
+        }
+        drop(factor.take());
         let t = Instant::now();
         let f = Factor::new(comm, &analysis, a, &FactorOptions::default())?;
         times.push(t.elapsed().as_secs_f64());
         factor = Some(f);
+        if r % 2 == 0 {
+            ft.push(faer()?);
+        }
     }
+    drop(faer);
     let f = factor.context("at least one repetition")?;
     let (st, rep) = time_solve24(comm, &f, a, reps)?;
-    let perm = analysis.symbolic().context("rank 0 holds the analysis")?.perm.clone();
-    let ft = faer_time(a, &perm, lblt, reps)?;
     let (fm, flo, fhi) = median_spread(&times);
     let (gm, glo, ghi) = median_spread(&ft);
     let (sm, _, _) = median_spread(&st);

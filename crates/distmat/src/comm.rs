@@ -42,6 +42,23 @@ impl Reducible for f64 {}
 impl Reducible for i64 {}
 impl Reducible for u64 {}
 
+/// Process-manager variables that MPI launchers set in every process they start:
+/// MPICH's and Intel MPI's hydra and Slurm's PMI-1/PMI-2 (`PMI_*`), PMIx (Open MPI 5,
+/// Slurm `--mpi=pmix`) and Open MPI's own `OMPI_COMM_WORLD_SIZE`.
+pub const LAUNCHER_VARIABLES: &[&str] = &["PMI_RANK", "PMI_SIZE", "PMI_FD", "PMI_PORT", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE"];
+
+/// Whether a process whose environment `var` looks up was started by an MPI launcher
+/// (`mpiexec`, `mpirun`, `srun`): one of [`LAUNCHER_VARIABLES`] is set.
+///
+/// ```
+/// use femor_distmat::comm::started_by_mpi_launcher;
+/// assert!(started_by_mpi_launcher(|v| (v == "PMI_RANK").then(|| "0".to_string())));
+/// assert!(!started_by_mpi_launcher(|_| None));
+/// ```
+pub fn started_by_mpi_launcher(var: impl Fn(&str) -> Option<String>) -> bool {
+    LAUNCHER_VARIABLES.iter().any(|v| var(v).is_some())
+}
+
 /// Owns the MPI environment (or nothing, for one process); MPI is finalized when dropped.
 pub struct Runtime {
     #[cfg(feature = "mpi")]
@@ -65,6 +82,21 @@ impl Runtime {
         #[cfg(not(feature = "mpi"))]
         {
             Ok(Runtime {})
+        }
+    }
+
+    /// Initializes MPI only when `launched` (see [`started_by_mpi_launcher`]), else the
+    /// one-process runtime.
+    ///
+    /// A process started on its own is one rank either way; initializing MPI for it only
+    /// costs about 10 MB of resident memory (the shared-memory and network modules) and
+    /// the start-up time, which a single-rank run compared with a sequential solver should
+    /// not carry. This is what MUMPS's sequential `libmpiseq` gives its users.
+    pub fn init_if(launched: bool) -> Result<Runtime, CommError> {
+        if launched {
+            Runtime::init()
+        } else {
+            Ok(Runtime::single())
         }
     }
 
@@ -162,6 +194,11 @@ impl Comm {
     /// A one-process communicator (rank 0 of 1), for unit tests and MPI-less builds.
     pub fn single() -> Comm {
         Comm { inner: Inner::Single(Mutex::new(VecDeque::new())) }
+    }
+
+    /// Whether messages go through MPI (false: the one-process communicator).
+    pub fn is_mpi(&self) -> bool {
+        !matches!(self.inner, Inner::Single(_))
     }
 
     /// This process's rank in the communicator.
