@@ -63,6 +63,9 @@ pub struct ModelSize {
 /// factor` starts reading; fitted with [`HEAP_LEFT`] on the shared 33 k-DOF model on 1, 2
 /// and 4 ranks, where the two dominate).
 const BASE: f64 = 30e6;
+/// Of [`BASE`], MPICH's initialization: one rank started without a launcher runs on the
+/// one-process communicator and does not pay it (33 k model: 130 MB against 140 MB).
+const MPI_INIT: f64 = 10e6;
 /// Free heap that reading, the analysis and the factorization hold in their allocators'
 /// lists until `femor factor` hands it back after the factorization: counted in every
 /// phase but the solve.
@@ -133,7 +136,7 @@ pub fn predict_rank(
     let model = 12.0 * (size.nnz_k + size.nnz_m) as f64 * share + 16.0 * n * share;
     let a = 12.0 * size.nnz_a as f64 * share + 8.0 * n * share;
     // from the analysis on, `femor factor` holds A alone (K and M are dropped)
-    let resident = BASE + a;
+    let resident = if p == 1 { BASE - MPI_INIT } else { BASE } + a;
     // every phase before the solve also carries the free heap (handed back after the factor)
     let before_solve = resident + HEAP_LEFT;
     let read = before_solve + READ_PEAK * model;
