@@ -106,9 +106,7 @@ fn mpi_is_initialized_exactly_when_launched_or_asked() {
 
     let v = json(1, &args);
     assert_eq!(v["mpi"].as_bool(), Some(true), "mpiexec -n 1: MPI");
-    let mut never = vec![FEMOR];
-    never.extend(args);
-    let env_args: Vec<&str> = std::iter::once("FEMOR_MPI=never").chain(never).collect();
+    let env_args: Vec<&str> = ["FEMOR_MPI=never", FEMOR].into_iter().chain(args).collect();
     let Launched { status, stderr, .. } = launch("env", 1, &env_args, Duration::from_secs(60)).unwrap();
     assert!(status.is_some_and(|s| !s.success()) && stderr.contains("FEMOR_MPI=never"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
