@@ -58,7 +58,7 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec, Outbox, ReduceOp};
 use crate::dense::{factor_panel, times_d, Pivot};
 use crate::error::FactorError;
 use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia, Values};
-use crate::store::{FactorStore, FrontFactor};
+use crate::store::{narrow, FactorStore, FrontFactor};
 use crate::symbolic::{front_flops, trapezoid_entries, Front, Prediction, Symbolic};
 
 /// Where one front is factored.
@@ -725,7 +725,7 @@ impl FactorStore for RowRecorder<'_> {
         {
             let mut bits = self.rows.lock().unwrap_or_else(|e| e.into_inner());
             for &r in &panel.index {
-                bits[r / 64] |= 1 << (r % 64);
+                bits[r as usize / 64] |= 1 << (r % 64);
             }
         }
         self.inner.put(front, panel)
@@ -1196,7 +1196,7 @@ fn master_front(
     out.count_pivots(&res.pivots, ctx.tiny_abs);
     crate::store::pack_panel_in_place(&mut panel, m, ne);
     ctx.free(bytes);
-    if let Some(spent) = ctx.store.put(s, FrontFactor { index: findex, ne, l: panel, pivots: res.pivots })? {
+    if let Some(spent) = ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, pivots: res.pivots })? {
         ctx.buffers.give_block(spent);
     }
     Ok(out)
@@ -1320,7 +1320,7 @@ impl DistFactor {
         let mut stash = self.stash.lock().unwrap_or_else(|e| e.into_inner());
         let mut child_rows = self.child_rows.lock().unwrap_or_else(|e| e.into_inner());
         let mut mb = Mailbox { comm: &self.comm, me, epoch, out: Outbox::default(), stash: &mut stash };
-        let mut buf = Vec::new();
+        let mut buf = crate::solve::Scratch::default();
         let master = |s: usize| plan.place[s].master as usize;
         let mut failure = None;
         // 2. forward, up the tree
@@ -1353,6 +1353,7 @@ impl DistFactor {
                 w.push(rows.len() as u64);
                 w.extend(rows.iter().map(|&r| r as u64));
                 for &r in rows {
+                    let r = r as usize;
                     w.extend(xp[at(r)..at(r) + k].iter().map(|x| x.to_bits()));
                     xp[at(r)..at(r) + k].fill(0.0);
                 }
@@ -1375,13 +1376,14 @@ impl DistFactor {
                 let w = mb.recv(master(q), K_BWD, s);
                 for (t, &r) in p.index[p.ne..].iter().enumerate() {
                     for c in 0..k {
-                        xp[at(r) + c] = f(w[HEAD + t * k + c]);
+                        xp[at(r as usize) + c] = f(w[HEAD + t * k + c]);
                     }
                 }
             }
             crate::solve::backward_on(&p, &mut xp, slot, k, &mut buf);
             // this front's variables are final: their values go home with step 4
             for &r in &p.index[..p.ne] {
+                let r = r as usize;
                 let old = sym.perm[r];
                 let dest = map.owner(old);
                 back[dest].push(old as u64);
@@ -1469,7 +1471,7 @@ pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split
         let (c, r) = (f.ncols(), f.rows.len());
         let m = c + r;
         let q = p.master as usize;
-        let panel = (8 * crate::store::panel_len(m, c) + 8 * m) as u64;
+        let panel = crate::store::panel_bytes(m, c);
         out[q].factor_bytes += panel;
         out[q].fronts += 1;
         if !p.shared() {

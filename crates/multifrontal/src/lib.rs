@@ -111,6 +111,10 @@ fn check_square(a: &DistCsr) -> Result<(), FactorError> {
     if a.nrows() != a.ncols() || a.row_map() != a.col_map() {
         return Err(FactorError::NotSquare { nrows: a.nrows(), ncols: a.ncols() });
     }
+    // the factor keeps its rows' positions as u32
+    if a.nrows() > u32::MAX as usize {
+        return Err(FactorError::DimMismatch(format!("{} rows: at most 2^32 − 1 are supported", a.nrows())));
+    }
     Ok(())
 }
 

@@ -147,29 +147,38 @@ impl Rows<'_> {
         }
     }
 
-    fn gather(&self, index: &[usize], buf: &mut Vec<f64>) {
+    fn gather(&self, index: &[u32], buf: &mut Vec<f64>) {
         let m = index.len();
         buf.clear();
         buf.resize(m * self.k, 0.0);
         for (t, &r) in index.iter().enumerate() {
             for c in 0..self.k {
-                buf[t + c * m] = self.get(r, c);
+                buf[t + c * m] = self.get(r as usize, c);
             }
         }
     }
 
     /// Writes the first `rows.len()` rows of the m-row block `buf` back.
-    fn scatter(&mut self, rows: &[usize], buf: &[f64], m: usize) {
+    fn scatter(&mut self, rows: &[u32], buf: &[f64], m: usize) {
         for (t, &r) in rows.iter().enumerate() {
             for c in 0..self.k {
-                self.set(r, c, buf[t + c * m]);
+                self.set(r as usize, c, buf[t + c * m]);
             }
         }
     }
 }
 
+/// A solve task's dense scratch: a front's rows of the right-hand sides and one unpacked
+/// diagonal block.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    rows: Vec<f64>,
+    diag: Vec<f64>,
+}
+
 /// Forward step and D of one front: y₁ = L₁₁⁻¹ y₁, y₂ −= L₂₁ y₁, then y₁ = D⁻¹ y₁.
-fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
+fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
+    let Scratch { rows: buf, diag } = scratch;
     let (m, ne, k) = (p.m(), p.ne, x.k);
     if ne == 0 {
         return;
@@ -178,12 +187,13 @@ fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
     {
         let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
         // block by block: y_b = L_bb⁻¹ y_b, then every row below gets −L_·b y_b
-        for (j0, l) in p.blocks() {
-            let w = l.ncols();
+        for b in p.blocks() {
+            let (j0, w) = (b.j0, b.w);
             let (mut yb, below) = y.as_mut().subrows_mut(j0, m - j0).split_at_row_mut(w);
-            faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l.subrows(0, w), yb.as_mut(), Par::Seq);
+            let l_bb = b.unpack_diag(diag);
+            faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l_bb, yb.as_mut(), Par::Seq);
             if m > j0 + w {
-                faer::linalg::matmul::matmul(below, faer::Accum::Add, l.subrows(w, m - j0 - w), yb.as_ref(), -1.0, Par::Seq);
+                faer::linalg::matmul::matmul(below, faer::Accum::Add, b.below, yb.as_ref(), -1.0, Par::Seq);
             }
         }
         let mut y1 = y.subrows_mut(0, ne);
@@ -213,7 +223,8 @@ fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
 }
 
 /// Backward step of one front: y₁ −= L₂₁ᵀ y₂, y₁ = L₁₁⁻ᵀ y₁ (writes its pivot rows only).
-fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
+fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
+    let Scratch { rows: buf, diag } = scratch;
     let (m, ne, k) = (p.m(), p.ne, x.k);
     if ne == 0 {
         return;
@@ -223,24 +234,14 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
         let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
         // blocks in reverse: the rows below a block are final (later pivots) or given
         let blocks: Vec<_> = p.blocks().collect();
-        for &(j0, l) in blocks.iter().rev() {
-            let w = l.ncols();
+        for b in blocks.iter().rev() {
+            let (j0, w) = (b.j0, b.w);
             let (mut yb, below) = y.as_mut().subrows_mut(j0, m - j0).split_at_row_mut(w);
             if m > j0 + w {
-                faer::linalg::matmul::matmul(
-                    yb.as_mut(),
-                    faer::Accum::Add,
-                    l.subrows(w, m - j0 - w).transpose(),
-                    below.as_ref(),
-                    -1.0,
-                    Par::Seq,
-                );
+                faer::linalg::matmul::matmul(yb.as_mut(), faer::Accum::Add, b.below.transpose(), below.as_ref(), -1.0, Par::Seq);
             }
-            faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(
-                l.subrows(0, w).transpose(),
-                yb.as_mut(),
-                Par::Seq,
-            );
+            let l_bb = b.unpack_diag(diag);
+            faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(l_bb.transpose(), yb.as_mut(), Par::Seq);
         }
     }
     x.scatter(&p.index[..ne], buf, m);
@@ -248,12 +249,12 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, buf: &mut Vec<f64>) {
 
 /// Forward step of one front on the row-major block `xl` of the rows a rank touches:
 /// row r of the permuted system is row `slot[r]` of `xl`.
-pub(crate) fn forward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Vec<f64>) {
+pub(crate) fn forward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Scratch) {
     forward_front(p, &mut Rows { own: &mut [], lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
 /// Backward step of one front on the block `xl` (see [`forward_on`]).
-pub(crate) fn backward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Vec<f64>) {
+pub(crate) fn backward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Scratch) {
     backward_front(p, &mut Rows { own: &mut [], lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
@@ -282,7 +283,7 @@ pub fn solve_permuted(
 ) -> Result<(), FactorError> {
     let n = sym.n;
     let nf = sym.fronts.len();
-    let mut buf = Vec::new();
+    let mut buf = Scratch::default();
     let Some(sp) = split else {
         // one pass each way in factorization order, the panels streamed in as needed
         let mut x = Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] };
@@ -301,7 +302,7 @@ pub fn solve_permuted(
         .zip(sp.subtrees.par_iter())
         .map(|(own, &(f0, f1, lo, hi))| -> Result<Vec<f64>, FactorError> {
             let mut acc = vec![0.0; nt * k];
-            let mut buf = Vec::new();
+            let mut buf = Scratch::default();
             let mut x = Rows { own, lo, hi, k, side: Side::Acc(&mut acc), slot: &sp.slot };
             for p in store.stream((f0..f1).collect()) {
                 forward_front(&*p?, &mut x, &mut buf);
@@ -327,7 +328,7 @@ pub fn solve_permuted(
     // backward in the subtrees, reading the final top rows from a copy
     let top_vals: Vec<f64> = sp.top_rows.iter().flat_map(|&r| xp[r * k..(r + 1) * k].iter().copied()).collect();
     own_slices(&sp.subtrees, xp, k).into_par_iter().zip(sp.subtrees.par_iter()).try_for_each(|(own, &(f0, f1, lo, hi))| {
-        let mut buf = Vec::new();
+        let mut buf = Scratch::default();
         let mut x = Rows { own, lo, hi, k, side: Side::Read(&top_vals), slot: &sp.slot };
         for p in store.stream((f0..f1).rev().collect()) {
             backward_front(&*p?, &mut x, &mut buf);

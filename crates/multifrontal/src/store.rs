@@ -25,7 +25,7 @@ use crate::error::FactorError;
 /// entry zero) in the blocked trapezoid layout of [`panel_len`], and D.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrontFactor {
-    pub index: Vec<usize>,
+    pub index: Vec<u32>,
     pub ne: usize,
     pub l: Vec<f64>,
     pub pivots: Vec<Pivot>,
@@ -34,37 +34,95 @@ pub struct FrontFactor {
 /// Column width of the blocks in which a panel is stored.
 pub const PANEL_BLOCK: usize = 64;
 
-/// Stored entries of an m × ne panel: column blocks of [`PANEL_BLOCK`] columns, each kept
-/// column-major from its first diagonal row down (rows j₀..m), one after the other. Only
-/// the upper triangles of the small diagonal blocks are stored beyond L's own entries,
-/// not the whole upper triangle of L₁₁ (for a root front that is nearly half its panel).
+/// Stored entries of an m × ne panel: L's lower trapezoid (diagonal included), nothing
+/// more. It is kept in column blocks of [`PANEL_BLOCK`] columns, one after the other; a
+/// block of w columns starting at column j₀ holds first the rows below its diagonal block
+/// (an (m − j₀ − w) × w column-major rectangle, the operand of the solves' products), then
+/// its diagonal block's lower triangle packed by columns (w(w+1)/2 entries).
 pub fn panel_len(m: usize, ne: usize) -> usize {
-    (0..ne).step_by(PANEL_BLOCK).map(|j0| (m - j0) * PANEL_BLOCK.min(ne - j0)).sum()
+    crate::symbolic::trapezoid_entries(m, ne) as usize
+}
+
+/// Bytes of the panel an m × ne front leaves in the factor ([`FrontFactor::bytes`] with ne
+/// pivots of their own: no 2×2 pivots).
+pub fn panel_bytes(m: usize, ne: usize) -> u64 {
+    (8 * panel_len(m, ne) + 4 * m + std::mem::size_of::<Pivot>() * ne) as u64
+}
+
+/// The column blocks of an m × ne panel: (j₀, w).
+fn panel_blocks(ne: usize) -> impl Iterator<Item = (usize, usize)> {
+    (0..ne).step_by(PANEL_BLOCK).map(move |j0| (j0, PANEL_BLOCK.min(ne - j0)))
 }
 
 /// Appends to `l` the blocked panel of the first `ne` columns of the column-major m × ·
 /// matrix `f` (leading dimension m).
 pub fn pack_panel(l: &mut Vec<f64>, f: &[f64], m: usize, ne: usize) {
-    for j0 in (0..ne).step_by(PANEL_BLOCK) {
-        for c in j0..(j0 + PANEL_BLOCK).min(ne) {
-            l.extend_from_slice(&f[c * m + j0..(c + 1) * m]);
+    for (j0, w) in panel_blocks(ne) {
+        for c in j0..j0 + w {
+            l.extend_from_slice(&f[c * m + j0 + w..(c + 1) * m]);
+        }
+        for c in j0..j0 + w {
+            l.extend_from_slice(&f[c * m + c..c * m + j0 + w]);
         }
     }
 }
 
 /// [`pack_panel`] in place: the blocked panel of `f`'s first `ne` columns moves to the
-/// front of `f`, which is then cut to it. Every column moves to a lower offset, so the
-/// columns are moved in order and no entry is overwritten before it is read.
+/// front of `f`, which is then cut to it. A block's diagonal triangle waits in a small
+/// buffer while its rectangle moves; every rectangle column moves to a lower offset than
+/// any entry not read yet, and the triangle lands below the next block's columns.
 pub fn pack_panel_in_place(f: &mut Vec<f64>, m: usize, ne: usize) {
     let mut at = 0;
-    for j0 in (0..ne).step_by(PANEL_BLOCK) {
-        for c in j0..(j0 + PANEL_BLOCK).min(ne) {
-            f.copy_within(c * m + j0..(c + 1) * m, at);
-            at += m - j0;
+    let mut tri = Vec::with_capacity(PANEL_BLOCK * (PANEL_BLOCK + 1) / 2);
+    for (j0, w) in panel_blocks(ne) {
+        tri.clear();
+        for c in j0..j0 + w {
+            tri.extend_from_slice(&f[c * m + c..c * m + j0 + w]);
         }
+        for c in j0..j0 + w {
+            f.copy_within(c * m + j0 + w..(c + 1) * m, at);
+            at += m - j0 - w;
+        }
+        f[at..at + tri.len()].copy_from_slice(&tri);
+        at += tri.len();
     }
     f.truncate(at);
     f.shrink_to_fit();
+}
+
+/// One stored column block of a panel (see [`panel_len`]).
+#[derive(Clone, Copy)]
+pub struct PanelBlock<'a> {
+    /// first column
+    pub j0: usize,
+    /// number of columns
+    pub w: usize,
+    /// the rows below the diagonal block, (m − j₀ − w) × w
+    pub below: faer::MatRef<'a, f64>,
+    /// the diagonal block's lower triangle, packed by columns
+    pub diag: &'a [f64],
+}
+
+impl PanelBlock<'_> {
+    /// The diagonal block as a dense w × w column-major matrix in `buf` (its strict upper
+    /// triangle zero), for the dense triangular kernels.
+    pub fn unpack_diag<'b>(&self, buf: &'b mut Vec<f64>) -> faer::MatRef<'b, f64> {
+        let w = self.w;
+        buf.clear();
+        buf.resize(w * w, 0.0);
+        let mut at = 0;
+        for c in 0..w {
+            buf[c * w + c..(c + 1) * w].copy_from_slice(&self.diag[at..at + w - c]);
+            at += w - c;
+        }
+        faer::MatRef::from_column_major_slice(&buf[..], w, w)
+    }
+}
+
+/// A front's index list as the factor keeps it (positions fit in u32: the analysis
+/// refuses larger matrices), half the bytes of `usize`.
+pub(crate) fn narrow(index: &[usize]) -> Vec<u32> {
+    index.iter().map(|&i| i as u32).collect()
 }
 
 impl FrontFactor {
@@ -72,22 +130,21 @@ impl FrontFactor {
         self.index.len()
     }
 
-    /// The stored column blocks in order: (first column j₀, the (m − j₀) × w block whose
-    /// top w × w part is the unit lower diagonal block).
-    pub fn blocks(&self) -> impl Iterator<Item = (usize, faer::MatRef<'_, f64>)> + '_ {
-        let (m, ne) = (self.m(), self.ne);
+    /// The stored column blocks in order.
+    pub fn blocks(&self) -> impl Iterator<Item = PanelBlock<'_>> + '_ {
+        let m = self.m();
         let mut at = 0;
-        (0..ne).step_by(PANEL_BLOCK).map(move |j0| {
-            let w = PANEL_BLOCK.min(ne - j0);
-            let len = (m - j0) * w;
-            let b = faer::MatRef::from_column_major_slice(&self.l[at..at + len], m - j0, w);
-            at += len;
-            (j0, b)
+        panel_blocks(self.ne).map(move |(j0, w)| {
+            let nb = (m - j0 - w) * w;
+            let below = faer::MatRef::from_column_major_slice(&self.l[at..at + nb], m - j0 - w, w);
+            let diag = &self.l[at + nb..at + nb + w * (w + 1) / 2];
+            at += nb + w * (w + 1) / 2;
+            PanelBlock { j0, w, below, diag }
         })
     }
     /// Bytes held by this panel.
     pub fn bytes(&self) -> u64 {
-        (8 * self.l.len() + 8 * self.index.len() + 32 * self.pivots.len()) as u64
+        (8 * self.l.len() + 4 * self.index.len() + std::mem::size_of::<Pivot>() * self.pivots.len()) as u64
     }
 }
 
@@ -206,7 +263,7 @@ impl OutOfCoreStore {
             _ => vec![0.0f64; nl],
         };
         file.read_exact_at(bytemuck::cast_slice_mut(&mut l), offset + 24 + 8 * w.len() as u64).map_err(io)?;
-        let index = w[..m].iter().map(|&i| i as usize).collect();
+        let index = w[..m].iter().map(|&i| i as u32).collect();
         let mut pivots = Vec::with_capacity(np);
         for c in w[m..].chunks_exact(4) {
             pivots.push(match c[0] {
@@ -377,5 +434,46 @@ impl FactorStore for InCoreStore {
     }
     fn bytes_in_core(&self) -> u64 {
         self.bytes.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A column-major m × m matrix with distinct entries.
+    fn numbered(m: usize) -> Vec<f64> {
+        (0..m * m).map(|i| i as f64 + 0.5).collect()
+    }
+
+    #[test]
+    fn panel_holds_the_lower_trapezoid_in_place_or_copied() {
+        for (m, ne) in [(1, 1), (5, 3), (64, 64), (70, 70), (130, 64), (200, 130), (300, 1), (129, 129), (9, 0)] {
+            let f = numbered(m);
+            let mut copied = Vec::new();
+            pack_panel(&mut copied, &f, m, ne);
+            assert_eq!(copied.len(), panel_len(m, ne), "m {m} ne {ne}");
+            let mut moved = f.clone();
+            pack_panel_in_place(&mut moved, m, ne);
+            assert_eq!(moved, copied, "m {m} ne {ne}");
+            // every entry of the trapezoid read back through the blocks
+            let p = FrontFactor { index: (0..m as u32).collect(), ne, l: copied, pivots: vec![] };
+            let mut seen = 0;
+            let mut scratch = Vec::new();
+            for b in p.blocks() {
+                let d = b.unpack_diag(&mut scratch);
+                for c in 0..b.w {
+                    for r in 0..b.w {
+                        let want = if r >= c { f[(b.j0 + c) * m + b.j0 + r] } else { 0.0 };
+                        assert_eq!(d[(r, c)], want);
+                    }
+                    for r in 0..b.below.nrows() {
+                        assert_eq!(b.below[(r, c)], f[(b.j0 + c) * m + b.j0 + b.w + r]);
+                    }
+                }
+                seen += b.w;
+            }
+            assert_eq!(seen, ne);
+        }
     }
 }

@@ -108,9 +108,10 @@ pub struct Prediction {
     pub factor_entries: u64,
     /// floating-point operations of the numeric factorization
     pub flops: f64,
-    /// bytes of the stored factor (each front keeps an m × ncols rectangle)
+    /// bytes of the stored factor: panels, index lists and pivots ([`crate::store::panel_bytes`])
     pub factor_bytes: u64,
     /// peak bytes of fronts plus contribution blocks in a sequential postorder traversal
+    /// (exact without delayed pivots: `FactorOptions::parallel` off)
     pub peak_active_bytes: u64,
     pub n_fronts: usize,
     pub max_front: usize,
@@ -608,7 +609,7 @@ fn predict(fronts: &[Front], nsv: usize) -> Prediction {
         let m = c + r;
         p.factor_entries += trapezoid_entries(m, c);
         p.flops += front_flops(m, c);
-        p.factor_bytes += (8 * crate::store::panel_len(m, c)) as u64;
+        p.factor_bytes += crate::store::panel_bytes(m, c);
         p.max_front = p.max_front.max(m);
     }
     p.peak_active_bytes = active_peak(fronts);
@@ -636,9 +637,10 @@ pub(crate) fn subtree_first(fronts: &[Front]) -> Vec<usize> {
     first
 }
 
-/// The peak bytes of one frontal matrix plus the contribution blocks stacked under it in a
-/// sequential traversal of postordered fronts: a whole forest, or one subtree (its
-/// descendants precede it contiguously).
+/// The peak bytes of frontal matrices plus contribution blocks in a sequential traversal of
+/// postordered fronts (a whole forest, or one subtree: its descendants precede it
+/// contiguously), as the numeric phase holds them: a front beside its children's blocks,
+/// then beside its own block while that is copied out.
 pub(crate) fn active_peak(fronts: &[Front]) -> u64 {
     let mut stack: Vec<u64> = Vec::new(); // CB bytes on the stack
     let (mut on_stack, mut peak) = (0u64, 0u64);
@@ -649,8 +651,8 @@ pub(crate) fn active_peak(fronts: &[Front]) -> u64 {
         for _ in &f.children {
             on_stack -= stack.pop().unwrap_or(0);
         }
-        let cb = cb_bytes(r);
-        peak = peak.max(on_stack + front.max(cb));
+        let cb = if f.parent.is_some() { cb_bytes(r) } else { 0 };
+        peak = peak.max(on_stack + front + cb);
         if f.parent.is_some() {
             stack.push(cb);
             on_stack += cb;

@@ -117,18 +117,16 @@ fn predictions_match_the_numeric_phase_without_delays() {
         let an =
             Analysis::new(&comm, &d, &AnalysisOptions { ordering: Ordering::Metis, amalgamation: amalg, ..Default::default() })
                 .unwrap();
-        let f = Factor::new(&comm, &an, &d, &FactorOptions::default()).unwrap();
-        let (p, s) = (an.prediction(), f.stats());
+        let p = an.prediction();
+        // one thread: the traversal the analysis counts, to the byte
+        let f = Factor::new(&comm, &an, &d, &FactorOptions { parallel: false, ..Default::default() }).unwrap();
+        let s = f.stats();
         assert_eq!(s.delayed_pivots, 0);
         assert_eq!(p.factor_entries, s.factor_entries);
+        assert_eq!(p.factor_bytes, s.factor_bytes);
         assert!((p.flops - s.flops).abs() <= 1e-9 * p.flops);
         assert_eq!(p.max_front, s.max_front);
-        assert!(
-            s.peak_active_bytes <= p.peak_active_bytes.max(1) * 2,
-            "active memory {} vs predicted {}",
-            s.peak_active_bytes,
-            p.peak_active_bytes
-        );
+        assert_eq!(s.peak_active_bytes, p.peak_active_bytes);
     }
 }
 
