@@ -393,11 +393,32 @@ impl DistCsr {
         ws: &mut SpmmWorkspace,
     ) -> Result<(), DistError> {
         self.check_vec(x, y)?;
-        let k = x.ncols();
+        self.spmm_columns(comm, x, 0..x.ncols(), y, ws)
+    }
+
+    /// y = A x[:, c0..c1], the product with a range of x's columns without copying them
+    /// (y has c1 − c0 columns).
+    pub fn spmm_columns(
+        &self,
+        comm: &Comm,
+        x: &DistMultiVec,
+        cols: std::ops::Range<usize>,
+        y: &mut DistMultiVec,
+        ws: &mut SpmmWorkspace,
+    ) -> Result<(), DistError> {
+        if x.map() != &self.col_map || y.map() != &self.row_map {
+            return Err(DistError::MapMismatch { what: "x or y is not distributed like the matrix".into() });
+        }
+        if cols.start > cols.end || cols.end > x.ncols() || y.ncols() != cols.len() {
+            return Err(DistError::DimMismatch {
+                what: format!("columns {cols:?} of {} into a block of {}", x.ncols(), y.ncols()),
+            });
+        }
+        let k = cols.len();
         let ng = self.ghosts.len();
         ws.ghost.resize(ng * k, 0.0);
-        let xl = x.local_data();
         let ldx = x.local_len();
+        let xl = &x.local_data()[cols.start * ldx..cols.end * ldx];
         let ldy = y.local_len();
         let yptr = SharedRows(y.local_data_mut().as_mut_ptr());
         let SpmmWorkspace { ghost, send, recv } = ws;
@@ -1108,6 +1129,22 @@ mod tests {
         assert_eq!(e, DistError::ColOutOfRange { col: 5, ncols: 2 });
         let e = DistCsr::from_triplets(&comm, m.clone(), m, &[0], &[0], &[f64::NAN]).unwrap_err();
         assert!(matches!(e, DistError::NotFinite { .. }));
+    }
+
+    #[test]
+    fn product_with_a_column_range_equals_the_copied_columns() {
+        let comm = Comm::single();
+        let m = RowMap::uniform(7, 1);
+        let (r, c, v) = lap(7);
+        let a = DistCsr::from_triplets(&comm, m.clone(), m.clone(), &r, &c, &v).unwrap();
+        let x = DistMultiVec::from_fn(&comm, m.clone(), 5, |i, c| (i * 3 + c * 11) as f64 % 7.0 - 3.0);
+        let mut ws = SpmmWorkspace::default();
+        let mut y = DistMultiVec::zeros(&comm, m.clone(), 3);
+        a.spmm_columns(&comm, &x, 1..4, &mut y, &mut ws).unwrap();
+        let mut want = DistMultiVec::zeros(&comm, m.clone(), 3);
+        a.spmm(&comm, &x.columns(1, 4), &mut want).unwrap();
+        assert_eq!(y.local_data(), want.local_data());
+        assert!(a.spmm_columns(&comm, &x, 3..6, &mut y, &mut ws).is_err());
     }
 
     #[test]

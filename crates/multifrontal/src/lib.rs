@@ -453,19 +453,19 @@ impl Factor {
         let k = b.ncols();
         let anorm = a.norm_inf(comm);
         let mut x = self.solve(comm, b)?;
-        // one block beside x and b: A x, then the residual b − A x in its place, then the
-        // correction in the residual's place
-        let mut r = DistMultiVec::zeros(comm, b.map().clone(), k);
         let mut ws = femor_distmat::SpmmWorkspace::default();
         let bnorm = col_inf_norms(comm, b);
+        let all: Vec<usize> = (0..k).collect();
         let mut report = RefinementReport { steps: vec![0; k], ..Default::default() };
         let mut err = Vec::new();
         for step in 0..=opts.max_steps {
-            a.spmm_with(comm, &x, &mut r, &mut ws)?;
-            for (ri, bi) in r.local_data_mut().iter_mut().zip(b.local_data()) {
-                *ri = bi - *ri;
-            }
-            let rn = col_inf_norms(comm, &r);
+            // the residuals' norms a few columns at a time: no n × k residual block unless
+            // some column needs a correction
+            let mut rn = vec![0.0; k];
+            residual_columns(comm, a, &x, b, &all, &mut ws, |j, r| {
+                rn[j] = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            })?;
+            comm.allreduce_slice(&mut rn, ReduceOp::Max);
             let xn = col_inf_norms(comm, &x);
             let new_err: Vec<f64> = (0..k)
                 .map(|c| {
@@ -489,20 +489,57 @@ impl Factor {
             if err.iter().all(|&e| e <= opts.tol) || step == opts.max_steps {
                 break;
             }
+            // columns already converged keep their solution; the others' residuals are
+            // solved in place into their corrections
+            let open: Vec<usize> = (0..k).filter(|&c| err[c] > opts.tol).collect();
+            let mut r = DistMultiVec::zeros(comm, b.map().clone(), open.len());
+            residual_columns(comm, a, &x, b, &open, &mut ws, |j, res| r.col_mut(j).copy_from_slice(res))?;
             self.solve_into(comm, &mut r)?;
-            // columns already converged keep their solution
-            for c in 0..k {
-                if err[c] > opts.tol {
-                    for (xv, dv) in x.col_mut(c).iter_mut().zip(r.col(c)) {
-                        *xv += dv;
-                    }
-                    report.steps[c] += 1;
+            for (j, &c) in open.iter().enumerate() {
+                for (xv, dv) in x.col_mut(c).iter_mut().zip(r.col(j)) {
+                    *xv += dv;
                 }
+                report.steps[c] += 1;
             }
         }
         report.backward_error = err;
         Ok((x, report))
     }
+}
+
+/// Columns of the residual at a time in [`residual_columns`].
+const RESIDUAL_CHUNK: usize = 4;
+
+/// Calls `f(j, r)` with this rank's rows of the residual r = b_c − A x_c of every column
+/// c = `cols[j]`, computed [`RESIDUAL_CHUNK`] columns at a time. Collective.
+fn residual_columns(
+    comm: &Comm,
+    a: &DistCsr,
+    x: &DistMultiVec,
+    b: &DistMultiVec,
+    cols: &[usize],
+    ws: &mut femor_distmat::SpmmWorkspace,
+    mut f: impl FnMut(usize, &[f64]),
+) -> Result<(), FactorError> {
+    let mut y = DistMultiVec::zeros(comm, b.map().clone(), 0);
+    for (ci, chunk) in cols.chunks(RESIDUAL_CHUNK).enumerate() {
+        if y.ncols() != chunk.len() {
+            y = DistMultiVec::zeros(comm, b.map().clone(), chunk.len());
+        }
+        if chunk.windows(2).all(|w| w[1] == w[0] + 1) {
+            a.spmm_columns(comm, x, chunk[0]..chunk[0] + chunk.len(), &mut y, ws)?;
+        } else {
+            a.spmm_with(comm, &x.select_columns(chunk), &mut y, ws)?;
+        }
+        for (t, &c) in chunk.iter().enumerate() {
+            let yc = y.col_mut(t);
+            for (yi, bi) in yc.iter_mut().zip(b.col(c)) {
+                *yi = bi - *yi;
+            }
+            f(ci * RESIDUAL_CHUNK + t, yc);
+        }
+    }
+    Ok(())
 }
 
 fn col_inf_norms(comm: &Comm, x: &DistMultiVec) -> Vec<f64> {

@@ -862,18 +862,20 @@ impl NumericFactor {
         if x.len() != n * k {
             return Err(FactorError::DimMismatch(format!("{} values for {n} × {k} right-hand sides", x.len())));
         }
-        // permuted copy, row-major (a row's k values together)
-        let mut xp = vec![0.0; n * k];
-        for (new, &old) in sym.perm.iter().enumerate() {
-            for c in 0..k {
-                xp[new * k + c] = x[old + c * n];
+        // each column permuted in place through one column of scratch: no second n × k block
+        let mut tmp = vec![0.0; n];
+        for col in x.chunks_exact_mut(n.max(1)) {
+            tmp.copy_from_slice(col);
+            for (xn, &old) in col.iter_mut().zip(&sym.perm) {
+                *xn = tmp[old];
             }
         }
         let split = self.split_for(sym, rayon::current_num_threads());
-        crate::solve::solve_permuted(sym, self.store.as_ref(), split.as_ref().as_ref(), &mut xp, k)?;
-        for (new, &old) in sym.perm.iter().enumerate() {
-            for c in 0..k {
-                x[old + c * n] = xp[new * k + c];
+        crate::solve::solve_permuted(sym, self.store.as_ref(), split.as_ref().as_ref(), x, k)?;
+        for col in x.chunks_exact_mut(n.max(1)) {
+            tmp.copy_from_slice(col);
+            for (&xn, &old) in tmp.iter().zip(&sym.perm) {
+                col[old] = xn;
             }
         }
         Ok(())

@@ -15,8 +15,10 @@
 //! out-of-core store reads ahead for every subtree (and the arithmetic, hence the result,
 //! is the same in core and out of core).
 //!
-//! The right-hand sides are held row-major (n × k, a row's k values together) so that a
-//! subtree's rows are one contiguous slice.
+//! The right-hand sides are solved on in the caller's column-major storage (n × k), each
+//! column permuted in place to the factor's numbering through one column of scratch, so a
+//! solve holds no second n × k block; a subtree's rows are one contiguous range of every
+//! column.
 
 use faer::{MatMut, Par};
 use rayon::prelude::*;
@@ -102,11 +104,12 @@ pub fn split_tree(sym: &Symbolic, threads: usize) -> Option<SolveSplit> {
     Some(SolveSplit { subtrees, top, top_rows, slot })
 }
 
-/// Where a front finds the values of its rows: this task's own rows (a slice of the
-/// row-major n × k block starting at row `lo`) and, for the others, a side buffer indexed
-/// by top slot (forward: this task's accumulated updates; backward: the final values).
+/// Where a front finds the values of its rows: this task's own rows `lo..hi` (one slice of
+/// each column of the permuted n × k block) and, for the others, a side buffer indexed by
+/// top slot, row-major (forward: this task's accumulated updates; backward: the final
+/// values).
 struct Rows<'a> {
-    own: &'a mut [f64],
+    own: Vec<&'a mut [f64]>,
     lo: usize,
     hi: usize,
     k: usize,
@@ -125,7 +128,7 @@ impl Rows<'_> {
     #[inline]
     fn get(&self, r: usize, c: usize) -> f64 {
         if r >= self.lo && r < self.hi {
-            self.own[(r - self.lo) * self.k + c]
+            self.own[c][r - self.lo]
         } else {
             let t = self.slot[r] as usize * self.k + c;
             match &self.side {
@@ -139,7 +142,7 @@ impl Rows<'_> {
     #[inline]
     fn set(&mut self, r: usize, c: usize, v: f64) {
         if r >= self.lo && r < self.hi {
-            self.own[(r - self.lo) * self.k + c] = v;
+            self.own[c][r - self.lo] = v;
         } else if let Side::Acc(a) = &mut self.side {
             a[self.slot[r] as usize * self.k + c] = v;
         } else {
@@ -151,17 +154,17 @@ impl Rows<'_> {
         let m = index.len();
         buf.clear();
         buf.resize(m * self.k, 0.0);
-        for (t, &r) in index.iter().enumerate() {
-            for c in 0..self.k {
-                buf[t + c * m] = self.get(r as usize, c);
+        for (c, dst) in buf.chunks_exact_mut(m.max(1)).enumerate().take(self.k) {
+            for (d, &r) in dst.iter_mut().zip(index) {
+                *d = self.get(r as usize, c);
             }
         }
     }
 
     /// Writes the first `rows.len()` rows of the m-row block `buf` back.
     fn scatter(&mut self, rows: &[u32], buf: &[f64], m: usize) {
-        for (t, &r) in rows.iter().enumerate() {
-            for c in 0..self.k {
+        for c in 0..self.k {
+            for (t, &r) in rows.iter().enumerate() {
                 self.set(r as usize, c, buf[t + c * m]);
             }
         }
@@ -250,30 +253,38 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
 /// Forward step of one front on the row-major block `xl` of the rows a rank touches:
 /// row r of the permuted system is row `slot[r]` of `xl`.
 pub(crate) fn forward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Scratch) {
-    forward_front(p, &mut Rows { own: &mut [], lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
+    forward_front(p, &mut Rows { own: Vec::new(), lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
 /// Backward step of one front on the block `xl` (see [`forward_on`]).
 pub(crate) fn backward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Scratch) {
-    backward_front(p, &mut Rows { own: &mut [], lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
+    backward_front(p, &mut Rows { own: Vec::new(), lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
-/// The subtrees' own row ranges of the row-major block as disjoint slices, in row order.
-fn own_slices<'a>(subtrees: &[(usize, usize, usize, usize)], xp: &'a mut [f64], k: usize) -> Vec<&'a mut [f64]> {
-    let mut out = Vec::with_capacity(subtrees.len());
-    let mut rest = xp;
-    let mut at = 0;
-    for &(_, _, lo, hi) in subtrees {
-        let (_, tail) = rest.split_at_mut((lo - at) * k);
-        let (mine, tail) = tail.split_at_mut((hi - lo) * k);
-        out.push(mine);
-        rest = tail;
-        at = hi;
+/// Each subtree's own rows of every column of the column-major n × k block `xp`, as
+/// disjoint slices (subtrees in row order, then columns).
+fn own_slices<'a>(subtrees: &[(usize, usize, usize, usize)], xp: &'a mut [f64], n: usize) -> Vec<Vec<&'a mut [f64]>> {
+    let mut out: Vec<Vec<&'a mut [f64]>> = subtrees.iter().map(|_| Vec::new()).collect();
+    for col in xp.chunks_exact_mut(n.max(1)) {
+        let mut rest = col;
+        let mut at = 0;
+        for (t, &(_, _, lo, hi)) in subtrees.iter().enumerate() {
+            let (_, tail) = rest.split_at_mut(lo - at);
+            let (mine, tail) = tail.split_at_mut(hi - lo);
+            out[t].push(mine);
+            rest = tail;
+            at = hi;
+        }
     }
     out
 }
 
-/// Solves L D Lᵀ x = b in place on the permuted, row-major n × k block `xp`.
+/// All n rows of every column of the column-major n × k block `xp`.
+fn whole(xp: &mut [f64], n: usize) -> Vec<&mut [f64]> {
+    xp.chunks_exact_mut(n.max(1)).collect()
+}
+
+/// Solves L D Lᵀ x = b in place on the permuted, column-major n × k block `xp`.
 pub fn solve_permuted(
     sym: &Symbolic,
     store: &dyn FactorStore,
@@ -283,10 +294,13 @@ pub fn solve_permuted(
 ) -> Result<(), FactorError> {
     let n = sym.n;
     let nf = sym.fronts.len();
+    if n == 0 || k == 0 {
+        return Ok(());
+    }
     let mut buf = Scratch::default();
     let Some(sp) = split else {
         // one pass each way in factorization order, the panels streamed in as needed
-        let mut x = Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] };
+        let mut x = Rows { own: whole(xp, n), lo: 0, hi: n, k, side: Side::None, slot: &[] };
         for p in store.stream((0..nf).collect()) {
             forward_front(&*p?, &mut x, &mut buf);
         }
@@ -297,7 +311,7 @@ pub fn solve_permuted(
     };
     let nt = sp.top_rows.len();
     // forward in the subtrees, each with its own buffer for the top rows
-    let accs: Vec<Vec<f64>> = own_slices(&sp.subtrees, xp, k)
+    let accs: Vec<Vec<f64>> = own_slices(&sp.subtrees, xp, n)
         .into_par_iter()
         .zip(sp.subtrees.par_iter())
         .map(|(own, &(f0, f1, lo, hi))| -> Result<Vec<f64>, FactorError> {
@@ -313,21 +327,22 @@ pub fn solve_permuted(
     for acc in &accs {
         for (t, &r) in sp.top_rows.iter().enumerate() {
             for c in 0..k {
-                xp[r * k + c] += acc[t * k + c];
+                xp[r + c * n] += acc[t * k + c];
             }
         }
     }
     drop(accs);
-    let mut x = Rows { own: xp, lo: 0, hi: n, k, side: Side::None, slot: &[] };
+    let mut x = Rows { own: whole(xp, n), lo: 0, hi: n, k, side: Side::None, slot: &[] };
     for p in store.stream(sp.top.clone()) {
         forward_front(&*p?, &mut x, &mut buf);
     }
     for p in store.stream(sp.top.iter().rev().copied().collect()) {
         backward_front(&*p?, &mut x, &mut buf);
     }
-    // backward in the subtrees, reading the final top rows from a copy
-    let top_vals: Vec<f64> = sp.top_rows.iter().flat_map(|&r| xp[r * k..(r + 1) * k].iter().copied()).collect();
-    own_slices(&sp.subtrees, xp, k).into_par_iter().zip(sp.subtrees.par_iter()).try_for_each(|(own, &(f0, f1, lo, hi))| {
+    drop(x);
+    // backward in the subtrees, reading the final top rows from a (row-major) copy
+    let top_vals: Vec<f64> = sp.top_rows.iter().flat_map(|&r| (0..k).map(move |c| r + c * n)).map(|i| xp[i]).collect();
+    own_slices(&sp.subtrees, xp, n).into_par_iter().zip(sp.subtrees.par_iter()).try_for_each(|(own, &(f0, f1, lo, hi))| {
         let mut buf = Scratch::default();
         let mut x = Rows { own, lo, hi, k, side: Side::Read(&top_vals), slot: &sp.slot };
         for p in store.stream((f0..f1).rev().collect()) {

@@ -240,6 +240,36 @@ fn static_pivoting_counts_replacements() {
     assert!(w.len() == 1 && w[0].contains("static pivoting replaced") && w[0].contains("inertia"), "{w:?}");
 }
 
+/// Refinement corrects only the columns that need it: zero right-hand sides are exact at
+/// once, the others converge from a statically pivoted (perturbed) factor.
+#[test]
+fn refinement_corrects_the_columns_that_need_it() {
+    let n = 30;
+    let mut a = Mat::<f64>::zeros(n, n);
+    for k in 0..n / 2 {
+        a[(2 * k + 1, 2 * k)] = 1.0 + 0.1 * k as f64;
+        a[(2 * k, 2 * k + 1)] = 1.0 + 0.1 * k as f64;
+        a[(2 * k + 1, 2 * k + 1)] = 0.5;
+    }
+    let comm = Comm::single();
+    let d = to_dist(&comm, &a);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    let f = Factor::new(&comm, &an, &d, &FactorOptions { static_pivoting: true, ..Default::default() }).unwrap();
+    assert!(f.stats().static_pivots > 0);
+    let val = |i: usize, c: usize| if c == 0 || c == 3 { 0.0 } else { ((i * 5 + c * 7) % 9) as f64 - 4.0 };
+    let b = DistMultiVec::from_fn(&comm, d.row_map().clone(), 6, val);
+    let (x, rep) = f.solve_refined(&comm, &d, &b, &RefineOptions::default()).unwrap();
+    assert_eq!((rep.steps[0], rep.steps[3]), (0, 0), "{rep:?}");
+    assert!([1, 2, 4, 5].iter().all(|&c| rep.steps[c] >= 1 && rep.initial_backward_error[c] > 1e-15), "{rep:?}");
+    assert!(rep.backward_error.iter().all(|&e| e <= 1e-15), "{rep:?}");
+    let xd = a.full_piv_lu().solve(Mat::from_fn(n, 6, val));
+    for c in 0..6 {
+        for i in 0..n {
+            assert!((x.col(c)[i] - xd[(i, c)]).abs() <= 1e-13 * xd.norm_max().max(1.0), "({i},{c})");
+        }
+    }
+}
+
 /// Static pivoting on a singular matrix (a zero row and column) factors it, but names the
 /// DOF whose null pivot it replaced and says the matrix is singular.
 #[test]
