@@ -96,8 +96,9 @@ const ANALYSIS_KEEP_SHARE: f64 = 16.0;
 /// ranks: routed from the row distribution (one rank reads A's rows in place).
 const VALUES_SHARE: f64 = 16.0;
 /// One rank factors independent subtrees on several threads at once: more fronts and
-/// contribution blocks are alive than in the sequential traversal the analysis counts.
-const THREADED_ACTIVE: f64 = 1.25;
+/// contribution blocks are alive than in the sequential traversal the analysis counts
+/// (2 threads: 1.56 × on the 33 k-DOF shared model, 1.71 × on the 421 k-DOF generated one).
+const THREADED_ACTIVE: f64 = 1.75;
 /// Several ranks: what a rank's solves hold beyond their blocks of rows — the outbox of
 /// posted messages, the stash of early ones, the buffers of the exchanges (measured on
 /// the 33 k-DOF shared model on 2 and 4 ranks, where it is most of the solve's growth).
@@ -166,10 +167,12 @@ pub fn predict_rank(
     };
     let factor = before_solve + keep + heap_left + work + transit;
     let k = nrhs as f64;
-    // one rank: the right-hand sides, the solution, the residual (then the correction in
-    // its place) and the solve's permuted copy; several ranks: the rows its fronts touch,
-    // and its rows of the right-hand sides, solution, residual and their messages
-    let rhs = if p == 1 { 32.0 * n * k } else { SOLVE_MESSAGES + 8.0 * r.touched_rows as f64 * k + 32.0 * n * share * k };
+    // one rank: the right-hand sides, the solution (solved in its own storage), a
+    // refinement's correction block (at most one per column) and the residual's 4-column
+    // chunk; several ranks: the rows its fronts touch, and its rows of the right-hand
+    // sides, solution, residual and their messages
+    let rhs =
+        if p == 1 { 24.0 * n * k + 32.0 * n } else { SOLVE_MESSAGES + 8.0 * r.touched_rows as f64 * k + 32.0 * n * share * k };
     let solve = resident + keep + heap_left + in_core as f64 + rhs;
     let peak = read.max(analysis).max(factor).max(solve);
     RankMemory {
