@@ -404,8 +404,9 @@ impl Factor {
     }
 
     /// Overwrites the block of right-hand sides `x` with A⁻¹ x, in its row distribution.
-    /// One rank solves in x's own storage (besides it only the permuted copy the solve
-    /// works on): a block of right-hand sides is as large as a tenth of some factors.
+    /// One rank solves in x's own storage (each column permuted in place, through one
+    /// column of scratch): a block of right-hand sides is as large as a tenth of some
+    /// factors.
     /// Collective.
     pub fn solve_into(&self, comm: &Comm, x: &mut DistMultiVec) -> Result<(), FactorError> {
         if x.nrows() != self.n {
