@@ -491,7 +491,9 @@ impl Factor {
                 break;
             }
             // columns already converged keep their solution; the others' residuals are
-            // solved in place into their corrections
+            // formed again (one more product with A for those columns, instead of keeping
+            // all of them from the norms above: a block of n × k) and solved in place into
+            // their corrections
             let open: Vec<usize> = (0..k).filter(|&c| err[c] > opts.tol).collect();
             let mut r = DistMultiVec::zeros(comm, b.map().clone(), open.len());
             residual_columns(comm, a, &x, b, &open, &mut ws, |j, res| r.col_mut(j).copy_from_slice(res))?;
