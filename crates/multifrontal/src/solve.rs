@@ -6,10 +6,11 @@
 //! bandwidth, several do. The tree is cut into [`SolveSplit`]: disjoint subtrees whose
 //! pivot rows form contiguous ranges of the permuted numbering (postorder), plus the
 //! "top" fronts above them. In the forward pass each subtree works on its own rows and
-//! sums what it sends to top rows in a private buffer (the buffers are added afterwards);
-//! the top fronts then run in order. The backward pass runs the top first, then every
-//! subtree again on its own rows, reading the (final) top rows from a shared copy. Each
-//! row is written by exactly one task, so the result does not depend on the thread count.
+//! sums what it sends to the top rows it touches (those of its root's front) in a private
+//! buffer (the buffers are added afterwards); the top fronts then run in order. The
+//! backward pass runs the top first, then every subtree again on its own rows, reading the
+//! (final) top rows from a shared copy. Each row is written by exactly one task, so the
+//! result does not depend on the thread count.
 //!
 //! Panels come through [`FactorStore::stream`] in the order each task needs them, so an
 //! out-of-core store reads ahead for every subtree (and the arithmetic, hence the result,
@@ -39,6 +40,11 @@ pub struct SolveSplit {
     /// rows eliminated by top fronts (ascending), and each row's slot among them
     pub top_rows: Vec<usize>,
     slot: Vec<u32>,
+    /// per subtree: the top slots its fronts update in the forward pass (ascending), and
+    /// for every top slot its place among them (`u32::MAX`: not touched); the subtree's
+    /// private sums cover these rows only, not all the top rows
+    touched: Vec<Vec<u32>>,
+    place: Vec<Vec<u32>>,
 }
 
 /// Cuts the tree into about `4 × threads` subtrees by repeatedly opening the heaviest one
@@ -101,7 +107,36 @@ pub fn split_tree(sym: &Symbolic, threads: usize) -> Option<SolveSplit> {
     for (t, &r) in top_rows.iter().enumerate() {
         slot[r] = t as u32;
     }
-    Some(SolveSplit { subtrees, top, top_rows, slot })
+    let (touched, place) = subtrees
+        .iter()
+        .map(|&(f0, f1, _, _)| {
+            let mut place = vec![u32::MAX; top_rows.len()];
+            let mut touched: Vec<u32> = Vec::new();
+            for f in &sym.fronts[f0..f1] {
+                for &r in &f.rows {
+                    let t = slot[r];
+                    if t != u32::MAX && place[t as usize] == u32::MAX {
+                        place[t as usize] = 0;
+                        touched.push(t);
+                    }
+                }
+            }
+            touched.sort_unstable();
+            for (q, &t) in touched.iter().enumerate() {
+                place[t as usize] = q as u32;
+            }
+            (touched, place)
+        })
+        .unzip();
+    Some(SolveSplit { subtrees, top, top_rows, slot, touched, place })
+}
+
+impl SolveSplit {
+    /// Rows of all the subtrees' private sums together (each subtree sums the top rows it
+    /// touches, not all of them): the forward pass's scratch is this × k values.
+    pub fn sum_rows(&self) -> usize {
+        self.touched.iter().map(Vec::len).sum()
+    }
 }
 
 /// Where a front finds the values of its rows: this task's own rows `lo..hi` (one slice of
@@ -120,7 +155,11 @@ struct Rows<'a> {
 enum Side<'a> {
     /// nothing outside the own rows (the whole block is own)
     None,
+    /// a row-major block of every slot
     Acc(&'a mut [f64]),
+    /// a subtree's sums for the top rows it touches: slot t is row `place[t]` of the
+    /// row-major block
+    Sums(&'a mut [f64], &'a [u32]),
     Read(&'a [f64]),
 }
 
@@ -130,10 +169,11 @@ impl Rows<'_> {
         if r >= self.lo && r < self.hi {
             self.own[c][r - self.lo]
         } else {
-            let t = self.slot[r] as usize * self.k + c;
+            let t = self.slot[r] as usize;
             match &self.side {
-                Side::Acc(a) => a[t],
-                Side::Read(a) => a[t],
+                Side::Acc(a) => a[t * self.k + c],
+                Side::Read(a) => a[t * self.k + c],
+                Side::Sums(a, place) => a[place[t] as usize * self.k + c],
                 Side::None => unreachable!("row {r} outside a full block"),
             }
         }
@@ -143,10 +183,13 @@ impl Rows<'_> {
     fn set(&mut self, r: usize, c: usize, v: f64) {
         if r >= self.lo && r < self.hi {
             self.own[c][r - self.lo] = v;
-        } else if let Side::Acc(a) = &mut self.side {
-            a[self.slot[r] as usize * self.k + c] = v;
         } else {
-            unreachable!("the backward pass writes only its own rows");
+            let t = self.slot[r] as usize;
+            match &mut self.side {
+                Side::Acc(a) => a[t * self.k + c] = v,
+                Side::Sums(a, place) => a[place[t] as usize * self.k + c] = v,
+                _ => unreachable!("the backward pass writes only its own rows"),
+            }
         }
     }
 
@@ -309,29 +352,32 @@ pub fn solve_permuted(
         }
         return Ok(());
     };
-    let nt = sp.top_rows.len();
-    // forward in the subtrees, each with its own buffer for the top rows
-    let accs: Vec<Vec<f64>> = own_slices(&sp.subtrees, xp, n)
+    // forward in the subtrees, each summing what it sends to the top rows it touches in
+    // a buffer of its own; the sums are added in subtree order, so that the result does
+    // not depend on which thread finished first
+    let sums: Vec<Vec<f64>> = own_slices(&sp.subtrees, xp, n)
         .into_par_iter()
-        .zip(sp.subtrees.par_iter())
-        .map(|(own, &(f0, f1, lo, hi))| -> Result<Vec<f64>, FactorError> {
-            let mut acc = vec![0.0; nt * k];
+        .zip(sp.subtrees.par_iter().zip(&sp.place))
+        .zip(&sp.touched)
+        .map(|((own, (&(f0, f1, lo, hi), place)), touched)| -> Result<Vec<f64>, FactorError> {
+            let mut sums = vec![0.0; touched.len() * k];
             let mut buf = Scratch::default();
-            let mut x = Rows { own, lo, hi, k, side: Side::Acc(&mut acc), slot: &sp.slot };
+            let mut x = Rows { own, lo, hi, k, side: Side::Sums(&mut sums, place), slot: &sp.slot };
             for p in store.stream((f0..f1).collect()) {
                 forward_front(&*p?, &mut x, &mut buf);
             }
-            Ok(acc)
+            Ok(sums)
         })
         .collect::<Result<_, _>>()?;
-    for acc in &accs {
-        for (t, &r) in sp.top_rows.iter().enumerate() {
+    for (sum, touched) in sums.iter().zip(&sp.touched) {
+        for (q, &t) in touched.iter().enumerate() {
+            let r = sp.top_rows[t as usize];
             for c in 0..k {
-                xp[r + c * n] += acc[t * k + c];
+                xp[r + c * n] += sum[q * k + c];
             }
         }
     }
-    drop(accs);
+    drop(sums);
     let mut x = Rows { own: whole(xp, n), lo: 0, hi: n, k, side: Side::None, slot: &[] };
     for p in store.stream(sp.top.clone()) {
         forward_front(&*p?, &mut x, &mut buf);

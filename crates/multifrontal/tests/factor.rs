@@ -355,6 +355,8 @@ fn subtree_parallel_solve_equals_the_sequential_one() {
     let sym = an.symbolic().unwrap();
     let split = femor_multifrontal::solve::split_tree(sym, 4).expect("a 1 600-node grid splits into subtrees");
     assert!(split.subtrees.len() >= 4 && !split.top.is_empty());
+    // each subtree's sums cover the top rows it touches only
+    assert!(split.sum_rows() < split.subtrees.len() * split.top_rows.len() / 2, "{} sum rows", split.sum_rows());
     let b = DistMultiVec::from_fn(&comm, d.row_map().clone(), 5, |i, c| ((i * 7 + c * 3) % 11) as f64 - 5.0);
     let pool = |t: usize| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
     let x1 = pool(1).install(|| f.solve(&comm, &b)).unwrap();
