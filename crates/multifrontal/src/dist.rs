@@ -58,7 +58,7 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec, Outbox, ReduceOp};
 use crate::dense::{factor_panel, times_d, Pivot};
 use crate::error::FactorError;
 use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia, Values};
-use crate::store::{narrow, FactorStore, FrontFactor};
+use crate::store::{narrow, BlockDiagonal, FactorStore, FrontFactor};
 use crate::symbolic::{front_flops, trapezoid_entries, Front, Prediction, Symbolic};
 
 /// Where one front is factored.
@@ -1196,7 +1196,9 @@ fn master_front(
     out.count_pivots(&res.pivots, ctx.tiny_abs);
     crate::store::pack_panel_in_place(&mut panel, m, ne);
     ctx.free(bytes);
-    if let Some(spent) = ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, pivots: res.pivots })? {
+    if let Some(spent) =
+        ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, d: BlockDiagonal::from_pivots(&res.pivots) })?
+    {
         ctx.buffers.give_block(spent);
     }
     Ok(out)

@@ -27,7 +27,7 @@ use rayon::prelude::*;
 
 use crate::dense::{factor_front, Pivot, PivotParams};
 use crate::error::FactorError;
-use crate::store::{narrow, FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
+use crate::store::{narrow, BlockDiagonal, FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
 use femor_distmat::DistCsr;
 
 use crate::symbolic::{front_flops, trapezoid_entries, Front, Symbolic};
@@ -642,7 +642,9 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     crate::store::pack_panel(&mut panel, &fm, m, ne);
     fm.truncate(m * m);
     ctx.buffers.give_front(fm);
-    if let Some(spent) = ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, pivots: r.pivots })? {
+    if let Some(spent) =
+        ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, d: BlockDiagonal::from_pivots(&r.pivots) })?
+    {
         ctx.buffers.give_block(spent);
     }
     ctx.free(front_bytes);

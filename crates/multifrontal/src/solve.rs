@@ -244,8 +244,8 @@ fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
         }
         let mut y1 = y.subrows_mut(0, ne);
         let mut q = 0;
-        for piv in &p.pivots {
-            match *piv {
+        for piv in p.d.blocks() {
+            match piv {
                 Pivot::One(d) => {
                     for c in 0..k {
                         let v = &mut y1[(q, c)];

@@ -1,9 +1,10 @@
 //! Factor stores: where finished L panels go when they leave their front.
 //!
 //! ```
-//! use femor_multifrontal::store::{FactorStore, InCoreStore, FrontFactor};
+//! use femor_multifrontal::dense::Pivot;
+//! use femor_multifrontal::store::{BlockDiagonal, FactorStore, InCoreStore, FrontFactor};
 //! let store = InCoreStore::new(1);
-//! store.put(0, FrontFactor { index: vec![0], ne: 1, l: vec![1.0], pivots: vec![] }).unwrap();
+//! store.put(0, FrontFactor { index: vec![0], ne: 1, l: vec![1.0], d: BlockDiagonal::from_pivots(&[Pivot::One(2.0)]) }).unwrap();
 //! assert_eq!(store.get(0).unwrap().ne, 1);
 //! ```
 //!
@@ -28,7 +29,58 @@ pub struct FrontFactor {
     pub index: Vec<u32>,
     pub ne: usize,
     pub l: Vec<f64>,
-    pub pivots: Vec<Pivot>,
+    pub d: BlockDiagonal,
+}
+
+/// D of one front as the solves read it: the diagonal of its pivot columns, and each 2×2
+/// block as (its first column q, d₍q₊₁,q₎) in ascending q — 8 bytes a column, where a list
+/// of [`Pivot`]s takes 32 a block (a factor holds one D entry per row of the matrix).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BlockDiagonal {
+    pub diag: Vec<f64>,
+    pub two: Vec<(u32, f64)>,
+}
+
+impl BlockDiagonal {
+    pub fn from_pivots(pivots: &[Pivot]) -> BlockDiagonal {
+        let cols = pivots.iter().map(Pivot::order).sum();
+        let mut d = BlockDiagonal { diag: Vec::with_capacity(cols), two: Vec::new() };
+        for p in pivots {
+            match *p {
+                Pivot::One(v) => d.diag.push(v),
+                Pivot::Two([a, b, c]) => {
+                    d.two.push((d.diag.len() as u32, b));
+                    d.diag.extend([a, c]);
+                }
+            }
+        }
+        d.two.shrink_to_fit();
+        d
+    }
+
+    /// The blocks in column order.
+    pub fn blocks(&self) -> impl Iterator<Item = Pivot> + '_ {
+        let mut q = 0;
+        let mut two = self.two.iter().peekable();
+        std::iter::from_fn(move || {
+            let &a = self.diag.get(q)?;
+            match two.next_if(|t| t.0 as usize == q) {
+                Some(&(_, b)) => {
+                    q += 2;
+                    Some(Pivot::Two([a, b, self.diag[q - 1]]))
+                }
+                None => {
+                    q += 1;
+                    Some(Pivot::One(a))
+                }
+            }
+        })
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        8 * self.diag.len() + 16 * self.two.len()
+    }
 }
 
 /// Column width of the blocks in which a panel is stored.
@@ -46,7 +98,7 @@ pub fn panel_len(m: usize, ne: usize) -> usize {
 /// Bytes of the panel an m × ne front leaves in the factor ([`FrontFactor::bytes`] with ne
 /// pivots of their own: no 2×2 pivots).
 pub fn panel_bytes(m: usize, ne: usize) -> u64 {
-    (8 * panel_len(m, ne) + 4 * m + std::mem::size_of::<Pivot>() * ne) as u64
+    (8 * panel_len(m, ne) + 4 * m + 8 * ne) as u64
 }
 
 /// The column blocks of an m × ne panel: (j₀, w).
@@ -144,7 +196,7 @@ impl FrontFactor {
     }
     /// Bytes held by this panel.
     pub fn bytes(&self) -> u64 {
-        (8 * self.l.len() + 4 * self.index.len() + std::mem::size_of::<Pivot>() * self.pivots.len()) as u64
+        (8 * self.l.len() + 4 * self.index.len() + self.d.bytes()) as u64
     }
 }
 
@@ -247,11 +299,11 @@ impl OutOfCoreStore {
             || FactorError::Store(format!("out-of-core file {}: the panel of front {front} is corrupt", path.display()));
         let mut h = [0u64; 3];
         file.read_exact_at(bytemuck::cast_slice_mut(&mut h), offset).map_err(io)?;
-        let (m, ne, np) = (h[0] as usize, h[1] as usize, h[2] as usize);
-        if ne > m || 8 * (3 + m + 4 * np + panel_len(m, ne)) as u64 != len {
+        let (m, ne, nt) = (h[0] as usize, h[1] as usize, h[2] as usize);
+        if ne > m || 2 * nt > ne || 8 * (3 + m + ne + 2 * nt + panel_len(m, ne)) as u64 != len {
             return Err(corrupt());
         }
-        let mut w = vec![0u64; m + 4 * np];
+        let mut w = vec![0u64; m + ne + 2 * nt];
         file.read_exact_at(bytemuck::cast_slice_mut(&mut w), offset + 24).map_err(io)?;
         let nl = panel_len(m, ne);
         let mut l = match spare {
@@ -264,37 +316,34 @@ impl OutOfCoreStore {
         };
         file.read_exact_at(bytemuck::cast_slice_mut(&mut l), offset + 24 + 8 * w.len() as u64).map_err(io)?;
         let index = w[..m].iter().map(|&i| i as u32).collect();
-        let mut pivots = Vec::with_capacity(np);
-        for c in w[m..].chunks_exact(4) {
-            pivots.push(match c[0] {
-                1 => Pivot::One(f64::from_bits(c[1])),
-                2 => Pivot::Two([f64::from_bits(c[1]), f64::from_bits(c[2]), f64::from_bits(c[3])]),
-                _ => return Err(corrupt()),
-            });
+        let diag = w[m..m + ne].iter().map(|&v| f64::from_bits(v)).collect();
+        let two: Vec<(u32, f64)> = w[m + ne..].chunks_exact(2).map(|c| (c[0] as u32, f64::from_bits(c[1]))).collect();
+        // 2×2 blocks ascending, apart, and inside the pivot columns
+        if two.windows(2).any(|t| t[1].0 < t[0].0 + 2) || two.last().is_some_and(|t| t.0 as usize + 2 > ne) {
+            return Err(corrupt());
         }
-        Ok(FrontFactor { index, ne, l, pivots })
+        Ok(FrontFactor { index, ne, l, d: BlockDiagonal { diag, two } })
     }
 }
 
-/// The panel's record on disk: a head of u64 words (m, ne, number of pivots, the index,
-/// the pivots as tag, a, b, c) and then L's values as they lie in memory, so that L is
-/// written from and read into its own buffer without a copy.
+/// The panel's record on disk: a head of u64 words (m, ne, number of 2×2 blocks, the
+/// index, D's diagonal, the 2×2 blocks as column and off-diagonal entry) and then L's
+/// values as they lie in memory, so that L is written from and read into its own buffer
+/// without a copy.
 fn encode_head(p: &FrontFactor) -> Vec<u8> {
-    let mut w: Vec<u64> = Vec::with_capacity(3 + p.index.len() + 4 * p.pivots.len());
-    w.extend([p.index.len() as u64, p.ne as u64, p.pivots.len() as u64]);
+    let mut w: Vec<u64> = Vec::with_capacity(3 + p.index.len() + p.d.diag.len() + 2 * p.d.two.len());
+    w.extend([p.index.len() as u64, p.ne as u64, p.d.two.len() as u64]);
     w.extend(p.index.iter().map(|&i| i as u64));
-    for piv in &p.pivots {
-        match *piv {
-            Pivot::One(d) => w.extend([1, d.to_bits(), 0, 0]),
-            Pivot::Two([a, b, d]) => w.extend([2, a.to_bits(), b.to_bits(), d.to_bits()]),
-        }
+    w.extend(p.d.diag.iter().map(|v| v.to_bits()));
+    for &(q, b) in &p.d.two {
+        w.extend([q as u64, b.to_bits()]);
     }
     bytemuck::cast_slice(&w).to_vec()
 }
 
 /// Bytes of a panel's record.
 fn record_len(p: &FrontFactor) -> u64 {
-    8 * (3 + p.index.len() + 4 * p.pivots.len() + p.l.len()) as u64
+    8 * (3 + p.index.len() + p.d.diag.len() + 2 * p.d.two.len() + p.l.len()) as u64
 }
 
 impl FactorStore for OutOfCoreStore {
@@ -447,6 +496,31 @@ mod tests {
     }
 
     #[test]
+    fn block_diagonal_gives_back_its_pivots_and_survives_the_disk() {
+        let pivots = vec![
+            Pivot::Two([1.0, 2.0, 3.0]),
+            Pivot::One(4.0),
+            Pivot::One(0.0),
+            Pivot::Two([5.0, -6.0, 7.0]),
+            Pivot::Two([8.0, 9.0, 10.0]),
+            Pivot::One(-11.0),
+        ];
+        let d = BlockDiagonal::from_pivots(&pivots);
+        assert_eq!(d.diag, [1.0, 3.0, 4.0, 0.0, 5.0, 7.0, 8.0, 10.0, -11.0]);
+        assert_eq!(d.two, [(0, 2.0), (4, -6.0), (6, 9.0)]);
+        assert_eq!(d.blocks().collect::<Vec<_>>(), pivots);
+        assert_eq!(d.bytes(), 8 * 9 + 16 * 3);
+        assert!(BlockDiagonal::from_pivots(&[]).blocks().next().is_none());
+        let (m, ne) = (12, 9);
+        let mut l = Vec::new();
+        pack_panel(&mut l, &numbered(m), m, ne);
+        let p = FrontFactor { index: (0..m as u32).rev().collect(), ne, l, d };
+        let store = OutOfCoreStore::create(&OocOptions { dir: std::env::temp_dir(), budget_bytes: 0 }, 1).unwrap();
+        store.put(0, p.clone()).unwrap();
+        assert_eq!(*store.get(0).unwrap(), p);
+    }
+
+    #[test]
     fn panel_holds_the_lower_trapezoid_in_place_or_copied() {
         for (m, ne) in [(1, 1), (5, 3), (64, 64), (70, 70), (130, 64), (200, 130), (300, 1), (129, 129), (9, 0)] {
             let f = numbered(m);
@@ -457,7 +531,12 @@ mod tests {
             pack_panel_in_place(&mut moved, m, ne);
             assert_eq!(moved, copied, "m {m} ne {ne}");
             // every entry of the trapezoid read back through the blocks
-            let p = FrontFactor { index: (0..m as u32).collect(), ne, l: copied, pivots: vec![] };
+            let p = FrontFactor {
+                index: (0..m as u32).collect(),
+                ne,
+                l: copied,
+                d: BlockDiagonal::from_pivots(&vec![Pivot::One(1.0); ne]),
+            };
             let mut seen = 0;
             let mut scratch = Vec::new();
             for b in p.blocks() {
