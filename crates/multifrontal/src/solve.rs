@@ -139,14 +139,13 @@ impl SolveSplit {
     }
 }
 
-/// Where a front finds the values of its rows: this task's own rows `lo..hi` (one slice of
-/// each column of the permuted n × k block) and, for the others, a side buffer indexed by
-/// top slot, row-major (forward: this task's accumulated updates; backward: the final
-/// values).
+/// Where a front finds the values of its rows: this task's own rows, from `lo` on (one
+/// slice of each column of the permuted n × k block), and, for the others, a side buffer
+/// indexed by top slot, row-major (forward: this task's accumulated updates; backward: the
+/// final values).
 struct Rows<'a> {
     own: Vec<&'a mut [f64]>,
     lo: usize,
-    hi: usize,
     k: usize,
     side: Side<'a>,
     slot: &'a [u32],
@@ -164,51 +163,55 @@ enum Side<'a> {
 }
 
 impl Rows<'_> {
-    #[inline]
-    fn get(&self, r: usize, c: usize) -> f64 {
-        if r >= self.lo && r < self.hi {
-            self.own[c][r - self.lo]
-        } else {
-            let t = self.slot[r] as usize;
-            match &self.side {
-                Side::Acc(a) => a[t * self.k + c],
-                Side::Read(a) => a[t * self.k + c],
-                Side::Sums(a, place) => a[place[t] as usize * self.k + c],
-                Side::None => unreachable!("row {r} outside a full block"),
-            }
-        }
-    }
-
-    #[inline]
-    fn set(&mut self, r: usize, c: usize, v: f64) {
-        if r >= self.lo && r < self.hi {
-            self.own[c][r - self.lo] = v;
-        } else {
-            let t = self.slot[r] as usize;
-            match &mut self.side {
-                Side::Acc(a) => a[t * self.k + c] = v,
-                Side::Sums(a, place) => a[place[t] as usize * self.k + c] = v,
-                _ => unreachable!("the backward pass writes only its own rows"),
-            }
-        }
-    }
-
+    /// Copies the rows `index` of every column into the column-major `index.len()` × k
+    /// block `buf`. Column by column: a row in this task's range is read from the column's
+    /// own slice (one comparison, the slice's bounds check), the others from the side
+    /// buffer.
     fn gather(&self, index: &[u32], buf: &mut Vec<f64>) {
-        let m = index.len();
         buf.clear();
-        buf.resize(m * self.k, 0.0);
-        for (c, dst) in buf.chunks_exact_mut(m.max(1)).enumerate().take(self.k) {
-            for (d, &r) in dst.iter_mut().zip(index) {
-                *d = self.get(r as usize, c);
+        buf.reserve(index.len() * self.k);
+        let (lo, k, slot) = (self.lo, self.k, self.slot);
+        let (side, place): (&[f64], Option<&[u32]>) = match &self.side {
+            Side::None => (&[], None),
+            Side::Acc(a) => (a, None),
+            Side::Read(a) => (a, None),
+            Side::Sums(a, place) => (a, Some(place)),
+        };
+        for c in 0..k {
+            let own: &[f64] = self.own.get(c).map_or(&[], |s| &s[..]);
+            let own_at = |r: u32| own.get((r as usize).wrapping_sub(lo)).copied();
+            match (&self.side, place) {
+                (Side::None, _) => buf.extend(index.iter().map(|&r| own[r as usize - lo])),
+                (_, None) => {
+                    buf.extend(index.iter().map(|&r| own_at(r).unwrap_or_else(|| side[slot[r as usize] as usize * k + c])))
+                }
+                (_, Some(place)) => buf.extend(
+                    index.iter().map(|&r| own_at(r).unwrap_or_else(|| side[place[slot[r as usize] as usize] as usize * k + c])),
+                ),
             }
         }
     }
 
-    /// Writes the first `rows.len()` rows of the m-row block `buf` back.
+    /// Writes the first `rows.len()` rows of the column-major m-row block `buf` back.
     fn scatter(&mut self, rows: &[u32], buf: &[f64], m: usize) {
-        for c in 0..self.k {
-            for (t, &r) in rows.iter().enumerate() {
-                self.set(r as usize, c, buf[t + c * m]);
+        let (lo, k, slot) = (self.lo, self.k, self.slot);
+        let mut no_own: [&mut [f64]; 0] = [];
+        let owns = if self.own.is_empty() { &mut no_own[..] } else { &mut self.own[..] };
+        for c in 0..k {
+            let src = &buf[c * m..c * m + rows.len()];
+            let own: &mut [f64] = owns.get_mut(c).map_or(&mut [], |s| &mut s[..]);
+            for (&r, &v) in rows.iter().zip(src) {
+                if let Some(x) = own.get_mut((r as usize).wrapping_sub(lo)) {
+                    *x = v;
+                    continue;
+                }
+                let t = slot[r as usize] as usize;
+                match &mut self.side {
+                    Side::Acc(a) => a[t * k + c] = v,
+                    Side::Sums(a, place) => a[place[t] as usize * k + c] = v,
+                    Side::None => unreachable!("row {r} outside a full block"),
+                    Side::Read(_) => unreachable!("the backward pass writes only its own rows"),
+                }
             }
         }
     }
@@ -296,12 +299,12 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
 /// Forward step of one front on the row-major block `xl` of the rows a rank touches:
 /// row r of the permuted system is row `slot[r]` of `xl`.
 pub(crate) fn forward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Scratch) {
-    forward_front(p, &mut Rows { own: Vec::new(), lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
+    forward_front(p, &mut Rows { own: Vec::new(), lo: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
 /// Backward step of one front on the block `xl` (see [`forward_on`]).
 pub(crate) fn backward_on(p: &FrontFactor, xl: &mut [f64], slot: &[u32], k: usize, buf: &mut Scratch) {
-    backward_front(p, &mut Rows { own: Vec::new(), lo: 0, hi: 0, k, side: Side::Acc(xl), slot }, buf);
+    backward_front(p, &mut Rows { own: Vec::new(), lo: 0, k, side: Side::Acc(xl), slot }, buf);
 }
 
 /// Each subtree's own rows of every column of the column-major n × k block `xp`, as
@@ -343,7 +346,7 @@ pub fn solve_permuted(
     let mut buf = Scratch::default();
     let Some(sp) = split else {
         // one pass each way in factorization order, the panels streamed in as needed
-        let mut x = Rows { own: whole(xp, n), lo: 0, hi: n, k, side: Side::None, slot: &[] };
+        let mut x = Rows { own: whole(xp, n), lo: 0, k, side: Side::None, slot: &[] };
         for p in store.stream((0..nf).collect()) {
             forward_front(&*p?, &mut x, &mut buf);
         }
@@ -359,10 +362,10 @@ pub fn solve_permuted(
         .into_par_iter()
         .zip(sp.subtrees.par_iter().zip(&sp.place))
         .zip(&sp.touched)
-        .map(|((own, (&(f0, f1, lo, hi), place)), touched)| -> Result<Vec<f64>, FactorError> {
+        .map(|((own, (&(f0, f1, lo, _), place)), touched)| -> Result<Vec<f64>, FactorError> {
             let mut sums = vec![0.0; touched.len() * k];
             let mut buf = Scratch::default();
-            let mut x = Rows { own, lo, hi, k, side: Side::Sums(&mut sums, place), slot: &sp.slot };
+            let mut x = Rows { own, lo, k, side: Side::Sums(&mut sums, place), slot: &sp.slot };
             for p in store.stream((f0..f1).collect()) {
                 forward_front(&*p?, &mut x, &mut buf);
             }
@@ -378,7 +381,7 @@ pub fn solve_permuted(
         }
     }
     drop(sums);
-    let mut x = Rows { own: whole(xp, n), lo: 0, hi: n, k, side: Side::None, slot: &[] };
+    let mut x = Rows { own: whole(xp, n), lo: 0, k, side: Side::None, slot: &[] };
     for p in store.stream(sp.top.clone()) {
         forward_front(&*p?, &mut x, &mut buf);
     }
@@ -388,9 +391,9 @@ pub fn solve_permuted(
     drop(x);
     // backward in the subtrees, reading the final top rows from a (row-major) copy
     let top_vals: Vec<f64> = sp.top_rows.iter().flat_map(|&r| (0..k).map(move |c| r + c * n)).map(|i| xp[i]).collect();
-    own_slices(&sp.subtrees, xp, n).into_par_iter().zip(sp.subtrees.par_iter()).try_for_each(|(own, &(f0, f1, lo, hi))| {
+    own_slices(&sp.subtrees, xp, n).into_par_iter().zip(sp.subtrees.par_iter()).try_for_each(|(own, &(f0, f1, lo, _))| {
         let mut buf = Scratch::default();
-        let mut x = Rows { own, lo, hi, k, side: Side::Read(&top_vals), slot: &sp.slot };
+        let mut x = Rows { own, lo, k, side: Side::Read(&top_vals), slot: &sp.slot };
         for p in store.stream((f0..f1).rev().collect()) {
             backward_front(&*p?, &mut x, &mut buf);
         }
