@@ -304,7 +304,7 @@ pub fn split_shared_fronts(sym: Symbolic, group: &[(u32, u32)], max_cols: usize)
         for (i, &(a, b)) in pieces[s].iter().enumerate() {
             let off = a - f.col_start;
             let last = i + 1 == k;
-            let mut rows: Vec<usize> = (b..f.col_end).collect();
+            let mut rows: Vec<u32> = (b as u32..f.col_end as u32).collect();
             rows.extend_from_slice(&f.rows);
             let parent = if last { f.parent.map(|p| first_new[p]) } else { Some(first_new[s] + i + 1) };
             let parent_map = if last { f.parent_map.clone() } else { (0..rows.len() as u32).collect() };
@@ -465,7 +465,7 @@ fn decode_plan(w: &[u64], sends: &[u64], me: usize, nranks: usize, prediction: P
         };
         if nr != u64::MAX {
             let nr = nr as usize;
-            f.rows = (0..nr).map(|_| next() as usize).collect();
+            f.rows = (0..nr).map(|_| next() as u32).collect();
             f.parent_map = if f.parent.is_some() { (0..nr).map(|_| next() as u32).collect() } else { vec![] };
             let na = next() as usize;
             f.a_entries = (0..na)
@@ -1094,7 +1094,7 @@ fn master_front(
             index.extend(w[HEAD + 1..HEAD + 1 + nd].iter().map(|&x| x as usize));
         }
     }
-    index.extend_from_slice(&fr.rows);
+    index.extend(fr.rows.iter().map(|&r| r as usize));
     let shift = |nominal: usize| if nominal < ncol { nominal } else { nominal + ndel };
     let bytes = (8 * m * nfs) as u64;
     ctx.alloc(bytes);
@@ -1508,7 +1508,7 @@ pub fn predict_ranks(sym: &Symbolic, nranks: usize, min_shared_flops: f64, split
     let mut mark = vec![u32::MAX; sym.n];
     for q in 0..g {
         for (_, f) in sym.fronts.iter().enumerate().filter(|&(s, _)| place[s].master as usize == q) {
-            for r in (f.col_start..f.col_end).chain(f.rows.iter().copied()) {
+            for r in (f.col_start..f.col_end).chain(f.rows.iter().map(|&r| r as usize)) {
                 if mark[r] != q as u32 {
                     mark[r] = q as u32;
                     out[q].touched_rows += 1;

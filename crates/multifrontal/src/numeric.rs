@@ -541,7 +541,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     for cb in &cbs {
         index.extend_from_slice(&cb.index[..cb.delayed]);
     }
-    index.extend_from_slice(&f.rows);
+    index.extend(f.rows.iter().map(|&r| r as usize));
     let t_start = Instant::now();
     let front_bytes = (8 * m * m) as u64;
     ctx.alloc(front_bytes);

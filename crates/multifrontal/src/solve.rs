@@ -114,7 +114,7 @@ pub fn split_tree(sym: &Symbolic, threads: usize) -> Option<SolveSplit> {
             let mut touched: Vec<u32> = Vec::new();
             for f in &sym.fronts[f0..f1] {
                 for &r in &f.rows {
-                    let t = slot[r];
+                    let t = slot[r as usize];
                     if t != u32::MAX && place[t as usize] == u32::MAX {
                         place[t as usize] = 0;
                         touched.push(t);

@@ -83,7 +83,7 @@ pub struct Front {
     pub col_start: usize,
     pub col_end: usize,
     /// rows below the fully summed block (final positions, ascending)
-    pub rows: Vec<usize>,
+    pub rows: Vec<u32>,
     pub parent: Option<usize>,
     pub children: Vec<usize>,
     /// nominal position in the parent's front ([parent cols | parent rows]) of each row
@@ -515,7 +515,9 @@ pub fn analyze_pattern_with(p: &LowerPattern, opts: &AnalysisOptions, entry_maps
     for k in 0..nf {
         let gq = gpost[k];
         let top = groups[gq];
-        let mut rows: Vec<usize> = structs[top].iter().flat_map(|&sv| sv_new_start[sv]..sv_new_start[sv] + lweight[sv]).collect();
+        // positions fit in u32: the matrix's order was checked
+        let mut rows: Vec<u32> =
+            structs[top].iter().flat_map(|&sv| sv_new_start[sv]..sv_new_start[sv] + lweight[sv]).map(|r| r as u32).collect();
         rows.sort_unstable();
         rows.shrink_to_fit();
         let parent = if gparent[gq] == usize::MAX { None } else { Some(fpos[gparent[gq]]) };
@@ -542,10 +544,11 @@ pub fn analyze_pattern_with(p: &LowerPattern, opts: &AnalysisOptions, entry_maps
                 .rows
                 .iter()
                 .map(|&r| {
+                    let r = r as usize;
                     if (pc0..pc1).contains(&r) {
                         (r - pc0) as u32
                     } else {
-                        (pc1 - pc0 + prow.binary_search(&r).expect("a child's rows lie in its parent's front")) as u32
+                        (pc1 - pc0 + prow.binary_search(&(r as u32)).expect("a child's rows lie in its parent's front")) as u32
                     }
                 })
                 .collect();
@@ -592,7 +595,7 @@ fn front_entry_maps(p: &LowerPattern, iperm: &[usize], fronts: &mut [Front]) -> 
             let lr = if r < f.col_end {
                 (r - f.col_start) as u32
             } else {
-                (f.ncols() + f.rows.binary_search(&r).expect("A's entries lie in the front of their column")) as u32
+                (f.ncols() + f.rows.binary_search(&(r as u32)).expect("A's entries lie in the front of their column")) as u32
             };
             f.a_entries.push((lr, lc, src));
             src += 1;
@@ -750,7 +753,7 @@ mod tests {
                 for f in &s.fronts {
                     assert_eq!(f.col_start, next);
                     next = f.col_end;
-                    assert!(f.rows.iter().all(|&r| r >= f.col_end));
+                    assert!(f.rows.iter().all(|&r| r as usize >= f.col_end));
                 }
                 assert_eq!(next, n);
                 assert_eq!(s.fronts.iter().map(|f| f.a_entries.len()).sum::<usize>(), p.rowidx.len());
