@@ -195,11 +195,9 @@ impl Rows<'_> {
     /// Writes the first `rows.len()` rows of the column-major m-row block `buf` back.
     fn scatter(&mut self, rows: &[u32], buf: &[f64], m: usize) {
         let (lo, k, slot) = (self.lo, self.k, self.slot);
-        let mut no_own: [&mut [f64]; 0] = [];
-        let owns = if self.own.is_empty() { &mut no_own[..] } else { &mut self.own[..] };
         for c in 0..k {
             let src = &buf[c * m..c * m + rows.len()];
-            let own: &mut [f64] = owns.get_mut(c).map_or(&mut [], |s| &mut s[..]);
+            let own: &mut [f64] = self.own.get_mut(c).map_or(&mut [], |s| &mut s[..]);
             for (&r, &v) in rows.iter().zip(src) {
                 if let Some(x) = own.get_mut((r as usize).wrapping_sub(lo)) {
                     *x = v;
