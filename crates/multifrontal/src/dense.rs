@@ -14,8 +14,10 @@
 //! fully summed columns (restricted pivoting): a candidate 1×1 pivot a_qq is accepted when
 //! |a_qq| ≥ u·max_{i≠q} |a_iq| over its *whole* column (fully summed and not), a 2×2 pivot
 //! (q, r) when |D⁻¹|·(γ_q, γ_r)ᵀ ≤ (1/u, 1/u)ᵀ (Duff–Reid); a candidate that fails is
-//! rotated to the back of the panel and retried with the next panel. Inside a panel the
-//! updates are rank-1/rank-2 on the panel's columns; the other fully summed columns get
+//! rotated to the back of the panel and retried with the next panel. Inside a panel a
+//! column takes the updates of the few pivots just before it alone, right before its pivot
+//! test (left-looking), and the panel's other columns take them a few pivots at a time as
+//! one GEMM (a 2×2 pivot updates the panel at once); the other fully summed columns get
 //! one GEMM per panel, and the contribution block (rows and columns beyond the fully
 //! summed ones) is updated once at the end with all the pivots, a few hundred pivot columns
 //! per symmetric GEMM (lower triangle only). Columns that never pass are left
@@ -154,8 +156,15 @@ fn eliminate_1x1(f: &mut [f64], m: usize, j: usize, pend: usize) {
             colc[i] -= s * colj[i];
         }
     }
-    for i in j + 1..m {
-        f[at(m, i, j)] *= inv;
+    scale_column(f, m, j);
+}
+
+/// The 1×1 pivot d at j: column j below the diagonal becomes L's column (divided by d).
+fn scale_column(f: &mut [f64], m: usize, j: usize) {
+    let d = f[at(m, j, j)];
+    let inv = if d != 0.0 { 1.0 / d } else { 0.0 };
+    for v in &mut f[at(m, j + 1, j)..at(m, 0, j) + m] {
+        *v *= inv;
     }
 }
 
@@ -343,19 +352,23 @@ fn factor_columns(
         let mut pend = (p0 + params.block.max(2)).min(nfs);
         let mut active_end = pend;
         let mut panel_pivots: Vec<Pivot> = Vec::new();
-        // Inside the panel, pivots update the columns [j, sub_end) at once (rank 1); the
-        // columns [sub_end, pend) get the pivots [sub_start, j) as one GEMM when j reaches
-        // sub_end (a pivot rank-1-updating all 64 columns over every row ran at a fraction
-        // of the GEMM rate). Any step that reads or swaps beyond sub_end (a 2×2 pivot, a
-        // rejected or deferred candidate, forced mode) first brings the whole panel up to
-        // date and goes on unblocked.
-        let mut sub = SubBlock { start: j, piv: 0, end: (j + SUB).min(pend) };
+        // Inside the panel the 1×1 pivots [sub.start, j) wait: column j takes their
+        // updates alone (left-looking, one pass over its rows) just before its pivot test,
+        // the other columns [j, pend) take them as one GEMM after SUB pivots (rank-1 updates
+        // of the later panel columns ran at a fraction of the GEMM rate: a store per
+        // multiply-add).
+        // Any step that reads or swaps other columns (a 2×2 pivot, a rejected or deferred
+        // candidate, forced mode) first brings the whole panel up to date.
+        let mut sub = SubBlock { start: j, piv: 0 };
         loop {
             while j < active_end {
-                if j >= sub.end {
-                    sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
-                    sub.end = (j + SUB).min(pend);
+                if forced_mode || j - sub.start >= SUB {
+                    sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, par);
+                } else if j > sub.start {
+                    update_column(f, m, j, sub.start, &panel_pivots[sub.piv..]);
                 }
+                // column j is up to date from here; the columns right of it may lack the
+                // pivots [sub.start, j)
                 if let Some(sp) = params.static_pivot {
                     // static pivoting: 1×1 always, tiny pivots replaced by ±sp
                     let d = f[at(m, j, j)];
@@ -368,12 +381,12 @@ fn factor_columns(
                         res.statics.push((j, null));
                     }
                     panel_pivots.push(Pivot::One(f[at(m, j, j)]));
-                    eliminate_1x1(f, m, j, sub.end);
+                    scale_column(f, m, j);
                     j += 1;
                     continue;
                 }
                 if forced_mode {
-                    sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
+                    // the panel is up to date and stays so: every pivot updates it at once
                     // rank-revealing complete pivoting on the remaining block: the largest
                     // diagonal when it is within u of the largest entry, else a 2×2 pivot on
                     // the largest entry; everything null when the block is below null_tol
@@ -404,6 +417,7 @@ fn factor_columns(
                             panel_pivots.push(Pivot::One(0.0));
                         }
                         j = active_end;
+                        sub = SubBlock { start: j, piv: panel_pivots.len() };
                         continue;
                     }
                     if dmax >= u * omax {
@@ -417,6 +431,7 @@ fn factor_columns(
                         take_2x2(f, m, j, oi, pend, perm, &mut panel_pivots, &mut res);
                         j += 2;
                     }
+                    sub = SubBlock { start: j, piv: panel_pivots.len() };
                     continue;
                 }
                 let a = f[at(m, j, j)];
@@ -424,11 +439,11 @@ fn factor_columns(
                 let small = params.force && a.abs() <= params.defer_tol;
                 if !small && a != 0.0 && a.abs() >= u * gamma {
                     panel_pivots.push(Pivot::One(a));
-                    eliminate_1x1(f, m, j, sub.end);
+                    scale_column(f, m, j);
                     j += 1;
                     continue;
                 }
-                sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
+                sub.catch_up(f, m, j + 1, j, &panel_pivots, pend, &mut work, par);
                 // 2×2 with the largest off-diagonal entry among the active candidates (not
                 // for deferred small root candidates: they wait for the final pass)
                 let mut r = usize::MAX;
@@ -457,6 +472,7 @@ fn factor_columns(
                     if ok {
                         take_2x2(f, m, j, r, pend, perm, &mut panel_pivots, &mut res);
                         j += 2;
+                        sub = SubBlock { start: j, piv: panel_pivots.len() };
                         continue;
                     }
                 }
@@ -465,7 +481,7 @@ fn factor_columns(
                 swap_sym(f, m, j, active_end, perm);
             }
             // the failed candidates [j, pend) up to date for the next panel
-            sub.catch_up(f, m, j, &panel_pivots, pend, &mut work, par);
+            sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, par);
             // made progress, or nothing left to try in this panel
             let e_panel = j - p0;
             if e_panel > 0 || pend == nfs {
@@ -497,26 +513,102 @@ fn factor_columns(
     res
 }
 
-/// Width of the rank-1 sub-blocks inside a panel.
-const SUB: usize = 16;
+/// Pivots of a panel that wait before their updates reach its other columns in one GEMM:
+/// 4 was the fastest of 2–32 on fronts of 120–3000 rows (the front kernel alone, best of
+/// interleaved runs; 8–16 % less time than rank-1 sub-blocks of 16 on 300–1200 rows).
+const SUB: usize = 4;
 
-/// The columns of a panel that are behind: [end, pend) lack the updates of the pivots
-/// [start, j) (`piv` indexes the panel's pivots at `start`).
+/// The pivots of a panel whose updates its columns from j on still lack: positions
+/// [start, j), all 1×1 (`piv` indexes the panel's pivots at `start`).
 struct SubBlock {
     start: usize,
     piv: usize,
-    end: usize,
 }
 
 impl SubBlock {
-    /// Applies the missing updates to the columns [end, pend) (one GEMM) and leaves every
-    /// column of the panel up to date: from here pivots update up to `pend`.
+    /// Applies the missing updates to the columns [from, pend) in one GEMM (from = j + 1
+    /// when [`update_column`] gave them to column j already) and leaves every column of the
+    /// panel up to date.
     #[allow(clippy::too_many_arguments)]
-    fn catch_up(&mut self, f: &mut [f64], m: usize, j: usize, pivots: &[Pivot], pend: usize, work: &mut Vec<f64>, par: Par) {
-        if j > self.start && self.end < pend {
-            trailing_update(f, m, self.start, &pivots[self.piv..], self.end, pend, work, par);
+    fn catch_up(
+        &mut self,
+        f: &mut [f64],
+        m: usize,
+        from: usize,
+        j: usize,
+        pivots: &[Pivot],
+        pend: usize,
+        work: &mut Vec<f64>,
+        par: Par,
+    ) {
+        if j > self.start && from < pend {
+            trailing_update(f, m, self.start, &pivots[self.piv..], from, pend, work, par);
         }
-        *self = SubBlock { start: j, piv: pivots.len(), end: pend };
+        *self = SubBlock { start: j, piv: pivots.len() };
+    }
+}
+
+/// Column j (rows j..m) ← itself − L[:, start..j] D L[j, start..j]ᵀ: the updates of the
+/// panel's waiting `pivots` (positions start..j, fewer than [`SUB`]) on column j alone,
+/// four columns of L per pass so that each entry of column j is loaded and stored once
+/// per four multiply-adds.
+fn update_column(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
+    let e = j - start;
+    let mut s = [0.0f64; SUB + 1];
+    let mut c = 0;
+    for p in pivots {
+        match *p {
+            Pivot::One(d) => {
+                s[c] = d * f[at(m, j, start + c)];
+                c += 1;
+            }
+            Pivot::Two([a, b, d]) => {
+                let (x, y) = (f[at(m, j, start + c)], f[at(m, j, start + c + 1)]);
+                s[c] = a * x + b * y;
+                s[c + 1] = b * x + d * y;
+                c += 2;
+            }
+        }
+    }
+    debug_assert_eq!(c, e);
+    let (left, right) = f.split_at_mut(at(m, 0, j));
+    let col = &mut right[j..m];
+    let n = col.len();
+    let l = |k: usize| &left[at(m, j, start + k)..at(m, j, start + k) + n];
+    let mut k = 0;
+    while k < e {
+        match e - k {
+            1 => {
+                let (l0, s0) = (l(k), s[k]);
+                for i in 0..n {
+                    col[i] -= s0 * l0[i];
+                }
+                k += 1;
+            }
+            2 => {
+                let (l0, l1, s0, s1) = (l(k), l(k + 1), s[k], s[k + 1]);
+                for i in 0..n {
+                    col[i] -= s0 * l0[i] + s1 * l1[i];
+                }
+                k += 2;
+            }
+            3 => {
+                let (l0, l1, l2) = (l(k), l(k + 1), l(k + 2));
+                let (s0, s1, s2) = (s[k], s[k + 1], s[k + 2]);
+                for i in 0..n {
+                    col[i] -= s0 * l0[i] + s1 * l1[i] + s2 * l2[i];
+                }
+                k += 3;
+            }
+            _ => {
+                let (l0, l1, l2, l3) = (l(k), l(k + 1), l(k + 2), l(k + 3));
+                let (s0, s1, s2, s3) = (s[k], s[k + 1], s[k + 2], s[k + 3]);
+                for i in 0..n {
+                    col[i] -= s0 * l0[i] + s1 * l1[i] + s2 * l2[i] + s3 * l3[i];
+                }
+                k += 4;
+            }
+        }
     }
 }
 
