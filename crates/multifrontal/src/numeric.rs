@@ -546,12 +546,8 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     let front_bytes = (8 * m * m) as u64;
     ctx.alloc(front_bytes);
     let mut fm = ctx.buffers.take_front(m * m);
-    // only the lower triangle is ever read: zero just that
     if fm.len() < m * m {
         fm.resize(m * m, 0.0);
-    }
-    for c in 0..m {
-        fm[c * m + c..(c + 1) * m].fill(0.0);
     }
     let shift = |nominal: u32| -> usize {
         let p = nominal as usize;
@@ -561,6 +557,55 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
             p + ndel
         }
     };
+    // extend-add: the position in this front of each row of each child's contribution block
+    let mut del_off = ncol;
+    let maps: Vec<Vec<usize>> = cbs
+        .iter()
+        .zip(&f.children)
+        .map(|(cb, &c)| {
+            let child = &ctx.sym.fronts[c];
+            let pos = (0..cb.index.len())
+                .map(|t| if t < cb.delayed { del_off + t } else { shift(child.parent_map[t - cb.delayed]) })
+                .collect();
+            del_off += cb.delayed;
+            pos
+        })
+        .collect();
+    // Only the lower triangle is ever read: zero just that. In the usual case positions
+    // increase, so the lower triangle of a block maps into the lower triangle and each of
+    // its columns lands on one column of the front: the front is built column by column,
+    // zeroed and summed while the column is in cache (zeroing all of a large front first
+    // and scattering into it afterwards missed the cache on every entry).
+    if maps.iter().all(|pos| pos.windows(2).all(|w| w[0] < w[1])) {
+        let mut next = vec![0usize; cbs.len()];
+        for c in 0..m {
+            let col = &mut fm[c * m..(c + 1) * m];
+            col[c..].fill(0.0);
+            for ((cb, pos), b) in cbs.iter().zip(&maps).zip(next.iter_mut()) {
+                if *b < pos.len() && pos[*b] == c {
+                    for (&pa, &v) in pos[*b..].iter().zip(cb.col(*b)) {
+                        col[pa] += v;
+                    }
+                    *b += 1;
+                }
+            }
+        }
+    } else {
+        for c in 0..m {
+            fm[c * m + c..(c + 1) * m].fill(0.0);
+        }
+        for (cb, pos) in cbs.iter().zip(&maps) {
+            for (b, &pb) in pos.iter().enumerate() {
+                for (&pa, &v) in pos[b..].iter().zip(cb.col(b)) {
+                    let (r, c) = if pa >= pb { (pa, pb) } else { (pb, pa) };
+                    fm[r + c * m] += v;
+                }
+            }
+        }
+    }
+    for cb in &cbs {
+        ctx.free(cb.bytes());
+    }
     match ctx.values {
         Values::Entries(values) => {
             for &(lr, lc, src) in &f.a_entries {
@@ -569,34 +614,6 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
             }
         }
         Values::Rows { a, scale } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
-    }
-    // extend-add
-    let mut del_off = ncol;
-    for (ci, cb) in cbs.iter().enumerate() {
-        let child = &ctx.sym.fronts[f.children[ci]];
-        let k = cb.index.len();
-        let pos: Vec<usize> =
-            (0..k).map(|t| if t < cb.delayed { del_off + t } else { shift(child.parent_map[t - cb.delayed]) }).collect();
-        del_off += cb.delayed;
-        if pos.windows(2).all(|w| w[0] < w[1]) {
-            // the usual case: positions increase, so the lower triangle maps into the
-            // lower triangle and each column is one scattered axpy
-            for b in 0..k {
-                let dst = &mut fm[pos[b] * m..(pos[b] + 1) * m];
-                for (&pa, &v) in pos[b..].iter().zip(cb.col(b)) {
-                    dst[pa] += v;
-                }
-            }
-        } else {
-            for b in 0..k {
-                let pb = pos[b];
-                for (&pa, &v) in pos[b..].iter().zip(cb.col(b)) {
-                    let (r, c) = if pa >= pb { (pa, pb) } else { (pb, pa) };
-                    fm[r + c * m] += v;
-                }
-            }
-        }
-        ctx.free(cb.bytes());
     }
     for cb in cbs {
         ctx.buffers.give_block(cb.data);
