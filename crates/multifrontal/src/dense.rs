@@ -363,7 +363,7 @@ fn factor_columns(
         loop {
             while j < active_end {
                 if forced_mode || j - sub.start >= SUB {
-                    sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, par);
+                    sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, Par::Seq);
                 } else if j > sub.start {
                     update_column(f, m, j, sub.start, &panel_pivots[sub.piv..]);
                 }
@@ -443,7 +443,7 @@ fn factor_columns(
                     j += 1;
                     continue;
                 }
-                sub.catch_up(f, m, j + 1, j, &panel_pivots, pend, &mut work, par);
+                sub.catch_up(f, m, j + 1, j, &panel_pivots, pend, &mut work, Par::Seq);
                 // 2×2 with the largest off-diagonal entry among the active candidates (not
                 // for deferred small root candidates: they wait for the final pass)
                 let mut r = usize::MAX;
@@ -481,7 +481,7 @@ fn factor_columns(
                 swap_sym(f, m, j, active_end, perm);
             }
             // the failed candidates [j, pend) up to date for the next panel
-            sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, par);
+            sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, Par::Seq);
             // made progress, or nothing left to try in this panel
             let e_panel = j - p0;
             if e_panel > 0 || pend == nfs {
@@ -528,7 +528,9 @@ struct SubBlock {
 impl SubBlock {
     /// Applies the missing updates to the columns [from, pend) in one GEMM (from = j + 1
     /// when [`update_column`] gave them to column j already) and leaves every column of the
-    /// panel up to date.
+    /// panel up to date. Callers pass `Par::Seq`: a rank-[`SUB`] update of at most a panel's
+    /// columns is too small to split between threads (in parallel it made a 1000-row front
+    /// with 300 fully summed columns 1.5 × slower on 2 threads).
     #[allow(clippy::too_many_arguments)]
     fn catch_up(
         &mut self,
