@@ -571,16 +571,33 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
             pos
         })
         .collect();
-    // Only the lower triangle is ever read: zero just that. In the usual case positions
-    // increase, so the lower triangle of a block maps into the lower triangle and each of
-    // its columns lands on one column of the front: the front is built column by column,
-    // zeroed and summed while the column is in cache (zeroing all of a large front first
-    // and scattering into it afterwards missed the cache on every entry).
+    // Only the lower triangle is ever read: zero just that. The own columns come first,
+    // zeroed, with A's entries (all of A's entries lie in them); then the children's blocks,
+    // in order — each entry's sum in the same order as the distributed factorization's. In
+    // the usual case positions increase, so the lower triangle of a block maps into the
+    // lower triangle and each of its columns lands on one column of the front: the rest is
+    // built column by column, zeroed and summed while the column is in cache (zeroing all
+    // of a large front first and scattering into it afterwards missed the cache on every
+    // entry).
+    for c in 0..ncol {
+        fm[c * m + c..(c + 1) * m].fill(0.0);
+    }
+    match ctx.values {
+        Values::Entries(values) => {
+            for &(lr, lc, src) in &f.a_entries {
+                let (r, c) = (shift(lr), lc as usize);
+                fm[r + c * m] += values[src as usize];
+            }
+        }
+        Values::Rows { a, scale } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
+    }
     if maps.iter().all(|pos| pos.windows(2).all(|w| w[0] < w[1])) {
         let mut next = vec![0usize; cbs.len()];
         for c in 0..m {
             let col = &mut fm[c * m..(c + 1) * m];
-            col[c..].fill(0.0);
+            if c >= ncol {
+                col[c..].fill(0.0);
+            }
             for ((cb, pos), b) in cbs.iter().zip(&maps).zip(next.iter_mut()) {
                 if *b < pos.len() && pos[*b] == c {
                     for (&pa, &v) in pos[*b..].iter().zip(cb.col(*b)) {
@@ -591,7 +608,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
             }
         }
     } else {
-        for c in 0..m {
+        for c in ncol..m {
             fm[c * m + c..(c + 1) * m].fill(0.0);
         }
         for (cb, pos) in cbs.iter().zip(&maps) {
@@ -605,15 +622,6 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     }
     for cb in &cbs {
         ctx.free(cb.bytes());
-    }
-    match ctx.values {
-        Values::Entries(values) => {
-            for &(lr, lc, src) in &f.a_entries {
-                let (r, c) = (shift(lr), lc as usize);
-                fm[r + c * m] += values[src as usize];
-            }
-        }
-        Values::Rows { a, scale } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
     }
     for cb in cbs {
         ctx.buffers.give_block(cb.data);
