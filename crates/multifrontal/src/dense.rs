@@ -359,11 +359,11 @@ fn factor_columns(
         // multiply-add).
         // Any step that reads or swaps other columns (a 2×2 pivot, a rejected or deferred
         // candidate, forced mode) first brings the whole panel up to date.
-        let mut sub = SubBlock { start: j, piv: 0 };
+        let mut sub = SubBlock::at(j, &panel_pivots);
         loop {
             while j < active_end {
                 if forced_mode || j - sub.start >= SUB {
-                    sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, Par::Seq);
+                    sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work);
                 } else if j > sub.start {
                     update_column(f, m, j, sub.start, &panel_pivots[sub.piv..]);
                 }
@@ -417,7 +417,7 @@ fn factor_columns(
                             panel_pivots.push(Pivot::One(0.0));
                         }
                         j = active_end;
-                        sub = SubBlock { start: j, piv: panel_pivots.len() };
+                        sub = SubBlock::at(j, &panel_pivots);
                         continue;
                     }
                     if dmax >= u * omax {
@@ -431,7 +431,7 @@ fn factor_columns(
                         take_2x2(f, m, j, oi, pend, perm, &mut panel_pivots, &mut res);
                         j += 2;
                     }
-                    sub = SubBlock { start: j, piv: panel_pivots.len() };
+                    sub = SubBlock::at(j, &panel_pivots);
                     continue;
                 }
                 let a = f[at(m, j, j)];
@@ -443,7 +443,7 @@ fn factor_columns(
                     j += 1;
                     continue;
                 }
-                sub.catch_up(f, m, j + 1, j, &panel_pivots, pend, &mut work, Par::Seq);
+                sub.catch_up(f, m, j + 1, j, &panel_pivots, pend, &mut work);
                 // 2×2 with the largest off-diagonal entry among the active candidates (not
                 // for deferred small root candidates: they wait for the final pass)
                 let mut r = usize::MAX;
@@ -472,7 +472,7 @@ fn factor_columns(
                     if ok {
                         take_2x2(f, m, j, r, pend, perm, &mut panel_pivots, &mut res);
                         j += 2;
-                        sub = SubBlock { start: j, piv: panel_pivots.len() };
+                        sub = SubBlock::at(j, &panel_pivots);
                         continue;
                     }
                 }
@@ -481,7 +481,7 @@ fn factor_columns(
                 swap_sym(f, m, j, active_end, perm);
             }
             // the failed candidates [j, pend) up to date for the next panel
-            sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work, Par::Seq);
+            sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work);
             // made progress, or nothing left to try in this panel
             let e_panel = j - p0;
             if e_panel > 0 || pend == nfs {
@@ -526,27 +526,22 @@ struct SubBlock {
 }
 
 impl SubBlock {
+    /// No pivot waiting: the next one is at position j, after the panel's `pivots`.
+    fn at(j: usize, pivots: &[Pivot]) -> SubBlock {
+        SubBlock { start: j, piv: pivots.len() }
+    }
+
     /// Applies the missing updates to the columns [from, pend) in one GEMM (from = j + 1
     /// when [`update_column`] gave them to column j already) and leaves every column of the
-    /// panel up to date. Callers pass `Par::Seq`: a rank-[`SUB`] update of at most a panel's
-    /// columns is too small to split between threads (in parallel it made a 1000-row front
-    /// with 300 fully summed columns 1.5 × slower on 2 threads).
+    /// panel up to date. On one thread: a rank-[`SUB`] update of at most a panel's columns
+    /// is too small to split between threads (in parallel it made a 1000-row front with 300
+    /// fully summed columns 1.5 × slower on 2 threads).
     #[allow(clippy::too_many_arguments)]
-    fn catch_up(
-        &mut self,
-        f: &mut [f64],
-        m: usize,
-        from: usize,
-        j: usize,
-        pivots: &[Pivot],
-        pend: usize,
-        work: &mut Vec<f64>,
-        par: Par,
-    ) {
+    fn catch_up(&mut self, f: &mut [f64], m: usize, from: usize, j: usize, pivots: &[Pivot], pend: usize, work: &mut Vec<f64>) {
         if j > self.start && from < pend {
-            trailing_update(f, m, self.start, &pivots[self.piv..], from, pend, work, par);
+            trailing_update(f, m, self.start, &pivots[self.piv..], from, pend, work, Par::Seq);
         }
-        *self = SubBlock { start: j, piv: pivots.len() };
+        *self = SubBlock::at(j, pivots);
     }
 }
 
