@@ -32,6 +32,7 @@ pub mod dist;
 pub mod error;
 pub mod numeric;
 pub mod ordering;
+pub mod pages;
 pub mod scaling;
 pub mod solve;
 pub mod store;

@@ -27,6 +27,7 @@ use rayon::prelude::*;
 
 use crate::dense::{factor_front, Pivot, PivotParams};
 use crate::error::FactorError;
+use crate::pages::PageBuffer;
 use crate::store::{narrow, BlockDiagonal, FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
 use femor_distmat::DistCsr;
 
@@ -380,13 +381,6 @@ pub(crate) fn alloc_large(len: usize) -> Vec<f64> {
     v
 }
 
-/// Grows `v` to room for `len` entries in place where the allocator can (glibc moves a
-/// mapped block with mremap: the pages already touched stay), with huge pages requested.
-fn grow_large(v: &mut Vec<f64>, len: usize) {
-    v.reserve_exact(len.saturating_sub(v.len()));
-    advise_huge(v);
-}
-
 /// Asks for transparent huge pages over the whole 2 MiB pages of `v`'s allocation.
 fn advise_huge(v: &Vec<f64>) {
     const HUGE: usize = 2 << 20;
@@ -410,7 +404,7 @@ fn advise_huge(v: &Vec<f64>) {
 /// kernel) than the arithmetic of most fronts, and a buffer left with a thread that has
 /// gone idle near the root would only add to the peak.
 pub(crate) struct Buffers {
-    fronts: Mutex<Vec<Vec<f64>>>,
+    fronts: Mutex<Vec<PageBuffer>>,
     blocks: Mutex<Vec<Vec<f64>>>,
     /// fronts being worked on now
     busy: AtomicUsize,
@@ -429,14 +423,14 @@ impl Buffers {
     }
 
     /// A buffer with room for a frontal matrix of `len` entries (its contents are
-    /// whatever was there): the smallest that fits, else the largest, grown. A front that
-    /// starts while no other is being worked on (the top of the tree) lets the other idle
-    /// buffers go.
-    pub(crate) fn take_front(&self, len: usize) -> Vec<f64> {
+    /// whatever was there): the smallest that fits, else the largest, grown in place of
+    /// its mapping (the pages it has keep their place, no copy). A front that starts while
+    /// no other is being worked on (the top of the tree) lets the other idle buffers go.
+    pub(crate) fn take_front(&self, len: usize) -> PageBuffer {
         let alone = self.busy.fetch_add(1, AtomicOrdering::SeqCst) == 0;
         let mut pool = lock(&self.fronts);
-        let fit = pool.iter().enumerate().filter(|(_, b)| b.capacity() >= len).min_by_key(|(_, b)| b.capacity());
-        let pick = fit.or_else(|| pool.iter().enumerate().max_by_key(|(_, b)| b.capacity())).map(|(i, _)| i);
+        let fit = pool.iter().enumerate().filter(|(_, b)| b.len() >= len).min_by_key(|(_, b)| b.len());
+        let pick = fit.or_else(|| pool.iter().enumerate().max_by_key(|(_, b)| b.len())).map(|(i, _)| i);
         let mut v = pick.map(|i| pool.swap_remove(i)).unwrap_or_default();
         if alone {
             pool.clear();
@@ -445,16 +439,12 @@ impl Buffers {
         if alone {
             self.trim_blocks(POOL_BYTES);
         }
-        if v.capacity() == 0 {
-            v = alloc_large(len);
-        } else if v.capacity() < len {
-            grow_large(&mut v, len);
-        }
+        v.grow(len);
         v
     }
 
     /// Gives back a frontal-matrix buffer from [`Buffers::take_front`].
-    pub(crate) fn give_front(&self, v: Vec<f64>) {
+    pub(crate) fn give_front(&self, v: PageBuffer) {
         lock(&self.fronts).push(v);
         self.busy.fetch_sub(1, AtomicOrdering::SeqCst);
     }
@@ -546,9 +536,6 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     let front_bytes = (8 * m * m) as u64;
     ctx.alloc(front_bytes);
     let mut fm = ctx.buffers.take_front(m * m);
-    if fm.len() < m * m {
-        fm.resize(m * m, 0.0);
-    }
     let shift = |nominal: u32| -> usize {
         let p = nominal as usize;
         if p < ncol {
@@ -665,7 +652,6 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     let len = crate::store::panel_len(m, ne);
     let mut panel = if ctx.opts.ooc.is_some() { ctx.buffers.take_block(len) } else { alloc_large(len) };
     crate::store::pack_panel(&mut panel, &fm, m, ne);
-    fm.truncate(m * m);
     ctx.buffers.give_front(fm);
     if let Some(spent) =
         ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, d: BlockDiagonal::from_pivots(&r.pivots) })?
