@@ -27,7 +27,7 @@ use rayon::prelude::*;
 
 use crate::dense::{factor_front, Pivot, PivotParams};
 use crate::error::FactorError;
-use crate::pages::PageBuffer;
+use crate::pages::{PageBuffer, HUGE};
 use crate::store::{narrow, BlockDiagonal, FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
 use femor_distmat::DistCsr;
 
@@ -381,21 +381,15 @@ pub(crate) fn alloc_large(len: usize) -> Vec<f64> {
     v
 }
 
-/// Asks for transparent huge pages over the whole 2 MiB pages of `v`'s allocation.
+/// Asks for transparent huge pages over the whole 2 MiB pages of `v`'s allocation (from
+/// two on).
 fn advise_huge(v: &Vec<f64>) {
-    const HUGE: usize = 2 << 20;
     let bytes = v.capacity() * 8;
     if bytes >= 2 * HUGE {
         let start = v.as_ptr() as usize;
         let aligned = (start + HUGE - 1) & !(HUGE - 1);
         let end = (start + bytes) & !(HUGE - 1);
-        if end > aligned {
-            // SAFETY: the range lies inside the allocation just made; madvise only gives
-            // the kernel a hint and never changes the memory's contents or validity.
-            unsafe {
-                libc::madvise(aligned as *mut libc::c_void, end - aligned, libc::MADV_HUGEPAGE);
-            }
-        }
+        crate::pages::advise_huge(aligned as *mut libc::c_void, end.saturating_sub(aligned));
     }
 }
 

@@ -16,12 +16,13 @@
 //! the arithmetic of most fronts), and `Vec::resize` then writes zeros the assembly writes
 //! again. A mapping of our own grows with `mremap`, which moves the page tables and keeps
 //! every page already touched, and its new pages are zero without a write. On the 421 k
-//! DOF model this took the assembly from 4.4–5.1 to 2.5–3.5 thread-seconds.
+//! DOF model this took the assembly from 4.3–5.1 to 3.2–3.5 thread-seconds (indefinite
+//! case, the two builds side by side).
 
 use std::ptr::NonNull;
 
 /// Bytes of a transparent huge page.
-const HUGE: usize = 2 << 20;
+pub(crate) const HUGE: usize = 2 << 20;
 /// Bytes of a base page.
 const PAGE: usize = 4096;
 
@@ -40,7 +41,7 @@ unsafe impl Sync for PageBuffer {}
 
 /// The bytes of the mapping that holds `len` entries: whole base pages (the kernel puts
 /// huge pages on the 2 MiB-aligned part inside; rounding up to whole huge pages would
-/// leave up to 2 MiB resident and unused at the end of every panel).
+/// leave up to 2 MiB resident and unused at the end of every buffer).
 fn mapped_bytes(len: usize) -> usize {
     len.checked_mul(8).expect("buffer size overflows").div_ceil(PAGE) * PAGE
 }
@@ -50,11 +51,13 @@ fn out_of_memory(bytes: usize) -> ! {
     std::alloc::handle_alloc_error(std::alloc::Layout::from_size_align(bytes.max(8), 8).expect("valid layout"))
 }
 
-/// Asks for huge pages over the mapping (a hint: where the kernel has none it maps base
-/// pages).
-fn advise_huge(ptr: *mut libc::c_void, bytes: usize) {
+/// Asks for huge pages over the `bytes` from `ptr` (page-aligned, inside memory the caller
+/// owns), when they span one at least: a hint, where the kernel has none it maps base
+/// pages. A [`PageBuffer`] advises its whole mapping (advising part of it would split the
+/// mapping, and `mremap` grows only a whole one).
+pub(crate) fn advise_huge(ptr: *mut libc::c_void, bytes: usize) {
     if bytes >= HUGE {
-        // SAFETY: the range is one mapping this module made; madvise only gives the
+        // SAFETY: the range lies inside memory the caller owns; madvise only gives the
         // kernel a hint and never changes the memory's contents or validity.
         unsafe {
             libc::madvise(ptr, bytes, libc::MADV_HUGEPAGE);
