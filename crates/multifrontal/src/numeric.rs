@@ -398,7 +398,8 @@ fn advise_huge(v: &Vec<f64>) {
 /// kernel) than the arithmetic of most fronts, and a buffer left with a thread that has
 /// gone idle near the root would only add to the peak.
 pub(crate) struct Buffers {
-    fronts: Mutex<Vec<PageBuffer>>,
+    /// idle frontal-matrix buffers, each with the moment it was given back
+    fronts: Mutex<Vec<(PageBuffer, Instant)>>,
     blocks: Mutex<Vec<Vec<f64>>>,
     /// fronts being worked on now
     busy: AtomicUsize,
@@ -419,18 +420,25 @@ impl Buffers {
     /// A buffer with room for a frontal matrix of `len` entries (its contents are
     /// whatever was there): the smallest that fits, else the largest, grown in place of
     /// its mapping (the pages it has keep their place, no copy). A front that starts while
-    /// no other is being worked on (the top of the tree) lets the other idle buffers go.
+    /// no other is being worked on and no buffer has come back for [`IDLE`] (the top of
+    /// the tree) lets the other idle buffers go. Without the second condition a thread
+    /// that was merely between two fronts lost its buffer (421 k model: 1.3 GB of buffers
+    /// let go in 25 such moments and faulted in again, against one 0.1 GB buffer with it).
     pub(crate) fn take_front(&self, len: usize) -> PageBuffer {
         let alone = self.busy.fetch_add(1, AtomicOrdering::SeqCst) == 0;
         let mut pool = lock(&self.fronts);
-        let fit = pool.iter().enumerate().filter(|(_, b)| b.len() >= len).min_by_key(|(_, b)| b.len());
-        let pick = fit.or_else(|| pool.iter().enumerate().max_by_key(|(_, b)| b.len())).map(|(i, _)| i);
-        let mut v = pick.map(|i| pool.swap_remove(i)).unwrap_or_default();
-        if alone {
+        let fit = pool.iter().enumerate().filter(|(_, (b, _))| b.len() >= len).min_by_key(|(_, (b, _))| b.len());
+        let pick = fit.or_else(|| pool.iter().enumerate().max_by_key(|(_, (b, _))| b.len())).map(|(i, _)| i);
+        let mut v = pick.map(|i| pool.swap_remove(i).0).unwrap_or_default();
+        // another thread that gave a buffer back just now is between two fronts of its
+        // subtree, not idle: letting its buffer go would only make it fault in a new one
+        let now = Instant::now();
+        let settled = alone && pool.iter().all(|(_, given)| now - *given >= IDLE);
+        if settled {
             pool.clear();
         }
         drop(pool);
-        if alone {
+        if settled {
             self.trim_blocks(POOL_BYTES);
         }
         v.grow(len);
@@ -439,7 +447,7 @@ impl Buffers {
 
     /// Gives back a frontal-matrix buffer from [`Buffers::take_front`].
     pub(crate) fn give_front(&self, v: PageBuffer) {
-        lock(&self.fronts).push(v);
+        lock(&self.fronts).push((v, Instant::now()));
         self.busy.fetch_sub(1, AtomicOrdering::SeqCst);
     }
 
@@ -480,6 +488,11 @@ impl Buffers {
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// How long a frontal-matrix buffer must have been idle before a front that starts alone
+/// lets it go: far longer than a thread takes from one front to the next, far shorter than
+/// a front at the top of the tree takes.
+const IDLE: std::time::Duration = std::time::Duration::from_millis(1);
 
 /// Bytes of contribution-block buffers kept for reuse, per thread.
 const POOL_BYTES: usize = 64 << 20;
