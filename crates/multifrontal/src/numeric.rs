@@ -20,7 +20,7 @@
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering as AtomicOrdering};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use faer::Par;
 use rayon::prelude::*;
@@ -405,6 +405,8 @@ pub(crate) struct Buffers {
     busy: AtomicUsize,
     /// bytes the block pool may keep
     block_bytes: usize,
+    /// how long the front buffers must have been idle for a front alone to let them go
+    idle: Duration,
 }
 
 impl Buffers {
@@ -414,6 +416,7 @@ impl Buffers {
             blocks: Mutex::new(Vec::new()),
             busy: AtomicUsize::new(0),
             block_bytes: POOL_BYTES * threads.max(1),
+            idle: IDLE,
         }
     }
 
@@ -433,7 +436,7 @@ impl Buffers {
         // another thread that gave a buffer back just now is between two fronts of its
         // subtree, not idle: letting its buffer go would only make it fault in a new one
         let now = Instant::now();
-        let settled = alone && pool.iter().all(|(_, given)| now - *given >= IDLE);
+        let settled = alone && pool.iter().all(|(_, given)| now - *given >= self.idle);
         if settled {
             pool.clear();
         }
@@ -492,7 +495,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 /// How long a frontal-matrix buffer must have been idle before a front that starts alone
 /// lets it go: far longer than a thread takes from one front to the next, far shorter than
 /// a front at the top of the tree takes.
-const IDLE: std::time::Duration = std::time::Duration::from_millis(1);
+const IDLE: Duration = Duration::from_millis(1);
 
 /// Bytes of contribution-block buffers kept for reuse, per thread.
 const POOL_BYTES: usize = 64 << 20;
@@ -909,3 +912,45 @@ impl NumericFactor {
 
 /// Shared handle for factors that outlive the analysis object they came from.
 pub type SharedSymbolic = Arc<Symbolic>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pooled(b: &Buffers) -> Vec<usize> {
+        let mut v: Vec<usize> = lock(&b.fronts).iter().map(|(p, _)| p.len()).collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// Two fronts' buffers, a big and a small one, given back to the pool, and their lengths.
+    fn two_given_back(b: &Buffers) -> (usize, usize) {
+        let (big, small) = (b.take_front(1 << 16), b.take_front(1 << 10));
+        let lens = (big.len(), small.len());
+        b.give_front(big);
+        b.give_front(small);
+        lens
+    }
+
+    #[test]
+    fn a_front_alone_lets_the_buffers_go_only_once_none_came_back_lately() {
+        // alone, and the big buffer counts as just given back (its thread may be between
+        // two fronts): it stays; the small front takes the smallest buffer that fits
+        let b = Buffers { idle: Duration::from_secs(3600), ..Buffers::new(2) };
+        let (big, small) = two_given_back(&b);
+        let f = b.take_front(1 << 10);
+        assert_eq!((f.len(), pooled(&b)), (small, vec![big]));
+        // alone, and nothing came back lately: the idle buffers go
+        let b = Buffers { idle: Duration::ZERO, ..Buffers::new(2) };
+        let (_, small) = two_given_back(&b);
+        let f = b.take_front(1 << 10);
+        assert_eq!((f.len(), pooled(&b)), (small, vec![]));
+        // another front being worked on: nothing goes, however long idle
+        let b = Buffers { idle: Duration::ZERO, ..Buffers::new(2) };
+        let busy = b.take_front(1);
+        let (big, small) = two_given_back(&b);
+        let f = b.take_front(1 << 10);
+        assert_eq!((f.len(), pooled(&b)), (small, vec![big]));
+        drop(busy);
+    }
+}
