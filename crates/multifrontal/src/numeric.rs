@@ -435,8 +435,10 @@ impl Buffers {
         let mut v = pick.map(|i| pool.swap_remove(i).0).unwrap_or_default();
         // another thread that gave a buffer back just now is between two fronts of its
         // subtree, not idle: letting its buffer go would only make it fault in a new one
-        let now = Instant::now();
-        let settled = alone && pool.iter().all(|(_, given)| now - *given >= self.idle);
+        let settled = alone && {
+            let now = Instant::now();
+            pool.iter().all(|(_, given)| now - *given >= self.idle)
+        };
         if settled {
             pool.clear();
         }
@@ -450,7 +452,8 @@ impl Buffers {
 
     /// Gives back a frontal-matrix buffer from [`Buffers::take_front`].
     pub(crate) fn give_front(&self, v: PageBuffer) {
-        lock(&self.fronts).push((v, Instant::now()));
+        let given = Instant::now();
+        lock(&self.fronts).push((v, given));
         self.busy.fetch_sub(1, AtomicOrdering::SeqCst);
     }
 
