@@ -360,6 +360,21 @@ impl DistCsr {
         }
     }
 
+    /// Storage ranges of local row `i`'s entries on and right of the diagonal (global
+    /// column ≥ global row): its owned columns from the diagonal on, then its ghost columns
+    /// beyond the row. Both parts are contiguous because a row stores its owned columns
+    /// ascending and then its ghosts in ascending global order; found by bisection, not by
+    /// a global index per entry.
+    pub fn upper_ranges(&self, i: usize) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
+        let row = self.row_map.start(self.rank) + i;
+        let col_start = self.col_map.start(self.rank);
+        let n_own = self.n_owned_cols();
+        let (a, g, b) = (self.indptr[i], self.ghost_start[i], self.indptr[i + 1]);
+        let own = a + self.cols[a..g].partition_point(|&l| col_start + (l as usize) < row);
+        let ghost = g + self.cols[g..b].partition_point(|&l| self.ghosts[l as usize - n_own] < row);
+        (own..g, ghost..b)
+    }
+
     /// Entries of local row `i` as (global column, value), owned columns first.
     pub fn row(&self, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
         (self.indptr[i]..self.indptr[i + 1]).map(move |k| (self.global_col(self.cols[k]), self.vals[k]))
@@ -1145,6 +1160,27 @@ mod tests {
         a.spmm(&comm, &x.columns(1, 4), &mut want).unwrap();
         assert_eq!(y.local_data(), want.local_data());
         assert!(a.spmm_columns(&comm, &x, 3..6, &mut y, &mut ws).is_err());
+    }
+
+    #[test]
+    fn upper_ranges_hold_the_entries_on_and_right_of_the_diagonal() {
+        let comm = Comm::single();
+        let m = RowMap::uniform(6, 1);
+        // rows given out of order, one row without a diagonal, one empty
+        let (r, c) = (vec![0, 0, 1, 1, 1, 3, 3, 4, 4, 2], vec![5, 0, 4, 0, 2, 1, 3, 4, 0, 1]);
+        let v: Vec<f64> = (0..r.len()).map(|k| k as f64 + 1.0).collect();
+        let a = DistCsr::from_triplets(&comm, m.clone(), m, &r, &c, &v).unwrap();
+        for i in 0..6 {
+            let (own, ghost) = a.upper_ranges(i);
+            assert!(ghost.is_empty());
+            let got: Vec<usize> = own.map(|k| a.global_col(a.local_cols()[k])).collect();
+            let want: Vec<usize> = {
+                let mut w: Vec<usize> = a.row(i).map(|e| e.0).filter(|&j| j >= i).collect();
+                w.sort_unstable();
+                w
+            };
+            assert_eq!(got, want, "row {i}");
+        }
     }
 
     #[test]

@@ -54,6 +54,7 @@ use std::time::Instant;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
 use faer::{Accum, MatMut, MatRef, Par};
 use femor_distmat::{Comm, DistCsr, DistMultiVec, Outbox, ReduceOp};
+use rayon::prelude::*;
 
 use crate::dense::{factor_panel, times_d, Pivot};
 use crate::error::FactorError;
@@ -775,62 +776,128 @@ pub struct RankStats {
 
 /// Largest |aᵢⱼ s_i s_j| by Ruiz's iteration on the distributed rows (the same passes and
 /// powers of two as [`crate::scaling::equilibrate`] on a bare lower pattern): the scaling
-/// of this rank's rows, on one rank and on several.
-pub fn distributed_equilibration(comm: &Comm, a: &DistCsr) -> Vec<f64> {
+/// of this rank's rows, on one rank and on several, with the largest scaled magnitude of
+/// this rank's entries on and right of the diagonal (the entries that are factored).
+/// `parallel`: the passes use the threads of the current rayon pool. Collective.
+pub fn distributed_equilibration(comm: &Comm, a: &DistCsr, parallel: bool) -> Equilibration {
     let nl = a.local_nrows();
     let n_own = a.n_owned_cols();
-    let start = a.row_map().start(comm.rank());
     let plan = a.import_plan();
     let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+    // a pass is bound by the latency of reading A, so it runs on row blocks of equal
+    // entries, one per thread, each with its own row maxima (an entry also counts for the
+    // row of its column); the maxima are combined after, so the result does not depend on
+    // the number of threads
+    let blocks = row_blocks(indptr, if parallel { rayon::current_num_threads() } else { 1 });
     let mut s = vec![1.0f64; nl];
-    for _ in 0..20 {
+    for _ in 0..crate::scaling::MAX_PASSES {
         let sg = plan.import(comm, &s);
-        let mut rmax = vec![0.0f64; nl];
-        let mut gmax = vec![0.0f64; sg.len()];
-        for i in 0..nl {
-            for k in indptr[i]..indptr[i + 1] {
-                let l = cols[k] as usize;
-                if a.global_col(cols[k]) < start + i {
-                    continue;
-                }
-                let sj = if l < n_own { s[l] } else { sg[l - n_own] };
-                let w = vals[k].abs() * s[i] * sj;
-                rmax[i] = rmax[i].max(w);
-                if l < n_own {
+        let block_maxima = |rows: &std::ops::Range<usize>| {
+            let mut rmax = vec![0.0f64; nl];
+            let mut gmax = vec![0.0f64; sg.len()];
+            for i in rows.clone() {
+                let (own, ghost) = a.upper_ranges(i);
+                let si = s[i];
+                let mut ri = 0.0f64;
+                for (&l, &v) in cols[own.clone()].iter().zip(&vals[own]) {
+                    let l = l as usize;
+                    let w = v.abs() * si * s[l];
+                    ri = ri.max(w);
                     rmax[l] = rmax[l].max(w);
-                } else {
-                    gmax[l - n_own] = gmax[l - n_own].max(w);
                 }
+                for (&l, &v) in cols[ghost.clone()].iter().zip(&vals[ghost]) {
+                    let g = l as usize - n_own;
+                    let w = v.abs() * si * sg[g];
+                    ri = ri.max(w);
+                    gmax[g] = gmax[g].max(w);
+                }
+                rmax[i] = rmax[i].max(ri);
             }
+            (rmax, gmax)
+        };
+        let maxima: Vec<(Vec<f64>, Vec<f64>)> = if blocks.len() > 1 {
+            blocks.par_iter().map(block_maxima).collect()
+        } else {
+            blocks.iter().map(block_maxima).collect()
+        };
+        let mut parts = maxima.into_iter();
+        let (mut rmax, mut gmax) = parts.next().unwrap_or_else(|| (vec![0.0; nl], vec![0.0; sg.len()]));
+        for (r, g) in parts {
+            rmax.iter_mut().zip(r).for_each(|(m, v)| *m = m.max(v));
+            gmax.iter_mut().zip(g).for_each(|(m, v)| *m = m.max(v));
         }
+        // every scaled entry is in its row's maximum (before the combination with other
+        // ranks' ghost maxima), so with s unchanged this is the largest scaled magnitude
+        let local_max = rmax.iter().chain(&gmax).fold(0.0f64, |m, &v| m.max(v));
         plan.export_combine(comm, &gmax, &mut rmax, |o, v| *o = o.max(v));
         let done = crate::scaling::ruiz_step(&mut s, &rmax);
         if comm.all_ok(done) {
-            break;
+            return Equilibration { scale: s, local_max };
         }
     }
-    s
+    let local_max = scaled_upper_max(a, &s, &plan.import(comm, &s));
+    Equilibration { scale: s, local_max }
+}
+
+/// A symmetric scaling and the largest magnitude it leaves on this rank.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Equilibration {
+    /// s, one entry per local row (powers of two)
+    pub scale: Vec<f64>,
+    /// max |s_i aᵢⱼ s_j| over this rank's entries on and right of the diagonal
+    pub local_max: f64,
+}
+
+/// max |s_i aᵢⱼ s_j| over this rank's entries on and right of the diagonal (`ghost_scale`:
+/// s of the ghost columns).
+fn scaled_upper_max(a: &DistCsr, s: &[f64], ghost_scale: &[f64]) -> f64 {
+    let n_own = a.n_owned_cols();
+    let (cols, vals) = (a.local_cols(), a.values());
+    (0..a.local_nrows())
+        .into_par_iter()
+        .map(|i| {
+            let (own, ghost) = a.upper_ranges(i);
+            own.chain(ghost)
+                .map(|k| {
+                    let l = cols[k] as usize;
+                    vals[k].abs() * s[i] * if l < n_own { s[l] } else { ghost_scale[l - n_own] }
+                })
+                .fold(0.0f64, f64::max)
+        })
+        .reduce(|| 0.0, f64::max)
+}
+
+/// At most `parts` consecutive row ranges with about equal numbers of entries.
+fn row_blocks(indptr: &[usize], parts: usize) -> Vec<std::ops::Range<usize>> {
+    let n = indptr.len() - 1;
+    let nnz = indptr[n];
+    let parts = parts.clamp(1, n.max(1));
+    let mut out = Vec::with_capacity(parts);
+    let mut lo = 0;
+    for p in 1..=parts {
+        let hi = if p == parts { n } else { indptr.partition_point(|&x| x < nnz * p / parts).clamp(lo, n) };
+        if hi > lo {
+            out.push(lo..hi);
+        }
+        lo = hi;
+    }
+    out
 }
 
 /// This rank's lower entries (row i, columns j ≥ i, in storage order) scaled by s_i s_j.
 fn local_lower_values(comm: &Comm, a: &DistCsr, scale: &[f64]) -> Vec<f64> {
     let nl = a.local_nrows();
     let n_own = a.n_owned_cols();
-    let start = a.row_map().start(comm.rank());
     let sg = if scale.is_empty() { Vec::new() } else { a.import_plan().import(comm, scale) };
-    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+    let (cols, vals) = (a.local_cols(), a.values());
     let mut out = Vec::new();
     for i in 0..nl {
-        for k in indptr[i]..indptr[i + 1] {
-            if a.global_col(cols[k]) >= start + i {
-                let l = cols[k] as usize;
-                let v = if scale.is_empty() {
-                    vals[k]
-                } else {
-                    vals[k] * scale[i] * if l < n_own { scale[l] } else { sg[l - n_own] }
-                };
-                out.push(v);
-            }
+        let (own, ghost) = a.upper_ranges(i);
+        for k in own.chain(ghost) {
+            let l = cols[k] as usize;
+            let v =
+                if scale.is_empty() { vals[k] } else { vals[k] * scale[i] * if l < n_own { scale[l] } else { sg[l - n_own] } };
+            out.push(v);
         }
     }
     out
@@ -846,7 +913,7 @@ pub fn factor(
 ) -> Result<(DistFactor, FactorStats), FactorError> {
     let t0 = Instant::now();
     let me = comm.rank();
-    let scale = if opts.scaling { distributed_equilibration(comm, a) } else { Vec::new() };
+    let scale = if opts.scaling { distributed_equilibration(comm, a, opts.parallel).scale } else { Vec::new() };
     let lower = local_lower_values(comm, a, &scale);
     // the values of the subtrees' fronts and of the shared fronts travel apart: the first
     // are freed before the shared fronts, where the factor is largest

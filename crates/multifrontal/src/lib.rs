@@ -42,6 +42,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use femor_distmat::{Comm, DistCsr, DistMultiVec, ReduceOp};
+use rayon::prelude::*;
 
 pub use error::FactorError;
 pub use numeric::{FactorOptions, FactorStats, Inertia, NumericFactor};
@@ -52,14 +53,14 @@ pub use symbolic::{AnalysisOptions, Prediction, Symbolic};
 /// This rank's part of the lower triangle's pattern by columns: for each local row i, the
 /// number of entries (i, j) with j ≥ i and their j in storage order (column i of the lower
 /// triangle by symmetry).
-fn local_lower_pattern(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>) {
-    let start = a.row_map().start(rank);
+fn local_lower_pattern(a: &DistCsr) -> (Vec<u64>, Vec<u64>) {
+    let cols = a.local_cols();
     let mut counts = Vec::with_capacity(a.local_nrows());
     let mut rows = Vec::new();
     for i in 0..a.local_nrows() {
-        let before = rows.len();
-        rows.extend(a.row(i).filter(|&(j, _)| j >= start + i).map(|(j, _)| j as u64));
-        counts.push((rows.len() - before) as u64);
+        let (own, ghost) = a.upper_ranges(i);
+        counts.push((own.len() + ghost.len()) as u64);
+        rows.extend(own.chain(ghost).map(|k| a.global_col(cols[k]) as u64));
     }
     (counts, rows)
 }
@@ -68,26 +69,28 @@ fn local_lower_pattern(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>) {
 /// factorization reads values by their position in the analysed layout, so a matrix with
 /// another layout must be refused, not silently misread.
 fn layout_fingerprint(a: &DistCsr) -> u64 {
-    // FNV-1a over the words, enough to tell layouts apart (not a cryptographic check)
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |w: u64| {
-        h ^= w;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    };
-    eat(a.nrows() as u64);
-    for &p in a.indptr() {
-        eat(p as u64);
+    // FNV-1a, enough to tell layouts apart (not a cryptographic check), over the hashes of
+    // fixed-size runs of words: the runs are hashed in parallel, and the fingerprint does
+    // not depend on the number of threads
+    const RUN: usize = 1 << 16;
+    fn fnv(h: u64, words: impl Iterator<Item = u64>) -> u64 {
+        words.fold(h, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3))
     }
-    for &c in a.local_cols() {
-        eat(c as u64);
-    }
-    h
+    const BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+    let pointers: Vec<u64> = a.indptr().par_chunks(RUN).map(|c| fnv(BASIS, c.iter().map(|&p| p as u64))).collect();
+    let columns: Vec<u64> = a.local_cols().par_chunks(RUN).map(|c| fnv(BASIS, c.iter().map(|&l| l as u64))).collect();
+    fnv(BASIS, std::iter::once(a.nrows() as u64).chain(pointers).chain(columns))
 }
 
 /// The number of [`local_lower_pattern`]'s entries.
-fn local_lower_count(a: &DistCsr, rank: usize) -> usize {
-    let start = a.row_map().start(rank);
-    (0..a.local_nrows()).map(|i| a.row(i).filter(|&(j, _)| j >= start + i).count()).sum()
+fn local_lower_count(a: &DistCsr) -> usize {
+    (0..a.local_nrows())
+        .into_par_iter()
+        .map(|i| {
+            let (own, ghost) = a.upper_ranges(i);
+            own.len() + ghost.len()
+        })
+        .sum()
 }
 
 /// Every rank's `local` concatenated on rank 0 (None elsewhere); one process keeps its
@@ -144,7 +147,7 @@ impl Analysis {
     pub fn new(comm: &Comm, a: &DistCsr, opts: &AnalysisOptions) -> Result<Analysis, FactorError> {
         check_square(a)?;
         let t = Instant::now();
-        let (counts, rows) = local_lower_pattern(a, comm.rank());
+        let (counts, rows) = local_lower_pattern(a);
         let local_nnz = rows.len();
         if comm.size() > 1 && comm.is_root() {
             tracing::info!("multifrontal: gathering the pattern to rank 0 for the ordering and the assembly tree");
@@ -305,7 +308,7 @@ impl Factor {
     /// on every rank (unless `opts.allow_singular`).
     pub fn new(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions) -> Result<Factor, FactorError> {
         check_square(a)?;
-        let same = local_lower_count(a, comm.rank()) == analysis.local_nnz && layout_fingerprint(a) == analysis.layout;
+        let same = local_lower_count(a) == analysis.local_nnz && layout_fingerprint(a) == analysis.layout;
         if a.nrows() != analysis.n || !comm.all_ok(same) {
             return Err(FactorError::PatternMismatch("the matrix does not have the analysed pattern".into()));
         }
@@ -330,10 +333,13 @@ impl Factor {
         let mut outcome: Result<Option<NumericFactor>, FactorError> = Ok(None);
         let mut scale = Vec::new();
         if let Some(sym) = analysis.sym.as_ref() {
+            // the equilibration's last pass finds the largest scaled magnitude on the way
+            let mut amax = None;
             if opts.scaling {
-                scale = dist::distributed_equilibration(comm, a);
+                let e = dist::distributed_equilibration(comm, a, opts.parallel);
+                (scale, amax) = (e.scale, Some(e.local_max));
             }
-            outcome = numeric::factor_rows(sym, a, &scale, opts).map(Some);
+            outcome = numeric::factor_rows(sym, a, &scale, amax, opts).map(Some);
         }
         // share the outcome: 0 ok, 1 singular, 2 other error (message on rank 0)
         let (code, msg, stats) = match &outcome {

@@ -217,11 +217,13 @@ impl Values<'_> {
         match *self {
             Values::Entries(v) => v.iter().fold(0.0f64, |m, x| m.max(x.abs())),
             Values::Rows { a, scale } => {
-                let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+                // the entries that are factored: those on and right of the diagonal
+                let (cols, vals) = (a.local_cols(), a.values());
                 (0..a.local_nrows())
                     .into_par_iter()
                     .map(|i| {
-                        (indptr[i]..indptr[i + 1])
+                        let (own, ghost) = a.upper_ranges(i);
+                        own.chain(ghost)
                             .map(|k| {
                                 let v = vals[k].abs();
                                 if scale.is_empty() {
@@ -746,13 +748,21 @@ pub fn factor_values(sym: &Symbolic, values: &[f64], opts: &FactorOptions) -> Re
     if values.len() != sym.a_nnz {
         return Err(FactorError::PatternMismatch(format!("{} values for {} analysed entries", values.len(), sym.a_nnz)));
     }
-    factor_from(sym, Values::Entries(values), opts)
+    factor_from(sym, Values::Entries(values), None, opts)
 }
 
 /// Factors S A S with A read from the rows of `a` on one rank (the pattern the analysis
 /// was made from, which may keep no per-entry maps) and S = diag(`scale`) in A's
 /// numbering (empty: S = I).
-pub fn factor_rows(sym: &Symbolic, a: &DistCsr, scale: &[f64], opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
+/// `amax`: the largest |s_i aᵢⱼ s_j| of the entries on and right of the diagonal where the
+/// caller knows it (the equilibration finds it); None: found here.
+pub fn factor_rows(
+    sym: &Symbolic,
+    a: &DistCsr,
+    scale: &[f64],
+    amax: Option<f64>,
+    opts: &FactorOptions,
+) -> Result<NumericFactor, FactorError> {
     if a.nrows() != sym.n || a.local_nrows() != sym.n || !(scale.is_empty() || scale.len() == sym.n) {
         return Err(FactorError::DimMismatch(format!(
             "{} of {} rows on this rank and {} scale factors for {} unknowns",
@@ -762,10 +772,15 @@ pub fn factor_rows(sym: &Symbolic, a: &DistCsr, scale: &[f64], opts: &FactorOpti
             sym.n
         )));
     }
-    factor_from(sym, Values::Rows { a, scale }, opts)
+    factor_from(sym, Values::Rows { a, scale }, amax, opts)
 }
 
-fn factor_from(sym: &Symbolic, values: Values<'_>, opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
+fn factor_from(
+    sym: &Symbolic,
+    values: Values<'_>,
+    amax: Option<f64>,
+    opts: &FactorOptions,
+) -> Result<NumericFactor, FactorError> {
     let store: Box<dyn FactorStore> = match &opts.ooc {
         None => Box::new(InCoreStore::new(sym.fronts.len())),
         Some(o) => {
@@ -773,7 +788,7 @@ fn factor_from(sym: &Symbolic, values: Values<'_>, opts: &FactorOptions) -> Resu
             Box::new(OutOfCoreStore::create(o, sym.fronts.len())?)
         }
     };
-    factor_values_into(sym, values, opts, store)
+    factor_values_into(sym, values, amax, opts, store)
 }
 
 /// Refuses to start when the directory cannot hold what the budget leaves for the disk
@@ -806,11 +821,12 @@ pub(crate) fn check_disk_space(o: &OocOptions, factor_bytes: u64) -> Result<(), 
 pub(crate) fn factor_values_into(
     sym: &Symbolic,
     values: Values<'_>,
+    amax: Option<f64>,
     opts: &FactorOptions,
     store: Box<dyn FactorStore>,
 ) -> Result<NumericFactor, FactorError> {
     let t = Instant::now();
-    let amax = values.max_abs();
+    let amax = amax.unwrap_or_else(|| values.max_abs());
     let ctx = Ctx::new(sym, values, opts, store.as_ref(), amax);
     let roots: Vec<usize> = (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none()).collect();
     let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> = if opts.parallel {

@@ -20,7 +20,7 @@
 use crate::symbolic::LowerPattern;
 
 /// Ruiz passes at most (each halves the log-distance of every row maximum from 1).
-const MAX_PASSES: usize = 20;
+pub(crate) const MAX_PASSES: usize = 20;
 
 /// The scaling s (one entry per row, powers of two) of the symmetric matrix whose lower
 /// triangle `values` are stored in `p`. Rows without entries keep s = 1.

@@ -467,3 +467,49 @@ fn a_matrix_with_another_layout_is_refused() {
         Ok(_) => panic!("a matrix of another pattern was factored"),
     }
 }
+
+/// The equilibration on A's rows takes the passes and powers of two of the one on a bare
+/// lower pattern, on one thread and on row blocks of several, and finds the largest scaled
+/// magnitude on the way.
+#[test]
+fn equilibration_on_rows_equals_the_one_on_the_lower_pattern() {
+    use femor_multifrontal::dist::distributed_equilibration;
+    use femor_multifrontal::scaling::equilibrate;
+    use femor_multifrontal::symbolic::LowerPattern;
+    let comm = Comm::single();
+    let n = 200;
+    // badly scaled: row and column i times 10^(i mod 9 − 4)
+    let mut a = random_sym(n, 0.05, 3.0, 17);
+    let w: Vec<f64> = (0..n).map(|i| 10f64.powi(i as i32 % 9 - 4)).collect();
+    for i in 0..n {
+        for j in 0..n {
+            a[(i, j)] *= w[i] * w[j];
+        }
+    }
+    let d = to_dist(&comm, &a);
+    let (mut colptr, mut rowidx, mut vals) = (vec![0usize], vec![], vec![]);
+    for j in 0..n {
+        for i in j..n {
+            if a[(i, j)] != 0.0 || i == j {
+                rowidx.push(i);
+                vals.push(a[(i, j)]);
+            }
+        }
+        colptr.push(rowidx.len());
+    }
+    let p = LowerPattern { n, colptr, rowidx };
+    let want = equilibrate(&p, &vals);
+    assert!(want.iter().any(|&s| s < 1e-3) && want.iter().any(|&s| s > 1e3), "the case needs a strong scaling");
+    let mut amax = 0.0f64;
+    for j in 0..n {
+        for k in p.colptr[j]..p.colptr[j + 1] {
+            amax = amax.max(vals[k].abs() * want[j] * want[p.rowidx[k]]);
+        }
+    }
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+    for parallel in [false, true] {
+        let e = pool.install(|| distributed_equilibration(&comm, &d, parallel));
+        assert_eq!(e.scale, want, "parallel: {parallel}");
+        assert_eq!(e.local_max, amax, "parallel: {parallel}");
+    }
+}

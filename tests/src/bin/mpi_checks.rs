@@ -286,6 +286,17 @@ fn check_csr_ops(comm: &Comm) -> Check {
         }
     }
     ensure!(close(ns.symmetry_error(comm).map_err(|e| e.to_string())?, num / den, 1e-14), "symmetry error of a general matrix");
+    // the entries on and right of the diagonal, ghosts included, by bisection
+    for (name, x) in [("symmetric", &k), ("general", &ns)] {
+        let row0 = map.start(comm.rank());
+        for i in 0..x.local_nrows() {
+            let (own, ghost) = x.upper_ranges(i);
+            let got: Vec<usize> = own.chain(ghost).map(|q| x.global_col(x.local_cols()[q])).collect();
+            let want: Vec<usize> =
+                (x.indptr()[i]..x.indptr()[i + 1]).map(|q| x.global_col(x.local_cols()[q])).filter(|&j| j >= row0 + i).collect();
+            ensure!(got == want, "{name}: upper ranges of row {} hold {got:?}, not {want:?}", row0 + i);
+        }
+    }
     let diag = k.diagonal();
     let s = map.start(comm.rank());
     ensure!(diag.iter().enumerate().all(|(i, &d)| d == kd[(s + i, s + i)]), "diagonal");
