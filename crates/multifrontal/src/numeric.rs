@@ -594,16 +594,27 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
         Values::Rows { a, scale } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
     }
     if maps.iter().all(|pos| pos.windows(2).all(|w| w[0] < w[1])) {
+        // a child's rows land in runs of consecutive rows of the front (the DOF of a node,
+        // a separator kept in order: about 15 rows on average on the 33 k model), each
+        // added as one slice
+        let run_ends: Vec<Vec<usize>> = maps.iter().map(|pos| run_ends(pos)).collect();
         let mut next = vec![0usize; cbs.len()];
         for c in 0..m {
             let col = &mut fm[c * m..(c + 1) * m];
             if c >= ncol {
                 col[c..].fill(0.0);
             }
-            for ((cb, pos), b) in cbs.iter().zip(&maps).zip(next.iter_mut()) {
+            for (((cb, pos), ends), b) in cbs.iter().zip(&maps).zip(&run_ends).zip(next.iter_mut()) {
                 if *b < pos.len() && pos[*b] == c {
-                    for (&pa, &v) in pos[*b..].iter().zip(cb.col(*b)) {
-                        col[pa] += v;
+                    let src = cb.col(*b);
+                    let mut t = *b;
+                    while t < pos.len() {
+                        let e = ends[t];
+                        let dst = &mut col[pos[t]..pos[t] + (e - t)];
+                        for (d, &v) in dst.iter_mut().zip(&src[t - *b..e - *b]) {
+                            *d += v;
+                        }
+                        t = e;
                     }
                     *b += 1;
                 }
@@ -676,6 +687,20 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     ctx.free(front_bytes);
     ctx.t_copy.fetch_add(t_copy.elapsed().as_nanos() as u64, AtomicOrdering::Relaxed);
     Ok((cb, outcome))
+}
+
+/// For each t, the end of the run of consecutive positions that holds `pos[t]`: `pos[t..e]`
+/// is `pos[t]`, `pos[t] + 1`, … for e = `ends[t]`.
+fn run_ends(pos: &[usize]) -> Vec<usize> {
+    let mut ends = vec![pos.len(); pos.len()];
+    for t in (0..pos.len().saturating_sub(1)).rev() {
+        if pos[t + 1] == pos[t] + 1 {
+            ends[t] = ends[t + 1];
+        } else {
+            ends[t] = t + 1;
+        }
+    }
+    ends
 }
 
 /// Adds A's entries of the front's own columns, read from A's rows (column c of the
