@@ -849,8 +849,8 @@ pub struct Equilibration {
 }
 
 /// max |s_i aᵢⱼ s_j| over this rank's entries on and right of the diagonal (`ghost_scale`:
-/// s of the ghost columns).
-fn scaled_upper_max(a: &DistCsr, s: &[f64], ghost_scale: &[f64]) -> f64 {
+/// s of the ghost columns; `s` empty: max |aᵢⱼ|).
+pub(crate) fn scaled_upper_max(a: &DistCsr, s: &[f64], ghost_scale: &[f64]) -> f64 {
     let n_own = a.n_owned_cols();
     let (cols, vals) = (a.local_cols(), a.values());
     (0..a.local_nrows())
@@ -860,7 +860,12 @@ fn scaled_upper_max(a: &DistCsr, s: &[f64], ghost_scale: &[f64]) -> f64 {
             own.chain(ghost)
                 .map(|k| {
                     let l = cols[k] as usize;
-                    vals[k].abs() * s[i] * if l < n_own { s[l] } else { ghost_scale[l - n_own] }
+                    let v = vals[k].abs();
+                    if s.is_empty() {
+                        v
+                    } else {
+                        v * s[i] * if l < n_own { s[l] } else { ghost_scale[l - n_own] }
+                    }
                 })
                 .fold(0.0f64, f64::max)
         })

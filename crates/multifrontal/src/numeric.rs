@@ -216,26 +216,9 @@ impl Values<'_> {
     fn max_abs(&self) -> f64 {
         match *self {
             Values::Entries(v) => v.iter().fold(0.0f64, |m, x| m.max(x.abs())),
-            Values::Rows { a, scale } => {
-                // the entries that are factored: those on and right of the diagonal
-                let (cols, vals) = (a.local_cols(), a.values());
-                (0..a.local_nrows())
-                    .into_par_iter()
-                    .map(|i| {
-                        let (own, ghost) = a.upper_ranges(i);
-                        own.chain(ghost)
-                            .map(|k| {
-                                let v = vals[k].abs();
-                                if scale.is_empty() {
-                                    v
-                                } else {
-                                    v * scale[i] * scale[a.global_col(cols[k])]
-                                }
-                            })
-                            .fold(0.0f64, f64::max)
-                    })
-                    .reduce(|| 0.0, f64::max)
-            }
+            // the entries that are factored, those on and right of the diagonal; one rank
+            // holds every row, so A's columns are its local columns and there are no ghosts
+            Values::Rows { a, scale } => crate::dist::scaled_upper_max(a, scale, &[]),
         }
     }
 }

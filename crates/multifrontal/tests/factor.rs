@@ -49,6 +49,22 @@ fn random_sym(n: usize, density: f64, shift: f64, seed: u64) -> Mat<f64> {
     a
 }
 
+/// The lower triangle of `a` by columns (with every diagonal entry) and its values.
+fn lower_by_columns(a: &Mat<f64>) -> (femor_multifrontal::symbolic::LowerPattern, Vec<f64>) {
+    let n = a.nrows();
+    let (mut colptr, mut rowidx, mut vals) = (vec![0usize], vec![], vec![]);
+    for j in 0..n {
+        for i in j..n {
+            if a[(i, j)] != 0.0 || i == j {
+                rowidx.push(i);
+                vals.push(a[(i, j)]);
+            }
+        }
+        colptr.push(rowidx.len());
+    }
+    (femor_multifrontal::symbolic::LowerPattern { n, colptr, rowidx }, vals)
+}
+
 fn dense_inertia(a: &Mat<f64>) -> (usize, usize, usize) {
     let ev = a.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
     let scale = ev.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -415,27 +431,17 @@ fn out_of_core_equals_in_core_bit_for_bit_and_leaves_no_file() {
 #[test]
 fn rows_read_in_place_equal_the_entry_maps_bit_for_bit() {
     use femor_multifrontal::numeric::factor_values;
-    use femor_multifrontal::symbolic::{analyze_pattern, LowerPattern};
+    use femor_multifrontal::symbolic::analyze_pattern;
     let comm = Comm::single();
     let a = grid_kkt(40, 30, 0.37);
-    let n = a.nrows();
     let d = to_dist(&comm, &a);
     let fopts = FactorOptions { scaling: false, ..Default::default() };
     let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
     let f = Factor::new(&comm, &an, &d, &fopts).unwrap();
     assert!(f.stats().two_by_two_pivots + f.stats().delayed_pivots > 0, "the case needs 2×2 or delayed pivots");
     // the same lower triangle by columns, as the analysis of a bare pattern takes it
-    let (mut colptr, mut rowidx, mut vals) = (vec![0usize], vec![], vec![]);
-    for j in 0..n {
-        for i in j..n {
-            if a[(i, j)] != 0.0 || i == j {
-                rowidx.push(i);
-                vals.push(a[(i, j)]);
-            }
-        }
-        colptr.push(rowidx.len());
-    }
-    let sym = analyze_pattern(&LowerPattern { n, colptr, rowidx }, &AnalysisOptions::default()).unwrap();
+    let (p, vals) = lower_by_columns(&a);
+    let sym = analyze_pattern(&p, &AnalysisOptions::default()).unwrap();
     let g = factor_values(&sym, &vals, &fopts).unwrap();
     assert_eq!(an.symbolic().unwrap().perm, sym.perm);
     assert_eq!(f.stats().factor_entries, g.stats.factor_entries);
@@ -475,7 +481,6 @@ fn a_matrix_with_another_layout_is_refused() {
 fn equilibration_on_rows_equals_the_one_on_the_lower_pattern() {
     use femor_multifrontal::dist::distributed_equilibration;
     use femor_multifrontal::scaling::equilibrate;
-    use femor_multifrontal::symbolic::LowerPattern;
     let comm = Comm::single();
     let n = 200;
     // badly scaled: row and column i times 10^(i mod 9 − 4)
@@ -487,17 +492,7 @@ fn equilibration_on_rows_equals_the_one_on_the_lower_pattern() {
         }
     }
     let d = to_dist(&comm, &a);
-    let (mut colptr, mut rowidx, mut vals) = (vec![0usize], vec![], vec![]);
-    for j in 0..n {
-        for i in j..n {
-            if a[(i, j)] != 0.0 || i == j {
-                rowidx.push(i);
-                vals.push(a[(i, j)]);
-            }
-        }
-        colptr.push(rowidx.len());
-    }
-    let p = LowerPattern { n, colptr, rowidx };
+    let (p, vals) = lower_by_columns(&a);
     let want = equilibrate(&p, &vals);
     assert!(want.iter().any(|&s| s < 1e-3) && want.iter().any(|&s| s > 1e3), "the case needs a strong scaling");
     let mut amax = 0.0f64;
