@@ -208,7 +208,8 @@ pub(crate) enum Values<'a> {
     /// one rank: A's CSR rows (both triangles) where they are, scaled by `scale` (original
     /// numbering; empty: not scaled) on their way into the fronts — no copy of A's values
     /// and no per-entry index map (12 bytes per lower entry) beside them
-    Rows { a: &'a DistCsr, scale: &'a [f64] },
+    /// `amax`: max |s_i aᵢⱼ s_j| over the entries that are factored where the caller knows it
+    Rows { a: &'a DistCsr, scale: &'a [f64], amax: Option<f64> },
 }
 
 impl Values<'_> {
@@ -218,7 +219,8 @@ impl Values<'_> {
             Values::Entries(v) => v.iter().fold(0.0f64, |m, x| m.max(x.abs())),
             // the entries that are factored, those on and right of the diagonal; one rank
             // holds every row, so A's columns are its local columns and there are no ghosts
-            Values::Rows { a, scale } => crate::dist::scaled_upper_max(a, scale, &[]),
+            Values::Rows { amax: Some(m), .. } => m,
+            Values::Rows { a, scale, amax: None } => crate::dist::scaled_upper_max(a, scale, &[]),
         }
     }
 }
@@ -574,7 +576,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
                 fm[r + c * m] += values[src as usize];
             }
         }
-        Values::Rows { a, scale } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
+        Values::Rows { a, scale, .. } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
     }
     if maps.iter().all(|pos| pos.windows(2).all(|w| w[0] < w[1])) {
         // a child's rows land in runs of consecutive rows of the front (the DOF of a node,
@@ -677,11 +679,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
 fn run_ends(pos: &[usize]) -> Vec<usize> {
     let mut ends = vec![pos.len(); pos.len()];
     for t in (0..pos.len().saturating_sub(1)).rev() {
-        if pos[t + 1] == pos[t] + 1 {
-            ends[t] = ends[t + 1];
-        } else {
-            ends[t] = t + 1;
-        }
+        ends[t] = if pos[t + 1] == pos[t] + 1 { ends[t + 1] } else { t + 1 };
     }
     ends
 }
@@ -756,7 +754,7 @@ pub fn factor_values(sym: &Symbolic, values: &[f64], opts: &FactorOptions) -> Re
     if values.len() != sym.a_nnz {
         return Err(FactorError::PatternMismatch(format!("{} values for {} analysed entries", values.len(), sym.a_nnz)));
     }
-    factor_from(sym, Values::Entries(values), None, opts)
+    factor_from(sym, Values::Entries(values), opts)
 }
 
 /// Factors S A S with A read from the rows of `a` on one rank (the pattern the analysis
@@ -780,15 +778,10 @@ pub fn factor_rows(
             sym.n
         )));
     }
-    factor_from(sym, Values::Rows { a, scale }, amax, opts)
+    factor_from(sym, Values::Rows { a, scale, amax }, opts)
 }
 
-fn factor_from(
-    sym: &Symbolic,
-    values: Values<'_>,
-    amax: Option<f64>,
-    opts: &FactorOptions,
-) -> Result<NumericFactor, FactorError> {
+fn factor_from(sym: &Symbolic, values: Values<'_>, opts: &FactorOptions) -> Result<NumericFactor, FactorError> {
     let store: Box<dyn FactorStore> = match &opts.ooc {
         None => Box::new(InCoreStore::new(sym.fronts.len())),
         Some(o) => {
@@ -796,7 +789,7 @@ fn factor_from(
             Box::new(OutOfCoreStore::create(o, sym.fronts.len())?)
         }
     };
-    factor_values_into(sym, values, amax, opts, store)
+    factor_values_into(sym, values, opts, store)
 }
 
 /// Refuses to start when the directory cannot hold what the budget leaves for the disk
@@ -829,12 +822,11 @@ pub(crate) fn check_disk_space(o: &OocOptions, factor_bytes: u64) -> Result<(), 
 pub(crate) fn factor_values_into(
     sym: &Symbolic,
     values: Values<'_>,
-    amax: Option<f64>,
     opts: &FactorOptions,
     store: Box<dyn FactorStore>,
 ) -> Result<NumericFactor, FactorError> {
     let t = Instant::now();
-    let amax = amax.unwrap_or_else(|| values.max_abs());
+    let amax = values.max_abs();
     let ctx = Ctx::new(sym, values, opts, store.as_ref(), amax);
     let roots: Vec<usize> = (0..sym.fronts.len()).filter(|&s| sym.fronts[s].parent.is_none()).collect();
     let results: Vec<Result<(Option<ContributionBlock>, FrontOutcome), FactorError>> = if opts.parallel {
