@@ -37,6 +37,7 @@ pub mod scaling;
 pub mod solve;
 pub mod store;
 pub mod symbolic;
+pub mod update_kernel;
 
 use std::sync::Arc;
 use std::time::Instant;

@@ -28,6 +28,7 @@ use crate::dense::Pivot;
 use crate::error::FactorError;
 use crate::store::{FactorStore, FrontFactor};
 use crate::symbolic::Symbolic;
+use crate::update_kernel::forward_update;
 
 /// Subtrees solved in parallel and the fronts above them.
 #[derive(Clone, Debug, Default)]
@@ -162,75 +163,107 @@ enum Side<'a> {
     Read(&'a [f64]),
 }
 
+/// A stretch of a front's index list: positions `at..at + len` hold the consecutive rows
+/// `row..row + len`, all of them this task's own rows or none.
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    at: u32,
+    row: u32,
+    len: u32,
+    own: bool,
+}
+
 impl Rows<'_> {
-    /// Copies the rows `index` of every column into the column-major `index.len()` × k
-    /// block `buf`. Column by column: a row in this task's range is read from the column's
-    /// own slice (one comparison, the slice's bounds check), the others from the side
-    /// buffer.
-    fn gather(&self, index: &[u32], buf: &mut Vec<f64>) {
-        buf.clear();
-        buf.reserve(index.len() * self.k);
-        let (lo, k, slot) = (self.lo, self.k, self.slot);
-        let (side, place): (&[f64], Option<&[u32]>) = match &self.side {
-            Side::None => (&[], None),
-            Side::Acc(a) => (a, None),
-            Side::Read(a) => (a, None),
-            Side::Sums(a, place) => (a, Some(place)),
-        };
-        for c in 0..k {
-            let own: &[f64] = self.own.get(c).map_or(&[], |s| &s[..]);
-            let own_at = |r: u32| own.get((r as usize).wrapping_sub(lo)).copied();
-            match (&self.side, place) {
-                (Side::None, _) => buf.extend(index.iter().map(|&r| own[r as usize - lo])),
-                (_, None) => {
-                    buf.extend(index.iter().map(|&r| own_at(r).unwrap_or_else(|| side[slot[r as usize] as usize * k + c])))
-                }
-                (_, Some(place)) => buf.extend(
-                    index.iter().map(|&r| own_at(r).unwrap_or_else(|| side[place[slot[r as usize] as usize] as usize * k + c])),
-                ),
+    /// Cuts `index` into maximal [`Run`]s. A front's pivot rows and the rows it shares
+    /// with each ancestor mostly come in long stretches, so the copies below move whole
+    /// slices of a column instead of one value per row.
+    fn runs(&self, index: &[u32], runs: &mut Vec<Run>) {
+        runs.clear();
+        let (lo, hi) = (self.lo, self.lo + self.own.first().map_or(0, |c| c.len()));
+        for (p, &r) in index.iter().enumerate() {
+            let own = (lo..hi).contains(&(r as usize));
+            match runs.last_mut() {
+                Some(u) if u.row + u.len == r && u.own == own => u.len += 1,
+                _ => runs.push(Run { at: p as u32, row: r, len: 1, own }),
             }
         }
     }
 
-    /// Writes the first `rows.len()` rows of the column-major m-row block `buf` back.
-    fn scatter(&mut self, rows: &[u32], buf: &[f64], m: usize) {
-        let (lo, k, slot) = (self.lo, self.k, self.slot);
-        for c in 0..k {
-            let src = &buf[c * m..c * m + rows.len()];
-            let own: &mut [f64] = self.own.get_mut(c).map_or(&mut [], |s| &mut s[..]);
-            for (&r, &v) in rows.iter().zip(src) {
-                if let Some(x) = own.get_mut((r as usize).wrapping_sub(lo)) {
-                    *x = v;
+    /// Where the side buffer holds column `c` of row `r` (a row outside this task's range).
+    fn side_at(&self, r: u32, c: usize) -> usize {
+        let t = self.slot[r as usize] as usize;
+        match &self.side {
+            Side::Sums(_, place) => place[t] as usize * self.k + c,
+            Side::Acc(_) | Side::Read(_) => t * self.k + c,
+            Side::None => unreachable!("row {r} outside a full block"),
+        }
+    }
+
+    /// Copies the rows of `runs` (a front's m-row index list) of every column into the
+    /// column-major m × k block `buf`: the own rows as slices of the column, the others
+    /// from the side buffer.
+    fn gather(&self, runs: &[Run], m: usize, buf: &mut Vec<f64>) {
+        buf.clear();
+        buf.reserve(m * self.k);
+        let side: &[f64] = match &self.side {
+            Side::None => &[],
+            Side::Acc(a) | Side::Sums(a, _) => a,
+            Side::Read(a) => a,
+        };
+        for c in 0..self.k {
+            for u in runs {
+                if u.own {
+                    let r = u.row as usize - self.lo;
+                    buf.extend_from_slice(&self.own[c][r..r + u.len as usize]);
+                } else {
+                    buf.extend((u.row..u.row + u.len).map(|r| side[self.side_at(r, c)]));
+                }
+            }
+        }
+    }
+
+    /// Writes the first `rows` positions of the column-major m-row block `buf` back
+    /// (`runs`: the front's index list, cut by [`Rows::runs`]).
+    fn scatter(&mut self, runs: &[Run], rows: usize, buf: &[f64], m: usize) {
+        for c in 0..self.k {
+            for u in runs.iter().take_while(|u| (u.at as usize) < rows) {
+                let (at, len) = (u.at as usize, (u.len as usize).min(rows - u.at as usize));
+                let src = &buf[c * m + at..c * m + at + len];
+                if u.own {
+                    let r = u.row as usize - self.lo;
+                    self.own[c][r..r + len].copy_from_slice(src);
                     continue;
                 }
-                let t = slot[r as usize] as usize;
-                match &mut self.side {
-                    Side::Acc(a) => a[t * k + c] = v,
-                    Side::Sums(a, place) => a[place[t] as usize * k + c] = v,
-                    Side::None => unreachable!("row {r} outside a full block"),
-                    Side::Read(_) => unreachable!("the backward pass writes only its own rows"),
+                for (r, &v) in (u.row..).zip(src) {
+                    let i = self.side_at(r, c);
+                    match &mut self.side {
+                        Side::Acc(a) | Side::Sums(a, _) => a[i] = v,
+                        Side::None | Side::Read(_) => unreachable!("the backward pass writes only its own rows"),
+                    }
                 }
             }
         }
     }
 }
 
-/// A solve task's dense scratch: a front's rows of the right-hand sides and one unpacked
-/// diagonal block.
+/// A solve task's dense scratch: a front's rows of the right-hand sides, one unpacked
+/// diagonal block and the runs of the front's index list.
 #[derive(Default)]
 pub(crate) struct Scratch {
     rows: Vec<f64>,
     diag: Vec<f64>,
+    runs: Vec<Run>,
 }
 
 /// Forward step and D of one front: y₁ = L₁₁⁻¹ y₁, y₂ −= L₂₁ y₁, then y₁ = D⁻¹ y₁.
 fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
-    let Scratch { rows: buf, diag } = scratch;
+    let Scratch { rows: buf, diag, runs } = scratch;
     let (m, ne, k) = (p.m(), p.ne, x.k);
     if ne == 0 {
         return;
     }
-    x.gather(&p.index, buf);
+    x.runs(&p.index, runs);
+    x.gather(runs, m, buf);
     {
         let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
         // block by block: y_b = L_bb⁻¹ y_b, then every row below gets −L_·b y_b
@@ -240,7 +273,7 @@ fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
             let l_bb = b.unpack_diag(diag);
             faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(l_bb, yb.as_mut(), Par::Seq);
             if m > j0 + w {
-                faer::linalg::matmul::matmul(below, faer::Accum::Add, b.below, yb.as_ref(), -1.0, Par::Seq);
+                forward_update(b.below, yb.as_ref(), below);
             }
         }
         let mut y1 = y.subrows_mut(0, ne);
@@ -266,17 +299,18 @@ fn forward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
             }
         }
     }
-    x.scatter(&p.index, buf, m);
+    x.scatter(runs, m, buf, m);
 }
 
 /// Backward step of one front: y₁ −= L₂₁ᵀ y₂, y₁ = L₁₁⁻ᵀ y₁ (writes its pivot rows only).
 fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
-    let Scratch { rows: buf, diag } = scratch;
+    let Scratch { rows: buf, diag, runs } = scratch;
     let (m, ne, k) = (p.m(), p.ne, x.k);
     if ne == 0 {
         return;
     }
-    x.gather(&p.index, buf);
+    x.runs(&p.index, runs);
+    x.gather(runs, m, buf);
     {
         let mut y = MatMut::from_column_major_slice_mut(&mut buf[..], m, k);
         // blocks in reverse: the rows below a block are final (later pivots) or given
@@ -291,7 +325,7 @@ fn backward_front(p: &FrontFactor, x: &mut Rows<'_>, scratch: &mut Scratch) {
             faer::linalg::triangular_solve::solve_unit_upper_triangular_in_place(l_bb.transpose(), yb.as_mut(), Par::Seq);
         }
     }
-    x.scatter(&p.index[..ne], buf, m);
+    x.scatter(runs, ne, buf, m);
 }
 
 /// Forward step of one front on the row-major block `xl` of the rows a rank touches:
