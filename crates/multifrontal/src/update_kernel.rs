@@ -49,11 +49,21 @@ pub fn forward_update(l: MatRef<'_, f64>, y1: MatRef<'_, f64>, mut y2: MatMut<'_
             && std::is_x86_feature_detected!("avx2")
             && std::is_x86_feature_detected!("fma")
         {
-            let (ls, y1s, y2s) = (l.col_stride() as usize, y1.col_stride() as usize, y2.col_stride() as usize);
+            let o = avx::Operands {
+                l: l.as_ptr(),
+                ls: l.col_stride() as usize,
+                y1: y1.as_ptr(),
+                y1s: y1.col_stride() as usize,
+                y2: y2.as_ptr_mut(),
+                y2s: y2.col_stride() as usize,
+                r,
+                w,
+                k,
+            };
             // SAFETY: the features were detected; every access is inside the three views
             // (row stride 1, column strides ≥ the row counts), and y₂ is a view of its own
             // (a MatMut), so it overlaps neither l nor y₁.
-            unsafe { avx::update(l.as_ptr(), ls, y1.as_ptr(), y1s, y2.as_ptr_mut(), y2s, r, w, k) };
+            unsafe { avx::update(o) };
             return;
         }
     }
@@ -67,68 +77,63 @@ mod avx {
     /// Rows ahead that each column's prefetch reaches (measured best at 32–64).
     const AHEAD: usize = 32;
 
-    /// y₂ −= L y₁ on raw column-major storage (column strides ls, y1s, y2s).
+    /// The operands as raw column-major storage: L (r × w, column stride `ls`), y₁
+    /// (w × k, `y1s`) and y₂ (r × k, `y2s`).
+    #[derive(Clone, Copy)]
+    pub(super) struct Operands {
+        pub l: *const f64,
+        pub ls: usize,
+        pub y1: *const f64,
+        pub y1s: usize,
+        pub y2: *mut f64,
+        pub y2s: usize,
+        pub r: usize,
+        pub w: usize,
+        pub k: usize,
+    }
+
+    /// y₂ −= L y₁.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn update(
-        l: *const f64,
-        ls: usize,
-        y1: *const f64,
-        y1s: usize,
-        y2: *mut f64,
-        y2s: usize,
-        r: usize,
-        w: usize,
-        k: usize,
-    ) {
-        let strips = r / 8;
+    pub(super) unsafe fn update(o: Operands) {
+        let strips = o.r / 8;
         for s in 0..strips {
             let r0 = 8 * s;
-            if r0 + AHEAD + 8 <= r {
-                for j in 0..w {
-                    _mm_prefetch::<_MM_HINT_T0>(l.add(j * ls + r0 + AHEAD).cast());
+            if r0 + AHEAD + 8 <= o.r {
+                for j in 0..o.w {
+                    _mm_prefetch::<_MM_HINT_T0>(o.l.add(j * o.ls + r0 + AHEAD).cast());
                 }
             }
-            each_group::<2>(l, ls, y1, y1s, y2, y2s, r0, w, k);
+            each_group::<2>(o, r0);
         }
         let mut r0 = 8 * strips;
-        if r0 + 4 <= r {
-            each_group::<1>(l, ls, y1, y1s, y2, y2s, r0, w, k);
+        if r0 + 4 <= o.r {
+            each_group::<1>(o, r0);
             r0 += 4;
         }
-        for i in r0..r {
-            for c in 0..k {
+        for i in r0..o.r {
+            for c in 0..o.k {
                 let mut sum = 0.0;
-                for j in 0..w {
-                    sum += *l.add(j * ls + i) * *y1.add(c * y1s + j);
+                for j in 0..o.w {
+                    sum += *o.l.add(j * o.ls + i) * *o.y1.add(c * o.y1s + j);
                 }
-                *y2.add(c * y2s + i) -= sum;
+                *o.y2.add(c * o.y2s + i) -= sum;
             }
         }
     }
 
     /// The rows r0..r0 + 4V of y₂, in groups of (at most) 6 right-hand sides.
     #[inline(always)]
-    unsafe fn each_group<const V: usize>(
-        l: *const f64,
-        ls: usize,
-        y1: *const f64,
-        y1s: usize,
-        y2: *mut f64,
-        y2s: usize,
-        r0: usize,
-        w: usize,
-        k: usize,
-    ) {
+    unsafe fn each_group<const V: usize>(o: Operands, r0: usize) {
         let mut c0 = 0;
-        while c0 < k {
-            let nc = (k - c0).min(6);
+        while c0 < o.k {
+            let nc = (o.k - c0).min(6);
             match nc {
-                6 => rows_by::<V, 6>(l, ls, y1, y1s, y2, y2s, r0, w, c0),
-                5 => rows_by::<V, 5>(l, ls, y1, y1s, y2, y2s, r0, w, c0),
-                4 => rows_by::<V, 4>(l, ls, y1, y1s, y2, y2s, r0, w, c0),
-                3 => rows_by::<V, 3>(l, ls, y1, y1s, y2, y2s, r0, w, c0),
-                2 => rows_by::<V, 2>(l, ls, y1, y1s, y2, y2s, r0, w, c0),
-                _ => rows_by::<V, 1>(l, ls, y1, y1s, y2, y2s, r0, w, c0),
+                6 => rows_by::<V, 6>(o, r0, c0),
+                5 => rows_by::<V, 5>(o, r0, c0),
+                4 => rows_by::<V, 4>(o, r0, c0),
+                3 => rows_by::<V, 3>(o, r0, c0),
+                2 => rows_by::<V, 2>(o, r0, c0),
+                _ => rows_by::<V, 1>(o, r0, c0),
             }
             c0 += nc;
         }
@@ -137,33 +142,23 @@ mod avx {
     /// y₂[r0..r0 + 4V, c0..c0 + C] −= L[r0..r0 + 4V, :] · y₁[:, c0..c0 + C], the sums in
     /// V × C registers.
     #[inline(always)]
-    unsafe fn rows_by<const V: usize, const C: usize>(
-        l: *const f64,
-        ls: usize,
-        y1: *const f64,
-        y1s: usize,
-        y2: *mut f64,
-        y2s: usize,
-        r0: usize,
-        w: usize,
-        c0: usize,
-    ) {
+    unsafe fn rows_by<const V: usize, const C: usize>(o: Operands, r0: usize, c0: usize) {
         let mut acc = [[_mm256_setzero_pd(); C]; V];
-        for j in 0..w {
-            let p = l.add(j * ls + r0);
+        for j in 0..o.w {
+            let p = o.l.add(j * o.ls + r0);
             let mut x = [_mm256_setzero_pd(); V];
             for v in 0..V {
                 x[v] = _mm256_loadu_pd(p.add(4 * v));
             }
             for c in 0..C {
-                let b = _mm256_broadcast_sd(&*y1.add((c0 + c) * y1s + j));
+                let b = _mm256_broadcast_sd(&*o.y1.add((c0 + c) * o.y1s + j));
                 for v in 0..V {
                     acc[v][c] = _mm256_fmadd_pd(x[v], b, acc[v][c]);
                 }
             }
         }
         for c in 0..C {
-            let q = y2.add((c0 + c) * y2s + r0);
+            let q = o.y2.add((c0 + c) * o.y2s + r0);
             for v in 0..V {
                 _mm256_storeu_pd(q.add(4 * v), _mm256_sub_pd(_mm256_loadu_pd(q.add(4 * v)), acc[v][c]));
             }
