@@ -199,17 +199,30 @@ impl Rows<'_> {
         }
     }
 
+    /// The side buffer's values (empty for a full block).
+    fn side(&self) -> &[f64] {
+        match &self.side {
+            Side::None => &[],
+            Side::Acc(a) | Side::Sums(a, _) => a,
+            Side::Read(a) => a,
+        }
+    }
+
+    /// The side buffer, to be written: the forward pass's only.
+    fn side_mut(&mut self) -> &mut [f64] {
+        match &mut self.side {
+            Side::Acc(a) | Side::Sums(a, _) => a,
+            Side::None | Side::Read(_) => unreachable!("the backward pass writes only its own rows"),
+        }
+    }
+
     /// Copies the rows of `runs` (a front's m-row index list) of every column into the
     /// column-major m × k block `buf`: the own rows as slices of the column, the others
     /// from the side buffer.
     fn gather(&self, runs: &[Run], m: usize, buf: &mut Vec<f64>) {
         buf.clear();
         buf.reserve(m * self.k);
-        let side: &[f64] = match &self.side {
-            Side::None => &[],
-            Side::Acc(a) | Side::Sums(a, _) => a,
-            Side::Read(a) => a,
-        };
+        let side = self.side();
         for c in 0..self.k {
             for u in runs {
                 if u.own {
@@ -236,10 +249,7 @@ impl Rows<'_> {
                 }
                 for (r, &v) in (u.row..).zip(src) {
                     let i = self.side_at(r, c);
-                    match &mut self.side {
-                        Side::Acc(a) | Side::Sums(a, _) => a[i] = v,
-                        Side::None | Side::Read(_) => unreachable!("the backward pass writes only its own rows"),
-                    }
+                    self.side_mut()[i] = v;
                 }
             }
         }
