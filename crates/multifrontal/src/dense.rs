@@ -27,6 +27,7 @@
 
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
 use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
 
 /// One block of D.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -242,7 +243,8 @@ pub(crate) fn times_d(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w
 }
 
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
-/// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ (lower triangle), one GEMM.
+/// F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ (lower triangle), one GEMM — on several threads, pieces of
+/// columns each updated by a sequential GEMM of its own.
 /// Only columns below `cols_end` are updated: nfs while the fully summed columns are
 /// factored (the contribution block waits for [`update_contribution`], or another rank
 /// updates it), m for the contribution block itself.
@@ -269,22 +271,69 @@ fn trailing_update(
     let (head, tail) = f.split_at_mut(at(m, 0, pend));
     let l21 = MatRef::from_column_major_slice_with_stride(&head[at(m, pend, p0)..], m2, e, m);
     let w = MatRef::from_column_major_slice(&work[..], m2, e);
-    let mut f22 = MatMut::from_column_major_slice_with_stride_mut(&mut tail[pend..], m2, c2, m);
-    // the square lower block of the updated columns, then the rows below it
-    let (top, bottom) = f22.as_mut().split_at_row_mut(c2);
+    let f22 = MatMut::from_column_major_slice_with_stride_mut(&mut tail[pend..], m2, c2, m);
+    let threads = par.degree();
+    let bounds = split_columns(m2, c2, if threads > 1 { threads * PIECES_PER_THREAD } else { 1 });
+    if bounds.len() <= 2 {
+        update_columns(f22, 0, l21, w, par);
+        return;
+    }
+    let mut rest = f22;
+    let mut pieces = Vec::with_capacity(bounds.len() - 1);
+    for b in bounds.windows(2) {
+        let (piece, right) = rest.split_at_col_mut(b[1] - b[0]);
+        pieces.push((b[0], piece));
+        rest = right;
+    }
+    pieces.into_par_iter().for_each(|(a, piece)| update_columns(piece, a, l21, w, Par::Seq));
+}
+
+/// Pieces of a parallel trailing update per thread, each one sequential GEMM on a range of
+/// columns: faer's parallel GEMM on these updates of rank 64–256 ran at about half of two
+/// threads' rate (3000 × 3000 front, 2 threads: 0.20–0.21 s against 0.17–0.19 s split,
+/// the whole 421 k-DOF factorization 5–10 % faster), and with two pieces per thread one that
+/// is busy in another subtree holds up little of the front.
+const PIECES_PER_THREAD: usize = 2;
+
+/// Boundaries 0 = b₀ < … < b_p = c of at most `parts` column ranges of the lower trapezoid
+/// of an r × c block (column j holds r − j entries) with about equal entries each, none
+/// narrower than about 32 columns.
+fn split_columns(r: usize, c: usize, parts: usize) -> Vec<usize> {
+    let parts = parts.min(c / 32).max(1);
+    let total: f64 = (0..c).map(|j| (r - j) as f64).sum();
+    let mut bounds = vec![0];
+    let mut acc = 0.0;
+    for j in 0..c {
+        acc += (r - j) as f64;
+        if bounds.len() < parts && j + 1 < c && acc >= total * bounds.len() as f64 / parts as f64 {
+            bounds.push(j + 1);
+        }
+    }
+    bounds.push(c);
+    bounds
+}
+
+/// C ← C − L₂₁[a.., :] W[a..a+c, :]ᵀ on columns a..a+c of the trailing block, whose view
+/// `piece` holds all the block's rows of those columns: the c × c square from row a
+/// (lower triangle), then the rows below it.
+fn update_columns(piece: MatMut<'_, f64>, a: usize, l21: MatRef<'_, f64>, w: MatRef<'_, f64>, par: Par) {
+    let (r, c) = (piece.nrows(), piece.ncols());
+    let (top, bottom) = piece.subrows_mut(a, r - a).split_at_row_mut(c);
+    let (l_top, l_bottom) = l21.subrows(a, r - a).split_at_row(c);
+    let wt = w.subrows(a, c).transpose();
     tri_matmul(
         top,
         BlockStructure::TriangularLower,
         Accum::Add,
-        l21.subrows(0, c2),
+        l_top,
         BlockStructure::Rectangular,
-        w.subrows(0, c2).transpose(),
+        wt,
         BlockStructure::Rectangular,
         -1.0,
         par,
     );
-    if m2 > c2 {
-        faer::linalg::matmul::matmul(bottom, Accum::Add, l21.subrows(c2, m2 - c2), w.subrows(0, c2).transpose(), -1.0, par);
+    if r - a > c {
+        faer::linalg::matmul::matmul(bottom, Accum::Add, l_bottom, wt, -1.0, par);
     }
 }
 
@@ -634,9 +683,14 @@ mod tests {
     /// summed columns: L D Lᵀ over the eliminated columns plus the updated trailing block
     /// left in the front (the contribution block and the delayed columns).
     fn check_partial(a: &[f64], m: usize, nfs: usize, params: &PivotParams) -> PartialResult {
+        check_partial_on(a, m, nfs, params, Par::Seq)
+    }
+
+    /// [`check_partial`] with the dense kernels on `par`.
+    fn check_partial_on(a: &[f64], m: usize, nfs: usize, params: &PivotParams, par: Par) -> PartialResult {
         let mut f = a.to_vec();
         let mut perm: Vec<usize> = (0..m).collect();
-        let r = factor_front(&mut f, m, nfs, &mut perm, params, Par::Seq);
+        let r = factor_front(&mut f, m, nfs, &mut perm, params, par);
         let ne = r.ne;
         assert!(ne <= nfs);
         // L (m × ne, unit lower) and D (ne × ne)
@@ -819,6 +873,60 @@ mod tests {
         for cb_block in [1, 7, 64, 100] {
             let r = check_partial(&a, m, nfs, &PivotParams { force: false, cb_block, ..Default::default() });
             assert!(r.ne > 2 * cb_block && r.n2x2 > 0, "ne = {}, 2×2 = {}", r.ne, r.n2x2);
+        }
+    }
+
+    /// The trailing updates split into column pieces on several threads (2×2 pivots and
+    /// delayed columns among the pivots): the same pivots as on one thread, the front left
+    /// behind reconstructs P A Pᵀ and equals the sequential one up to rounding.
+    #[test]
+    fn parallel_trailing_updates_equal_the_sequential_ones() {
+        let (m, nfs) = (420, 300);
+        let a = sym(m, |i, j| {
+            if i == j {
+                if i % 5 == 0 && i < nfs {
+                    0.0
+                } else {
+                    3.0 + (i % 7) as f64
+                }
+            } else {
+                (((i * 13 + j * 5) % 17) as f64 - 8.0) * 0.02
+            }
+        });
+        let params = PivotParams { force: false, block: 32, cb_block: 64, ..Default::default() };
+        let run = |par: Par| {
+            let mut f = a.clone();
+            let mut perm: Vec<usize> = (0..m).collect();
+            let r = factor_front(&mut f, m, nfs, &mut perm, &params, par);
+            (f, perm, r)
+        };
+        let (fs, ps, rs) = run(Par::Seq);
+        assert!(rs.n2x2 > 0 && rs.ne > 200, "ne = {}, 2×2 = {}", rs.ne, rs.n2x2);
+        for threads in [2, 3] {
+            let (fp, pp, rp) = run(Par::rayon(threads));
+            assert_eq!((rs.ne, &rs.pivots, &ps), (rp.ne, &rp.pivots, &pp), "{threads} threads");
+            for j in 0..m {
+                for i in j..m {
+                    let (x, y) = (fs[at(m, i, j)], fp[at(m, i, j)]);
+                    assert!((x - y).abs() <= 1e-12 * (1.0 + x.abs()), "({i}, {j}), {threads} threads: {x} vs {y}");
+                }
+            }
+            check_partial_on(&a, m, nfs, &params, Par::rayon(threads));
+        }
+    }
+
+    #[test]
+    fn column_pieces_cover_the_trapezoid_evenly() {
+        for (r, c, parts) in [(1000, 1000, 4), (3000, 600, 6), (500, 100, 8), (40, 40, 4), (2000, 1, 4)] {
+            let b = split_columns(r, c, parts);
+            assert_eq!((b[0], *b.last().unwrap()), (0, c));
+            assert!(b.windows(2).all(|w| w[0] < w[1]), "{b:?}");
+            assert!(b.len() - 1 <= parts.min(c / 32).max(1), "{b:?}");
+            let entries = |a: usize, e: usize| (a..e).map(|j| r - j).sum::<usize>() as f64;
+            let mean = entries(0, c) / (b.len() - 1) as f64;
+            for w in b.windows(2) {
+                assert!(entries(w[0], w[1]) <= mean + (r as f64) + 1.0, "{r} × {c}: {b:?}");
+            }
         }
     }
 
