@@ -54,7 +54,8 @@ fn main() {
     let (x, y) = (Mat::<f64>::from_fn(n, n, |i, j| (i + j) as f64 * 1e-3), Mat::<f64>::from_fn(n, n, |i, j| (i * j % 7) as f64));
     let mut z = Mat::<f64>::zeros(n, n);
     let mut gemm = f64::INFINITY;
-    for _ in 0..reps {
+    // best of at most three: many repetitions are for small fronts, not for this GEMM
+    for _ in 0..reps.min(3) {
         let t = Instant::now();
         faer::linalg::matmul::matmul(z.as_mut(), faer::Accum::Replace, x.as_ref(), y.as_ref(), 1.0, par);
         gemm = gemm.min(t.elapsed().as_secs_f64());
