@@ -36,6 +36,79 @@ pub fn gemm_rate(n: usize, reps: usize) -> f64 {
     2.0 * (n as f64).powi(3) / best / 1e9
 }
 
+/// Bucket of a front dimension: exact to 16, then 8 buckets per octave (≤ 12.5 % wide).
+fn shape_bucket(x: usize) -> usize {
+    if x <= 16 {
+        return x;
+    }
+    let shift = x.ilog2() - 3;
+    x >> shift << shift
+}
+
+/// Best seconds of `f` over at least 5 ms in all and at least two calls, or one call of over
+/// 20 ms (at most 200 calls): the 421 k-DOF model's large fronts timed twice took a minute.
+fn best_seconds(mut f: impl FnMut()) -> f64 {
+    let (mut best, mut total, mut calls) = (f64::INFINITY, 0.0, 0);
+    while (calls < 2 && total < 20e-3) || (total < 5e-3 && calls < 200) {
+        let t = Instant::now();
+        f();
+        let s = t.elapsed().as_secs_f64();
+        best = best.min(s);
+        total += s;
+        calls += 1;
+    }
+    best
+}
+
+/// faer's best GEMM rate (GFLOP/s) on all threads for C (m × m) += A (m × k) B (k × m): one
+/// GEMM on every thread, or one sequential GEMM per thread side by side, whichever is faster.
+fn shape_gemm_rate(m: usize, k: usize) -> f64 {
+    let threads = rayon::current_num_threads().max(1);
+    let a = Mat::<f64>::from_fn(m, k, |i, j| ((i * 7 + j * 3) % 13) as f64 * 0.1);
+    let b = Mat::<f64>::from_fn(k, m, |i, j| ((i + 2 * j) % 11) as f64 * 0.1);
+    let mut cs: Vec<Mat<f64>> = (0..threads).map(|_| Mat::zeros(m, m)).collect();
+    let flops = 2.0 * (m * m * k) as f64;
+    let one = best_seconds(|| {
+        faer::linalg::matmul::matmul(cs[0].as_mut(), faer::Accum::Add, a.as_ref(), b.as_ref(), 1.0, Par::rayon(0))
+    });
+    let side_by_side = best_seconds(|| {
+        use rayon::prelude::*;
+        cs.par_iter_mut()
+            .for_each(|c| faer::linalg::matmul::matmul(c.as_mut(), faer::Accum::Add, a.as_ref(), b.as_ref(), 1.0, Par::Seq))
+    });
+    std::hint::black_box(&cs);
+    (flops / one).max(threads as f64 * flops / side_by_side) / 1e9
+}
+
+/// An upper bound on the numeric phase's rate for this assembly tree on this machine: every
+/// front's flops at faer's best GEMM rate for its bounding shape (m rows, k fully summed
+/// columns: an m × k by k × m product, shapes bucketed 8 per octave and timed at the
+/// bucket's largest m and k), on every thread at once, with assembly, pivoting and copies
+/// free. GFLOP/s, the seconds it implies, and the share of the flops in fronts of ≤ 1000 rows.
+pub fn shape_bound(sym: &femor_multifrontal::Symbolic) -> Value {
+    use std::collections::BTreeMap;
+    // bucket → (largest m, largest k, flops)
+    let mut buckets: BTreeMap<(usize, usize), (usize, usize, f64)> = BTreeMap::new();
+    let (mut total, mut small) = (0.0, 0.0);
+    for f in &sym.fronts {
+        let (m, k) = (f.ncols() + f.nrows_below(), f.ncols());
+        if k == 0 {
+            continue;
+        }
+        let fl = femor_multifrontal::symbolic::front_flops(m, k);
+        let e = buckets.entry((shape_bucket(m), shape_bucket(k))).or_insert((0, 0, 0.0));
+        (e.0, e.1, e.2) = (e.0.max(m), e.1.max(k), e.2 + fl);
+        total += fl;
+        if m <= 1000 {
+            small += fl;
+        }
+    }
+    let t = Instant::now();
+    let seconds: f64 = buckets.values().map(|&(m, k, fl)| fl / (shape_gemm_rate(m, k) * 1e9)).sum();
+    json!({"gflops": total / seconds / 1e9, "seconds": seconds, "flops": total, "buckets": buckets.len(),
+        "flop_share_fronts_le_1000_rows": small / total, "measured_in_s": t.elapsed().as_secs_f64()})
+}
+
 /// The lower triangle of A by columns in the original numbering.
 fn lower_csc(a: &DistCsr) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
     let n = a.nrows();
@@ -122,8 +195,9 @@ pub fn time_solve24(comm: &Comm, f: &Factor, a: &DistCsr, reps: usize) -> Result
     Ok((st, rep))
 }
 
-/// One measurement: femor (analysis once, numeric reps) vs faer on one matrix.
-fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
+/// One measurement: femor (analysis once, numeric reps) vs faer on one matrix, and with
+/// `bound` the analysis' [`shape_bound`] after them.
+fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize, bound: bool) -> Result<(Value, Value)> {
     let t = Instant::now();
     let analysis = Analysis::new(comm, a, &AnalysisOptions::default())?;
     let t_an = t.elapsed().as_secs_f64();
@@ -154,7 +228,11 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
     let (gm, glo, ghi) = median_spread(&ft);
     let (sm, _, _) = median_spread(&st);
     let s = f.stats();
-    Ok(json!({
+    let shape = match (bound, analysis.symbolic()) {
+        (true, Some(sym)) => shape_bound(sym),
+        _ => Value::Null,
+    };
+    let v = json!({
         "n": a.nrows(), "nnz": a.global_nnz(comm), "analysis_s": t_an,
         "femor_factor_s": fm, "femor_factor_spread": [flo, fhi], "faer_factor_s": gm, "faer_factor_spread": [glo, ghi],
         "ratio_femor_over_faer": fm / gm, "femor_solve24_s": sm, "gflops": s.flops / fm / 1e9, "flops": s.flops,
@@ -163,7 +241,8 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize) -> Result<Value> {
         "inertia": s.inertia, "backward_error": rep.backward_error.iter().copied().fold(0.0, f64::max),
         "peak_active_bytes": s.peak_active_bytes, "predicted_peak_active_bytes": analysis.prediction().peak_active_bytes,
         "thread_seconds": {"assembly": s.time_assembly_s, "dense": s.time_dense_s, "copy": s.time_copy_s},
-    }))
+    });
+    Ok((v, shape))
 }
 
 /// The peers' input format (`../shared/peers/prep.py`): magic, n, nnz, colptr (i64),
@@ -253,9 +332,11 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, peer_inputs: Option<&Path>)
             // the model itself, for `femor factor` in its own process beside the peers
             femor_io::h5store::write_model(comm, m, &d.join("model.h5"))?;
         }
-        let spd = measure(comm, &apd, false, reps)?;
-        let ind = measure(comm, &aind, true, reps)?;
+        // one pattern, one analysis: the shape bound once, after the SPD case
+        let (spd, bound) = measure(comm, &apd, false, reps, true)?;
+        let (ind, _) = measure(comm, &aind, true, reps, false)?;
         out.push(json!({"model": name, "shift_hz": hz, "spd_shift": spd_shift, "sigma": sigma, "spd": spd, "indefinite": ind,
+            "shape_bound": bound,
             "peer_inputs": dir.map(|d| d.display().to_string())}));
     }
     Ok(json!({"ranks": comm.size(), "threads": rayon::current_num_threads(), "gemm_gflops": gemm_rate(2000, 3), "models": out,
@@ -387,12 +468,39 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             ));
         }
     }
+    shape_bound_table(&v, gemm, &mut md);
     md.push_str(&format!(
         "\nPeak RSS of the worker (both models, femor and faer): {}.\n",
         crate::util::fmt_bytes(v["peak_rss_bytes"][0].as_u64().unwrap_or(0))
     ));
     peers_table(&v, &mut md);
     Ok((v, md))
+}
+
+/// Each model's [`shape_bound`] beside the GEMM rate and femor's rate.
+fn shape_bound_table(v: &Value, gemm: f64, md: &mut String) {
+    let models: Vec<&Value> =
+        v["models"].as_array().map(|m| m.iter().filter(|m| m["shape_bound"]["gflops"].is_f64()).collect()).unwrap_or_default();
+    if models.is_empty() {
+        return;
+    }
+    md.push_str("\nThe rate this assembly tree allows here: every front's flops at faer's best GEMM rate for the front's shape (m rows, k fully summed columns: an m × k by k × m product, timed on both threads as one GEMM and as one sequential GEMM per thread side by side, the faster counted), with assembly, pivoting and copies free and the threads never idle. *femor / bound* is femor's numeric rate above over this one.\n\n| model | bound GFLOP/s | bound / GEMM | flops in fronts ≤ 1000 rows | femor / bound: SPD | indefinite | shape buckets (timed in) |\n|---|---:|---:|---:|---:|---:|---:|\n");
+    for m in models {
+        let b = &m["shape_bound"];
+        let bg = b["gflops"].as_f64().unwrap_or(f64::NAN);
+        let pct = |x: f64| format!("{:.0} %", 100.0 * x);
+        let of = |key: &str| m[key]["gflops"].as_f64().map(|g| pct(g / bg)).unwrap_or_else(|| "—".into());
+        md.push_str(&format!(
+            "| {} | {bg:.1} | {} | {} | {} | {} | {} ({:.1} s) |\n",
+            m["model"].as_str().unwrap_or(""),
+            pct(bg / gemm),
+            pct(b["flop_share_fronts_le_1000_rows"].as_f64().unwrap_or(f64::NAN)),
+            of("spd"),
+            of("indefinite"),
+            b["buckets"],
+            b["measured_in_s"].as_f64().unwrap_or(f64::NAN)
+        ));
+    }
 }
 
 /// The peers beside femor on the same matrices and right-hand sides.
@@ -444,5 +552,56 @@ fn peers_table(v: &Value, md: &mut String) {
                 med("residual")
             ));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use femor_multifrontal::symbolic::{analyze_pattern, LowerPattern};
+
+    #[test]
+    fn shape_buckets_are_exact_to_16_then_eight_per_octave() {
+        assert!((0..=16).all(|x| shape_bucket(x) == x));
+        let mut last = 0;
+        for x in 17..5000 {
+            let b = shape_bucket(x);
+            assert!(b <= x && (x - b) * 8 < b, "{x} → {b}");
+            assert!(b >= last);
+            last = b;
+        }
+        let in_octave: std::collections::BTreeSet<usize> = (1024..2048).map(shape_bucket).collect();
+        assert_eq!(in_octave.len(), 8);
+    }
+
+    #[test]
+    fn shape_bound_counts_every_fronts_flops_once() {
+        // 5-point Laplacian of a 24 × 24 grid: fronts of many shapes
+        let k = 24;
+        let (mut colptr, mut rowidx) = (vec![0], Vec::new());
+        for j in 0..k * k {
+            rowidx.push(j);
+            if j % k + 1 < k {
+                rowidx.push(j + 1);
+            }
+            if j + k < k * k {
+                rowidx.push(j + k);
+            }
+            colptr.push(rowidx.len());
+        }
+        let sym = analyze_pattern(&LowerPattern { n: k * k, colptr, rowidx }, &Default::default()).unwrap();
+        let b = shape_bound(&sym);
+        let flops = b["flops"].as_f64().unwrap();
+        assert!((flops - sym.prediction.flops).abs() <= 1e-9 * flops, "{flops} against {}", sym.prediction.flops);
+        let (g, s) = (b["gflops"].as_f64().unwrap(), b["seconds"].as_f64().unwrap());
+        assert!(g > 0.0 && g.is_finite() && (g * s * 1e9 - flops).abs() <= 1e-6 * flops);
+        assert_eq!(b["flop_share_fronts_le_1000_rows"].as_f64(), Some(1.0));
+        let shapes: std::collections::BTreeSet<(usize, usize)> = sym
+            .fronts
+            .iter()
+            .filter(|f| f.ncols() > 0)
+            .map(|f| (shape_bucket(f.ncols() + f.nrows_below()), shape_bucket(f.ncols())))
+            .collect();
+        assert_eq!(b["buckets"].as_u64(), Some(shapes.len() as u64));
     }
 }

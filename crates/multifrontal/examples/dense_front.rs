@@ -60,9 +60,22 @@ fn main() {
         faer::linalg::matmul::matmul(z.as_mut(), faer::Accum::Replace, x.as_ref(), y.as_ref(), 1.0, par);
         gemm = gemm.min(t.elapsed().as_secs_f64());
     }
+    // the GEMM of the front's own shape, C (m × m) += A (m × nfs) B (nfs × m): the rate a
+    // kernel casting all of this front's work as one product could reach
+    let (x, y) =
+        (Mat::<f64>::from_fn(m, nfs, |i, j| (i + j) as f64 * 1e-3), Mat::<f64>::from_fn(nfs, m, |i, j| (i * j % 7) as f64));
+    let mut z = Mat::<f64>::zeros(m, m);
+    let mut shape = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        faer::linalg::matmul::matmul(z.as_mut(), faer::Accum::Add, x.as_ref(), y.as_ref(), 1.0, par);
+        shape = shape.min(t.elapsed().as_secs_f64());
+    }
     let (rate, peak) = (flops / best * 1e-9, 2.0 * (n as f64).powi(3) / gemm * 1e-9);
+    let shape = 2.0 * (m * m * nfs) as f64 / shape * 1e-9;
     println!(
-        "m {m} nfs {nfs} threads {threads}: front {best:.3} s, {rate:.1} GFLOP/s; GEMM {peak:.1} GFLOP/s; front / GEMM {:.0} %",
-        100.0 * rate / peak
+        "m {m} nfs {nfs} threads {threads}: front {best:.3} s, {rate:.1} GFLOP/s; GEMM {peak:.1} GFLOP/s, of the front's shape {shape:.1}; front / GEMM {:.0} %, / shape's GEMM {:.0} %",
+        100.0 * rate / peak,
+        100.0 * rate / shape
     );
 }
