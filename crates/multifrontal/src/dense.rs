@@ -117,27 +117,39 @@ fn swap_sym(f: &mut [f64], m: usize, a: usize, b: usize, perm: &mut [usize]) {
     }
 }
 
-/// Largest |F(i, q)| over i ≥ from, i ≠ q, reading the lower triangle (rows left of the
-/// diagonal come from row q).
-fn col_max_excl(f: &[f64], m: usize, q: usize, from: usize, skip: usize) -> (f64, usize) {
-    let mut best = (0.0f64, usize::MAX);
+/// Largest |F(i, q)| over i ≥ from, i ≠ q, i ≠ skip, reading the lower triangle (rows left
+/// of the diagonal come from row q). The column below the diagonal is read as contiguous
+/// slices: this search of every pivot candidate's column, one compare and branch an entry,
+/// took a third of a 24-column panel's own time (137 rows).
+fn col_max_excl(f: &[f64], m: usize, q: usize, from: usize, skip: usize) -> f64 {
+    let mut best = 0.0f64;
     for k in from..q {
         if k != skip {
-            let v = f[at(m, q, k)].abs();
-            if v > best.0 {
-                best = (v, k);
-            }
+            best = best.max(f[at(m, q, k)].abs());
         }
     }
-    for i in q + 1..m {
-        if i != skip {
-            let v = f[at(m, i, q)].abs();
-            if v > best.0 {
-                best = (v, i);
-            }
+    let below = &f[at(m, q + 1, q)..at(m, m, q)];
+    if skip > q && skip < m {
+        let s = skip - q - 1;
+        best.max(max_abs(&below[..s])).max(max_abs(&below[s + 1..]))
+    } else {
+        best.max(max_abs(below))
+    }
+}
+
+/// Largest |xᵢ| (0 for none; a NaN is passed over, as by `f64::max`), in four lanes.
+fn max_abs(x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut chunks = x.chunks_exact(4);
+    for c in &mut chunks {
+        for l in 0..4 {
+            acc[l] = acc[l].max(c[l].abs());
         }
     }
-    best
+    for &v in chunks.remainder() {
+        acc[0] = acc[0].max(v.abs());
+    }
+    acc[0].max(acc[1]).max(acc[2].max(acc[3]))
 }
 
 /// Eliminates a 1×1 pivot at position j, updating panel columns j+1..pend.
@@ -216,30 +228,26 @@ fn take_2x2(
 /// left factor of every symmetric update L D Lᵀ, in a front or in another rank's rows.
 /// Returns e, the number of columns.
 pub(crate) fn times_d(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w: &mut Vec<f64>) -> usize {
-    let e: usize = pivots.iter().map(Pivot::order).sum();
+    // filled by extending, not zeroed first: the zeroing cost as much as the products
+    // (a 137-row panel's rank-4 updates)
     w.clear();
-    w.resize(rows * e, 0.0);
     let col = |c: usize| &l[c * stride..c * stride + rows];
     let mut c = 0;
     for p in pivots {
         match *p {
             Pivot::One(d) => {
-                for (wi, li) in w[c * rows..(c + 1) * rows].iter_mut().zip(col(c)) {
-                    *wi = li * d;
-                }
+                w.extend(col(c).iter().map(|li| li * d));
                 c += 1;
             }
             Pivot::Two([a, b, d]) => {
-                let (w1, w2) = w[c * rows..(c + 2) * rows].split_at_mut(rows);
-                for (i, (l1, l2)) in col(c).iter().zip(col(c + 1)).enumerate() {
-                    w1[i] = l1 * a + l2 * b;
-                    w2[i] = l1 * b + l2 * d;
-                }
+                w.extend(col(c).iter().zip(col(c + 1)).map(|(l1, l2)| l1 * a + l2 * b));
+                w.extend(col(c).iter().zip(col(c + 1)).map(|(l1, l2)| l1 * b + l2 * d));
                 c += 2;
             }
         }
     }
-    e
+    debug_assert_eq!(w.len(), rows * c);
+    c
 }
 
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
@@ -403,16 +411,16 @@ fn factor_columns(
         let mut panel_pivots: Vec<Pivot> = Vec::new();
         // Inside the panel the 1×1 pivots [sub.start, j) wait: column j takes their
         // updates alone (left-looking, one pass over its rows) just before its pivot test,
-        // the other columns [j, pend) take them as one GEMM after SUB pivots (rank-1 updates
-        // of the later panel columns ran at a fraction of the GEMM rate: a store per
-        // multiply-add).
+        // the other columns [j, pend) take them after SUB pivots, each column in one such
+        // pass (rank-1 updates of the later panel columns ran at a fraction of the GEMM
+        // rate: a store per multiply-add).
         // Any step that reads or swaps other columns (a 2×2 pivot, a rejected or deferred
         // candidate, forced mode) first brings the whole panel up to date.
         let mut sub = SubBlock::at(j, &panel_pivots);
         loop {
             while j < active_end {
                 if forced_mode || j - sub.start >= SUB {
-                    sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work);
+                    sub.catch_up(f, m, j, j, &panel_pivots, pend);
                 } else if j > sub.start {
                     update_column(f, m, j, sub.start, &panel_pivots[sub.piv..]);
                 }
@@ -484,7 +492,7 @@ fn factor_columns(
                     continue;
                 }
                 let a = f[at(m, j, j)];
-                let (gamma, _) = col_max_excl(f, m, j, j, usize::MAX);
+                let gamma = col_max_excl(f, m, j, j, usize::MAX);
                 let small = params.force && a.abs() <= params.defer_tol;
                 if !small && a != 0.0 && a.abs() >= u * gamma {
                     panel_pivots.push(Pivot::One(a));
@@ -492,7 +500,7 @@ fn factor_columns(
                     j += 1;
                     continue;
                 }
-                sub.catch_up(f, m, j + 1, j, &panel_pivots, pend, &mut work);
+                sub.catch_up(f, m, j + 1, j, &panel_pivots, pend);
                 // 2×2 with the largest off-diagonal entry among the active candidates (not
                 // for deferred small root candidates: they wait for the final pass)
                 let mut r = usize::MAX;
@@ -512,8 +520,8 @@ fn factor_columns(
                 if r != usize::MAX {
                     let (a11, a21, a22) = (a, f[at(m, r, j)], f[at(m, r, r)]);
                     let det = a11 * a22 - a21 * a21;
-                    let (gq, _) = col_max_excl(f, m, j, j, r);
-                    let (gr, _) = col_max_excl(f, m, r, j, j);
+                    let gq = col_max_excl(f, m, j, j, r);
+                    let gr = col_max_excl(f, m, r, j, j);
                     let ok = det != 0.0 && det.is_finite() && {
                         let ad = det.abs();
                         (a22.abs() * gq + a21.abs() * gr) <= ad / u && (a21.abs() * gq + a11.abs() * gr) <= ad / u
@@ -530,7 +538,7 @@ fn factor_columns(
                 swap_sym(f, m, j, active_end, perm);
             }
             // the failed candidates [j, pend) up to date for the next panel
-            sub.catch_up(f, m, j, j, &panel_pivots, pend, &mut work);
+            sub.catch_up(f, m, j, j, &panel_pivots, pend);
             // made progress, or nothing left to try in this panel
             let e_panel = j - p0;
             if e_panel > 0 || pend == nfs {
@@ -562,9 +570,10 @@ fn factor_columns(
     res
 }
 
-/// Pivots of a panel that wait before their updates reach its other columns in one GEMM:
-/// 4 was the fastest of 2–32 on fronts of 120–3000 rows (the front kernel alone, best of
-/// interleaved runs; 8–16 % less time than rank-1 sub-blocks of 16 on 300–1200 rows).
+/// Pivots of a panel that wait before their updates reach its other columns: 4 was the
+/// fastest of 2–32 on fronts of 120–3000 rows when those updates were one GEMM (the front
+/// kernel alone, best of interleaved runs; 8–16 % less time than rank-1 sub-blocks of 16 on
+/// 300–1200 rows).
 const SUB: usize = 4;
 
 /// The pivots of a panel whose updates its columns from j on still lack: positions
@@ -580,26 +589,52 @@ impl SubBlock {
         SubBlock { start: j, piv: pivots.len() }
     }
 
-    /// Applies the missing updates to the columns [from, pend) in one GEMM (from = j + 1
-    /// when [`update_column`] gave them to column j already) and leaves every column of the
-    /// panel up to date. On one thread: a rank-[`SUB`] update of at most a panel's columns
-    /// is too small to split between threads (in parallel it made a 1000-row front with 300
-    /// fully summed columns 1.5 × slower on 2 threads).
-    #[allow(clippy::too_many_arguments)]
-    fn catch_up(&mut self, f: &mut [f64], m: usize, from: usize, j: usize, pivots: &[Pivot], pend: usize, work: &mut Vec<f64>) {
-        if j > self.start && from < pend {
-            trailing_update(f, m, self.start, &pivots[self.piv..], from, pend, work, Par::Seq);
+    /// Applies the missing updates to the columns [from, pend) (from = j + 1 when
+    /// [`update_column`] gave them to column j already), each column by [`update_column`],
+    /// and leaves every column of the panel up to date. These rank-[`SUB`] updates of at
+    /// most a panel's columns were one sequential GEMM each (too small to split between
+    /// threads); column by column they took 4–8 % less of the front kernel's time on fronts
+    /// of 110–240 rows and up to 4 % on 570–2000 rows (one thread, interleaved runs), with
+    /// no scratch block L₂₁D to fill.
+    fn catch_up(&mut self, f: &mut [f64], m: usize, from: usize, j: usize, pivots: &[Pivot], pend: usize) {
+        if j > self.start {
+            for c in from..pend {
+                update_column(f, m, c, self.start, &pivots[self.piv..]);
+            }
         }
         *self = SubBlock::at(j, pivots);
     }
 }
 
-/// Column j (rows j..m) ← itself − L[:, start..j] D L[j, start..j]ᵀ: the updates of the
-/// panel's waiting `pivots` (positions start..j, fewer than [`SUB`]) on column j alone,
-/// four columns of L per pass so that each entry of column j is loaded and stored once
-/// per four multiply-adds.
+/// Column j (rows j..m) ← itself − L[:, start..start+e] D L[j, start..start+e]ᵀ: the
+/// updates of the panel's waiting `pivots` (positions start..start+e ≤ j, e at most
+/// [`SUB`]) on column j alone, four columns of L per pass so that each entry of column j is
+/// loaded and stored once per four multiply-adds.
 fn update_column(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
-    let e = j - start;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor has AVX2 (checked above)
+        unsafe { update_column_avx2(f, m, j, start, pivots) };
+        return;
+    }
+    update_column_body(f, m, j, start, pivots)
+}
+
+/// [`update_column`] compiled for AVX2: the same sums in the same order, four rows per
+/// instruction instead of the baseline's two (SSE2); fused multiply-adds gained nothing
+/// more on top (the loop waits for its loads), and without them the factor is the same,
+/// bit for bit, on processors with and without AVX2. 9–11 % less of the front kernel's
+/// time on fronts of 240–570 rows, 6 % on 137.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn update_column_avx2(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
+    update_column_body(f, m, j, start, pivots)
+}
+
+#[inline(always)]
+fn update_column_body(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
+    let e: usize = pivots.iter().map(Pivot::order).sum();
+    debug_assert!(start + e <= j && e <= SUB + 1);
     let mut s = [0.0f64; SUB + 1];
     let mut c = 0;
     for p in pivots {
@@ -616,7 +651,6 @@ fn update_column(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivo
             }
         }
     }
-    debug_assert_eq!(c, e);
     let (left, right) = f.split_at_mut(at(m, 0, j));
     let col = &mut right[j..m];
     let n = col.len();
@@ -913,6 +947,30 @@ mod tests {
             }
             check_partial_on(&a, m, nfs, &params, Par::rayon(threads));
         }
+    }
+
+    #[test]
+    fn column_search_equals_the_entry_by_entry_maximum() {
+        let m = 23;
+        // lower triangle of a symmetric matrix with distinct magnitudes and one NaN
+        let mut a = vec![0.0; m * m];
+        for j in 0..m {
+            for i in j..m {
+                a[at(m, i, j)] = (((i * 37 + j * 11) % 101) as f64 - 50.0) / 7.0;
+            }
+        }
+        a[at(m, 19, 6)] = f64::NAN;
+        let sym = |i: usize, j: usize| if i >= j { a[at(m, i, j)] } else { a[at(m, j, i)] };
+        for q in 0..m {
+            for from in 0..=q {
+                for skip in [usize::MAX, from, q.saturating_sub(1), q + 1, q + 5, m - 1] {
+                    let want = (from..m).filter(|&i| i != q && i != skip).map(|i| sym(i, q).abs()).fold(0.0, f64::max);
+                    assert_eq!(col_max_excl(&a, m, q, from, skip), want, "q {q} from {from} skip {skip}");
+                }
+            }
+        }
+        assert_eq!(max_abs(&[]), 0.0);
+        assert_eq!(max_abs(&[-3.0, 1.0, f64::NAN, 2.0, -0.5]), 3.0);
     }
 
     #[test]
