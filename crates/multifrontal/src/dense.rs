@@ -61,7 +61,7 @@ pub struct PivotParams {
     /// roots: 1×1 candidates smaller than this are deferred to the final, rank-revealing
     /// pass (largest diagonal first), so that near-null directions are eliminated last
     pub defer_tol: f64,
-    /// panel width
+    /// panel width; 0: by the front's order ([`panel_width`])
     pub block: usize,
     /// pivot columns per GEMM of the contribution block's update: wide enough for the
     /// GEMM rate (a rank-64 update runs 10–20 % below a rank-256 one here), with a scratch
@@ -71,7 +71,7 @@ pub struct PivotParams {
 
 impl Default for PivotParams {
     fn default() -> Self {
-        PivotParams { u: 0.01, null_tol: 0.0, static_pivot: None, force: true, defer_tol: 0.0, block: 64, cb_block: 256 }
+        PivotParams { u: 0.01, null_tol: 0.0, static_pivot: None, force: true, defer_tol: 0.0, block: 0, cb_block: 256 }
     }
 }
 
@@ -406,7 +406,7 @@ fn factor_columns(
     while j < nfs {
         let p0 = j;
         // a panel of candidates; when the previous panel made no progress, try them all
-        let mut pend = (p0 + params.block.max(2)).min(nfs);
+        let mut pend = (p0 + panel_width(params.block, m)).min(nfs);
         let mut active_end = pend;
         let mut panel_pivots: Vec<Pivot> = Vec::new();
         // Inside the panel the 1×1 pivots [sub.start, j) wait: column j takes their
@@ -568,6 +568,20 @@ fn factor_columns(
     res.ne = j;
     WORK.with(|w| *w.borrow_mut() = work);
     res
+}
+
+/// Columns per panel in a front of order m: `block` when it is set (at least 2), else 32 up
+/// to 2048 rows and 48 above. The panel's own pivoting and updates run on one thread, so
+/// that on two threads a narrower panel leaves the other less to wait for; with 64 the
+/// front kernel alone took 3–6 % longer on 240–1000 rows on one thread and 4–9 % longer on
+/// 1000–3700 rows on two, and 32 took 4–5 % longer than 48 on 3000–3700 rows on two
+/// (interleaved runs; fronts beyond 2000 rows on one thread ran 2–4 % faster with 64).
+pub fn panel_width(block: usize, m: usize) -> usize {
+    match block {
+        0 if m <= 2048 => 32,
+        0 => 48,
+        b => b.max(2),
+    }
 }
 
 /// Pivots of a panel that wait before their updates reach its other columns: 4 was the
@@ -947,6 +961,15 @@ mod tests {
             }
             check_partial_on(&a, m, nfs, &params, Par::rayon(threads));
         }
+    }
+
+    #[test]
+    fn panel_width_by_front_order_unless_set() {
+        assert_eq!((panel_width(0, 1), panel_width(0, 2048), panel_width(0, 2049)), (32, 32, 48));
+        assert_eq!((panel_width(64, 100), panel_width(1, 5000)), (64, 2));
+        // 40 columns: a full panel of 32, then one of 8
+        let a = sym(40, |i, j| if i == j { 4.0 + i as f64 } else { 1.0 / (1.0 + i as f64 + j as f64) });
+        check_full(&a, 40, &PivotParams::default());
     }
 
     #[test]

@@ -48,7 +48,8 @@ pub struct FactorOptions {
     pub tiny_pivot_tol: f64,
     /// roots: 1×1 pivots below tol·max|aᵢⱼ| wait for the rank-revealing final pass
     pub root_defer_tol: f64,
-    /// panel width of the dense kernel
+    /// panel width of the dense kernel; 0: by the front's order
+    /// ([`crate::dense::panel_width`]: 32 up to 2048 rows, 48 above)
     pub block: usize,
     /// pivot columns per GEMM of the contribution block's update (after the panels)
     pub cb_block: usize,
@@ -71,7 +72,7 @@ impl Default for FactorOptions {
             allow_singular: false,
             tiny_pivot_tol: 1e-7,
             root_defer_tol: 1e-5,
-            block: 64,
+            block: 0,
             cb_block: 256,
             parallel: true,
             ooc: None,
