@@ -33,14 +33,8 @@ fn main() {
             a[i + j * m] = if i == j { m as f64 } else { next() };
         }
     }
-    // flops of the partial factorization: column k's scaling and its rank-1 update of the
-    // lower triangle of the m − k − 1 trailing rows and columns
-    let flops: f64 = (0..nfs)
-        .map(|k| {
-            let r = (m - k - 1) as f64;
-            r + r * (r + 1.0)
-        })
-        .sum();
+    // flops of the partial factorization, as the analysis counts them
+    let flops = femor_multifrontal::symbolic::front_flops(m, nfs);
     let mut best = f64::INFINITY;
     for _ in 0..reps {
         let mut f = a.clone();
@@ -51,26 +45,11 @@ fn main() {
         assert_eq!(res.ne, nfs);
     }
     let n = 2000;
-    let (x, y) = (Mat::<f64>::from_fn(n, n, |i, j| (i + j) as f64 * 1e-3), Mat::<f64>::from_fn(n, n, |i, j| (i * j % 7) as f64));
-    let mut z = Mat::<f64>::zeros(n, n);
-    let mut gemm = f64::INFINITY;
     // best of at most three: many repetitions are for small fronts, not for this GEMM
-    for _ in 0..reps.min(3) {
-        let t = Instant::now();
-        faer::linalg::matmul::matmul(z.as_mut(), faer::Accum::Replace, x.as_ref(), y.as_ref(), 1.0, par);
-        gemm = gemm.min(t.elapsed().as_secs_f64());
-    }
+    let gemm = gemm_seconds(n, n, reps.min(3), faer::Accum::Replace, par);
     // the GEMM of the front's own shape, C (m × m) += A (m × nfs) B (nfs × m): the rate a
     // kernel casting all of this front's work as one product could reach
-    let (x, y) =
-        (Mat::<f64>::from_fn(m, nfs, |i, j| (i + j) as f64 * 1e-3), Mat::<f64>::from_fn(nfs, m, |i, j| (i * j % 7) as f64));
-    let mut z = Mat::<f64>::zeros(m, m);
-    let mut shape = f64::INFINITY;
-    for _ in 0..reps {
-        let t = Instant::now();
-        faer::linalg::matmul::matmul(z.as_mut(), faer::Accum::Add, x.as_ref(), y.as_ref(), 1.0, par);
-        shape = shape.min(t.elapsed().as_secs_f64());
-    }
+    let shape = gemm_seconds(m, nfs, reps, faer::Accum::Add, par);
     let (rate, peak) = (flops / best * 1e-9, 2.0 * (n as f64).powi(3) / gemm * 1e-9);
     let shape = 2.0 * (m * m * nfs) as f64 / shape * 1e-9;
     println!(
@@ -78,4 +57,17 @@ fn main() {
         100.0 * rate / peak,
         100.0 * rate / shape
     );
+}
+
+/// Best seconds over `reps` calls of faer's GEMM C (m × m) ← A (m × k) B (k × m).
+fn gemm_seconds(m: usize, k: usize, reps: usize, accum: faer::Accum, par: Par) -> f64 {
+    let (x, y) = (Mat::<f64>::from_fn(m, k, |i, j| (i + j) as f64 * 1e-3), Mat::<f64>::from_fn(k, m, |i, j| (i * j % 7) as f64));
+    let mut z = Mat::<f64>::zeros(m, m);
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        faer::linalg::matmul::matmul(z.as_mut(), accum, x.as_ref(), y.as_ref(), 1.0, par);
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    best
 }
