@@ -206,13 +206,19 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize, bound: bool) -> Re
     // femor's and faer's repetitions alternate, each from nothing (the previous factor
     // dropped first), which of the two goes first alternating too: a drift of the
     // machine's load then falls on both alike
-    let (mut times, mut ft) = (Vec::new(), Vec::new());
+    let (mut times, mut ft, mut gemm) = (Vec::new(), Vec::new(), Vec::new());
     let mut factor = None;
     for r in 0..reps {
         if r % 2 == 1 {
             ft.push(faer()?);
         }
         drop(factor.take());
+        // faer's GEMM right before each repetition, each repetition's rate over it: the
+        // machine's speed drifts within a run by more than the target's margin (the run's
+        // one GEMM figure, timed at its end, came out 76–90 GFLOP/s in runs of the same
+        // code), and a reference timed seconds or minutes away from the factorization it
+        // is compared with carries that drift into the ratio
+        gemm.push(gemm_rate(2000, 2));
         let t = Instant::now();
         let f = Factor::new(comm, &analysis, a, &FactorOptions::default())?;
         times.push(t.elapsed().as_secs_f64());
@@ -228,6 +234,8 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize, bound: bool) -> Re
     let (gm, glo, ghi) = median_spread(&ft);
     let (sm, _, _) = median_spread(&st);
     let s = f.stats();
+    let of_gemm: Vec<f64> = times.iter().zip(&gemm).map(|(t, g)| s.flops / t / 1e9 / g).collect();
+    let (pm, plo, phi) = median_spread(&of_gemm);
     let shape = match (bound, analysis.symbolic()) {
         (true, Some(sym)) => shape_bound(sym),
         _ => Value::Null,
@@ -240,6 +248,7 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize, bound: bool) -> Re
         "delayed_pivots": s.delayed_pivots, "two_by_two_pivots": s.two_by_two_pivots,
         "inertia": s.inertia, "backward_error": rep.backward_error.iter().copied().fold(0.0, f64::max),
         "peak_active_bytes": s.peak_active_bytes, "predicted_peak_active_bytes": analysis.prediction().peak_active_bytes,
+        "gemm_paired_gflops": gemm, "of_gemm_paired": pm, "of_gemm_paired_spread": [plo, phi],
         "thread_seconds": {"assembly": s.time_assembly_s, "dense": s.time_dense_s, "copy": s.time_copy_s},
     });
     Ok((v, shape))
@@ -440,14 +449,14 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     }
     let gemm = v["gemm_gflops"].as_f64().unwrap_or(0.0);
     let mut md = format!(
-        "Numeric factorization of A = K + (2π·1 Hz)²M (SPD) and A = K − σM (indefinite; σ halfway between the 10th and 11th elastic eigenfrequency: CalculiX's for the shared model, femor's Krylov–Schur's for the generated one), 1 rank × 2 threads. faer runs in the same process with femor's METIS permutation: sparse LLᵀ for the SPD case, sparse intranode LBLᵀ for the indefinite one. faer's dense GEMM (n = 2000) reaches {gemm:.1} GFLOP/s in the same run.\n\n"
+        "Numeric factorization of A = K + (2π·1 Hz)²M (SPD) and A = K − σM (indefinite; σ halfway between the 10th and 11th elastic eigenfrequency: CalculiX's for the shared model, femor's Krylov–Schur's for the generated one), 1 rank × 2 threads. faer runs in the same process with femor's METIS permutation: sparse LLᵀ for the SPD case, sparse intranode LBLᵀ for the indefinite one. faer's dense GEMM (n = 2000) reaches {gemm:.1} GFLOP/s in the same run (best of three at its end: *% of GEMM*); *% of GEMM, paired* is the median (min–max) over the repetitions of each one's rate over faer's GEMM timed right before it (best of two).\n\n"
     );
-    md.push_str("| model | case | n | femor factor (s) | faer factor (s) | femor / faer | femor GFLOP/s | % of GEMM | 24-RHS solve (s) | factor entries (pred.) | delayed | 2×2 | inertia −/+ | backward error |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|\n");
+    md.push_str("| model | case | n | femor factor (s) | faer factor (s) | femor / faer | femor GFLOP/s | % of GEMM | % of GEMM, paired | 24-RHS solve (s) | factor entries (pred.) | delayed | 2×2 | inertia −/+ | backward error |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|\n");
     for m in v["models"].as_array().unwrap() {
         for (case, key) in [("SPD", "spd"), ("indefinite", "indefinite")] {
             let r = &m[key];
             md.push_str(&format!(
-                "| {} | {case} | {} | {:.3} ({:.3}–{:.3}) | {:.3} | {:.2} | {:.1} | {:.0} % | {:.3} | {} ({}) | {} | {} | {}/{} | {:.1e} |\n",
+                "| {} | {case} | {} | {:.3} ({:.3}–{:.3}) | {:.3} | {:.2} | {:.1} | {:.0} % | {} | {:.3} | {} ({}) | {} | {} | {}/{} | {:.1e} |\n",
                 m["model"].as_str().unwrap(),
                 r["n"],
                 r["femor_factor_s"].as_f64().unwrap(),
@@ -457,6 +466,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
                 r["ratio_femor_over_faer"].as_f64().unwrap(),
                 r["gflops"].as_f64().unwrap(),
                 100.0 * r["gflops"].as_f64().unwrap() / gemm,
+                paired_cell(r),
                 r["femor_solve24_s"].as_f64().unwrap(),
                 r["factor_entries"],
                 r["predicted_factor_entries"],
@@ -475,6 +485,15 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     ));
     peers_table(&v, &mut md);
     Ok((v, md))
+}
+
+/// "median % (min–max)" of the repetitions' rates over the GEMM timed right before each, or
+/// "—" in results written before it was measured.
+fn paired_cell(r: &Value) -> String {
+    match (r["of_gemm_paired"].as_f64(), r["of_gemm_paired_spread"][0].as_f64(), r["of_gemm_paired_spread"][1].as_f64()) {
+        (Some(m), Some(lo), Some(hi)) => format!("{:.0} % ({:.0}–{:.0})", 100.0 * m, 100.0 * lo, 100.0 * hi),
+        _ => "—".into(),
+    }
 }
 
 /// Each model's [`shape_bound`] beside the GEMM rate and femor's rate.

@@ -3,7 +3,7 @@
 //! numeric phase's distance to the GEMM rate that lies in the front kernel itself.
 //!
 //! ```text
-//! cargo run --release -p femor-multifrontal --example dense_front -- [m nfs threads reps]
+//! cargo run --release -p femor-multifrontal --example dense_front -- [m nfs threads reps block]
 //! ```
 
 use faer::{Mat, Par};
@@ -16,6 +16,8 @@ fn main() {
     let nfs = args.get(1).copied().unwrap_or(m / 2).min(m);
     let threads = args.get(2).copied().unwrap_or(2);
     let reps = args.get(3).copied().unwrap_or(3);
+    // panel width; 0: the default by the front's order
+    let params = PivotParams { block: args.get(4).copied().unwrap_or(0), ..PivotParams::default() };
     let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().ok();
 
@@ -40,7 +42,7 @@ fn main() {
         let mut f = a.clone();
         let mut perm: Vec<usize> = (0..m).collect();
         let t = Instant::now();
-        let res = factor_front(&mut f, m, nfs, &mut perm, &PivotParams::default(), par);
+        let res = factor_front(&mut f, m, nfs, &mut perm, &params, par);
         best = best.min(t.elapsed().as_secs_f64());
         assert_eq!(res.ne, nfs);
     }

@@ -777,66 +777,63 @@ pub struct RankStats {
 /// Largest |aᵢⱼ s_i s_j| by Ruiz's iteration on the distributed rows (the same passes and
 /// powers of two as [`crate::scaling::equilibrate`] on a bare lower pattern): the scaling
 /// of this rank's rows, on one rank and on several, with the largest scaled magnitude of
-/// this rank's entries on and right of the diagonal (the entries that are factored).
-/// `parallel`: the passes use the threads of the current rayon pool. Collective.
+/// this rank's rows on the way. `parallel`: the passes use the threads of the current
+/// rayon pool. Collective.
+///
+/// A holds both triangles, so each row's maximum is a gather over that row alone: no
+/// column maxima to scatter and send back to their owners, and rows independent on every
+/// thread. The scatter over the upper triangle it replaces (each entry also raised its
+/// column's maximum) was bound by that read-modify-write chain and did not gain from a
+/// second thread: 4.5 ms a pass on the 33 k model, a sixth of its factorization.
 pub fn distributed_equilibration(comm: &Comm, a: &DistCsr, parallel: bool) -> Equilibration {
     let nl = a.local_nrows();
-    let n_own = a.n_owned_cols();
-    let plan = a.import_plan();
-    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
-    // a pass is bound by the latency of reading A, so it runs on row blocks of equal
-    // entries, one per thread, each with its own row maxima (an entry also counts for the
-    // row of its column); the maxima are combined after, so the result does not depend on
-    // the number of threads
-    let blocks = row_blocks(indptr, if parallel { rayon::current_num_threads() } else { 1 });
+    debug_assert_eq!(a.n_owned_cols(), nl, "a square matrix distributed like its rows");
     let mut s = vec![1.0f64; nl];
     for _ in 0..crate::scaling::MAX_PASSES {
-        let sg = plan.import(comm, &s);
-        let block_maxima = |rows: &std::ops::Range<usize>| {
-            let mut rmax = vec![0.0f64; nl];
-            let mut gmax = vec![0.0f64; sg.len()];
-            for i in rows.clone() {
-                let (own, ghost) = a.upper_ranges(i);
-                let si = s[i];
-                let mut ri = 0.0f64;
-                for (&l, &v) in cols[own.clone()].iter().zip(&vals[own]) {
-                    let l = l as usize;
-                    let w = v.abs() * si * s[l];
-                    ri = ri.max(w);
-                    rmax[l] = rmax[l].max(w);
-                }
-                for (&l, &v) in cols[ghost.clone()].iter().zip(&vals[ghost]) {
-                    let g = l as usize - n_own;
-                    let w = v.abs() * si * sg[g];
-                    ri = ri.max(w);
-                    gmax[g] = gmax[g].max(w);
-                }
-                rmax[i] = rmax[i].max(ri);
-            }
-            (rmax, gmax)
-        };
-        let maxima: Vec<(Vec<f64>, Vec<f64>)> = if blocks.len() > 1 {
-            blocks.par_iter().map(block_maxima).collect()
-        } else {
-            blocks.iter().map(block_maxima).collect()
-        };
-        let mut parts = maxima.into_iter();
-        let (mut rmax, mut gmax) = parts.next().unwrap_or_else(|| (vec![0.0; nl], vec![0.0; sg.len()]));
-        for (r, g) in parts {
-            rmax.iter_mut().zip(r).for_each(|(m, v)| *m = m.max(v));
-            gmax.iter_mut().zip(g).for_each(|(m, v)| *m = m.max(v));
-        }
-        // every scaled entry is in its row's maximum (before the combination with other
-        // ranks' ghost maxima), so with s unchanged this is the largest scaled magnitude
-        let local_max = rmax.iter().chain(&gmax).fold(0.0f64, |m, &v| m.max(v));
-        plan.export_combine(comm, &gmax, &mut rmax, |o, v| *o = o.max(v));
+        let rmax = scaled_row_maxima(comm, a, &s, parallel);
+        // every scaled entry is in its row's maximum, so with s unchanged this is the
+        // largest scaled magnitude
+        let local_max = rmax.iter().fold(0.0f64, |m, &v| m.max(v));
         let done = crate::scaling::ruiz_step(&mut s, &rmax);
         if comm.all_ok(done) {
             return Equilibration { scale: s, local_max };
         }
     }
-    let local_max = scaled_upper_max(a, &s, &plan.import(comm, &s));
+    let local_max = scaled_row_maxima(comm, a, &s, parallel).iter().fold(0.0f64, |m, &v| m.max(v));
     Equilibration { scale: s, local_max }
+}
+
+/// max_j |aᵢⱼ| s_i s_j of each local row i (s: this rank's rows; the ghost columns' s
+/// imported). Collective.
+fn scaled_row_maxima(comm: &Comm, a: &DistCsr, s: &[f64], parallel: bool) -> Vec<f64> {
+    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+    // the owned columns' s, then the ghosts' (a local column index reads it directly)
+    let mut sx = s.to_vec();
+    sx.extend(a.import_plan().import(comm, s));
+    let row_max = |i: usize| {
+        let si = s[i];
+        let (c, v) = (&cols[indptr[i]..indptr[i + 1]], &vals[indptr[i]..indptr[i + 1]]);
+        // four maxima side by side: one chain of maxima waits for each compare; a NaN
+        // is passed over, as by `f64::max` (its compare is false), in one instruction
+        let up = |m: f64, w: f64| if w > m { w } else { m };
+        let mut acc = [0.0f64; 4];
+        let (c4, v4) = (c.chunks_exact(4), v.chunks_exact(4));
+        let (ct, vt) = (c4.remainder(), v4.remainder());
+        for (c, v) in c4.zip(v4) {
+            for l in 0..4 {
+                acc[l] = up(acc[l], v[l].abs() * si * sx[c[l] as usize]);
+            }
+        }
+        for (&c, &v) in ct.iter().zip(vt) {
+            acc[0] = up(acc[0], v.abs() * si * sx[c as usize]);
+        }
+        up(up(acc[0], acc[1]), up(acc[2], acc[3]))
+    };
+    if parallel {
+        (0..s.len()).into_par_iter().with_min_len(256).map(row_max).collect()
+    } else {
+        (0..s.len()).map(row_max).collect()
+    }
 }
 
 /// A symmetric scaling and the largest magnitude it leaves on this rank.
@@ -870,23 +867,6 @@ pub(crate) fn scaled_upper_max(a: &DistCsr, s: &[f64], ghost_scale: &[f64]) -> f
                 .fold(0.0f64, f64::max)
         })
         .reduce(|| 0.0, f64::max)
-}
-
-/// At most `parts` consecutive row ranges with about equal numbers of entries.
-fn row_blocks(indptr: &[usize], parts: usize) -> Vec<std::ops::Range<usize>> {
-    let n = indptr.len() - 1;
-    let nnz = indptr[n];
-    let parts = parts.clamp(1, n.max(1));
-    let mut out = Vec::with_capacity(parts);
-    let mut lo = 0;
-    for p in 1..=parts {
-        let hi = if p == parts { n } else { indptr.partition_point(|&x| x < nnz * p / parts).clamp(lo, n) };
-        if hi > lo {
-            out.push(lo..hi);
-        }
-        lo = hi;
-    }
-    out
 }
 
 /// This rank's lower entries (row i, columns j ≥ i, in storage order) scaled by s_i s_j.
