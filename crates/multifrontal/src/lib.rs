@@ -66,32 +66,41 @@ fn local_lower_pattern(a: &DistCsr) -> (Vec<u64>, Vec<u64>) {
     (counts, rows)
 }
 
-/// A fingerprint of this rank's CSR structure (row pointers and column indices): the
-/// factorization reads values by their position in the analysed layout, so a matrix with
-/// another layout must be refused, not silently misread.
+/// A fingerprint of this rank's CSR structure (the row distribution, row pointers, column
+/// indices and the ghost columns' global indices: everything that places an entry, and so
+/// everything the analysed lower pattern depends on): the factorization reads values by
+/// their position in the analysed layout, so a matrix with another layout must be
+/// refused, not silently misread.
 fn layout_fingerprint(a: &DistCsr) -> u64 {
     // FNV-1a, enough to tell layouts apart (not a cryptographic check), over the hashes of
     // fixed-size runs of words: the runs are hashed in parallel, and the fingerprint does
     // not depend on the number of threads
     const RUN: usize = 1 << 16;
-    fn fnv(h: u64, words: impl Iterator<Item = u64>) -> u64 {
-        words.fold(h, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3))
-    }
-    const BASIS: u64 = 0xcbf2_9ce4_8422_2325;
-    let pointers: Vec<u64> = a.indptr().par_chunks(RUN).map(|c| fnv(BASIS, c.iter().map(|&p| p as u64))).collect();
-    let columns: Vec<u64> = a.local_cols().par_chunks(RUN).map(|c| fnv(BASIS, c.iter().map(|&l| l as u64))).collect();
-    fnv(BASIS, std::iter::once(a.nrows() as u64).chain(pointers).chain(columns))
+    let pointers: Vec<u64> = a.indptr().par_chunks(RUN).map(|c| fnv_lanes(c, |&p| p as u64)).collect();
+    let columns: Vec<u64> = a.local_cols().par_chunks(RUN).map(|c| fnv_lanes(c, |&l| l as u64)).collect();
+    let head = [a.nrows() as u64, fnv_lanes(a.row_map().offsets(), |&o| o as u64), fnv_lanes(a.ghosts(), |&g| g as u64)];
+    fnv(FNV_BASIS, head.into_iter().chain(pointers).chain(columns))
 }
 
-/// The number of [`local_lower_pattern`]'s entries.
-fn local_lower_count(a: &DistCsr) -> usize {
-    (0..a.local_nrows())
-        .into_par_iter()
-        .map(|i| {
-            let (own, ghost) = a.upper_ranges(i);
-            own.len() + ghost.len()
-        })
-        .sum()
+const FNV_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+
+fn fnv(h: u64, words: impl Iterator<Item = u64>) -> u64 {
+    words.fold(h, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// FNV-1a of `x` in 8 interleaved lanes (word k in lane k mod 8), folded into one hash
+/// with the tail and the length: in one lane it is one chain of multiplies, 1.5–3 ms over
+/// the 33 k model's 2.3 M words, a twentieth of its factorization.
+fn fnv_lanes<T>(x: &[T], word: impl Fn(&T) -> u64) -> u64 {
+    let mut lanes = [FNV_BASIS; 8];
+    let mut chunks = x.chunks_exact(8);
+    for c in &mut chunks {
+        for (h, v) in lanes.iter_mut().zip(c) {
+            *h = (*h ^ word(v)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    let tail = fnv(FNV_BASIS, chunks.remainder().iter().map(&word));
+    fnv(FNV_BASIS, lanes.into_iter().chain([tail, x.len() as u64]))
 }
 
 /// Every rank's `local` concatenated on rank 0 (None elsewhere); one process keeps its
@@ -139,7 +148,6 @@ pub struct Analysis {
     layout: u64,
     prediction: Prediction,
     n: usize,
-    local_nnz: usize,
     time_s: f64,
 }
 
@@ -227,7 +235,6 @@ impl Analysis {
                 layout: layout_fingerprint(a),
                 prediction,
                 n: a.nrows(),
-                local_nnz,
                 time_s: t.elapsed().as_secs_f64(),
             });
         }
@@ -237,7 +244,6 @@ impl Analysis {
             layout: layout_fingerprint(a),
             prediction,
             n: a.nrows(),
-            local_nnz,
             time_s: t.elapsed().as_secs_f64(),
         })
     }
@@ -309,7 +315,7 @@ impl Factor {
     /// on every rank (unless `opts.allow_singular`).
     pub fn new(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions) -> Result<Factor, FactorError> {
         check_square(a)?;
-        let same = local_lower_count(a) == analysis.local_nnz && layout_fingerprint(a) == analysis.layout;
+        let same = layout_fingerprint(a) == analysis.layout;
         if a.nrows() != analysis.n || !comm.all_ok(same) {
             return Err(FactorError::PatternMismatch("the matrix does not have the analysed pattern".into()));
         }
@@ -557,4 +563,26 @@ fn col_inf_norms(comm: &Comm, x: &DistMultiVec) -> Vec<f64> {
     let mut v: Vec<f64> = (0..x.ncols()).map(|c| x.col(c).iter().fold(0.0f64, |m, a| m.max(a.abs()))).collect();
     comm.allreduce_slice(&mut v, ReduceOp::Max);
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every word counts, in whichever lane or in the tail it falls, and so does the length.
+    #[test]
+    fn the_fingerprint_lanes_see_every_word() {
+        let x: Vec<u64> = (0..21).map(|k| k * 7 + 3).collect();
+        let h = fnv_lanes(&x, |&w| w);
+        assert_eq!(h, fnv_lanes(&x.clone(), |&w| w));
+        for k in 0..x.len() {
+            let mut y = x.clone();
+            y[k] ^= 1 << (k % 13);
+            assert_ne!(fnv_lanes(&y, |&w| w), h, "word {k}");
+        }
+        assert_ne!(fnv_lanes(&x[..20], |&w| w), h);
+        let mut z = x.clone();
+        z.push(0);
+        assert_ne!(fnv_lanes(&z, |&w| w), h);
+    }
 }

@@ -472,6 +472,14 @@ fn a_matrix_with_another_layout_is_refused() {
         Err(e) => panic!("wrong error: {e}"),
         Ok(_) => panic!("a matrix of another pattern was factored"),
     }
+    // one coupling more
+    a[(i, j)] = v;
+    a[(j, i)] = v;
+    match Factor::new(&comm, &an, &to_dist(&comm, &a), &FactorOptions::default()) {
+        Err(FactorError::PatternMismatch(_)) => {}
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("a matrix with one more entry was factored"),
+    }
 }
 
 /// The equilibration on A's rows takes the passes and powers of two of the one on a bare
