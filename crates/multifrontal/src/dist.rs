@@ -788,18 +788,19 @@ pub struct RankStats {
 pub fn distributed_equilibration(comm: &Comm, a: &DistCsr, parallel: bool) -> Equilibration {
     let nl = a.local_nrows();
     debug_assert_eq!(a.n_owned_cols(), nl, "a square matrix distributed like its rows");
+    // every scaled entry is in its row's maximum, so with s unchanged the largest row
+    // maximum is the largest scaled magnitude
+    let largest = |rmax: &[f64]| rmax.iter().fold(0.0f64, |m, &v| m.max(v));
     let mut s = vec![1.0f64; nl];
     for _ in 0..crate::scaling::MAX_PASSES {
         let rmax = scaled_row_maxima(comm, a, &s, parallel);
-        // every scaled entry is in its row's maximum, so with s unchanged this is the
-        // largest scaled magnitude
-        let local_max = rmax.iter().fold(0.0f64, |m, &v| m.max(v));
+        let local_max = largest(&rmax);
         let done = crate::scaling::ruiz_step(&mut s, &rmax);
         if comm.all_ok(done) {
             return Equilibration { scale: s, local_max };
         }
     }
-    let local_max = scaled_row_maxima(comm, a, &s, parallel).iter().fold(0.0f64, |m, &v| m.max(v));
+    let local_max = largest(&scaled_row_maxima(comm, a, &s, parallel));
     Equilibration { scale: s, local_max }
 }
 

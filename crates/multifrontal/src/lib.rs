@@ -83,9 +83,10 @@ fn layout_fingerprint(a: &DistCsr) -> u64 {
 }
 
 const FNV_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0100_0000_01b3;
 
 fn fnv(h: u64, words: impl Iterator<Item = u64>) -> u64 {
-    words.fold(h, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3))
+    words.fold(h, |h, w| (h ^ w).wrapping_mul(FNV_PRIME))
 }
 
 /// FNV-1a of `x` in 8 interleaved lanes (word k in lane k mod 8), folded into one hash
@@ -96,7 +97,7 @@ fn fnv_lanes<T>(x: &[T], word: impl Fn(&T) -> u64) -> u64 {
     let mut chunks = x.chunks_exact(8);
     for c in &mut chunks {
         for (h, v) in lanes.iter_mut().zip(c) {
-            *h = (*h ^ word(v)).wrapping_mul(0x0100_0000_01b3);
+            *h = (*h ^ word(v)).wrapping_mul(FNV_PRIME);
         }
     }
     let tail = fnv(FNV_BASIS, chunks.remainder().iter().map(&word));
