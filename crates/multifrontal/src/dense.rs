@@ -25,6 +25,7 @@
 //! are eliminated anyway, the largest available pivot first, and pivots below `null_tol`
 //! are recorded as null pivots (D = 0).
 
+use crate::isa::multiversion;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
 use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
@@ -92,7 +93,7 @@ pub struct PartialResult {
     pub statics: Vec<(usize, bool)>,
 }
 
-#[inline]
+#[inline(always)]
 fn at(m: usize, i: usize, j: usize) -> usize {
     i + j * m
 }
@@ -117,39 +118,43 @@ fn swap_sym(f: &mut [f64], m: usize, a: usize, b: usize, perm: &mut [usize]) {
     }
 }
 
-/// Largest |F(i, q)| over i ≥ from, i ≠ q, i ≠ skip, reading the lower triangle (rows left
-/// of the diagonal come from row q). The column below the diagonal is read as contiguous
-/// slices: this search of every pivot candidate's column, one compare and branch an entry,
-/// took a third of a 24-column panel's own time (137 rows).
-fn col_max_excl(f: &[f64], m: usize, q: usize, from: usize, skip: usize) -> f64 {
-    let mut best = 0.0f64;
-    for k in from..q {
-        if k != skip {
-            best = best.max(f[at(m, q, k)].abs());
+multiversion! {
+    /// Largest |F(i, q)| over i ≥ from, i ≠ q, i ≠ skip, reading the lower triangle (rows left
+    /// of the diagonal come from row q). The column below the diagonal is read as contiguous
+    /// slices: this search of every pivot candidate's column, one compare and branch an entry,
+    /// took a third of a 24-column panel's own time (137 rows).
+    fn col_max_excl / col_max_excl_at(f: &[f64], m: usize, q: usize, from: usize, skip: usize) -> f64 {
+        let mut best = 0.0f64;
+        for k in from..q {
+            if k != skip {
+                best = best.max(f[at(m, q, k)].abs());
+            }
         }
-    }
-    let below = &f[at(m, q + 1, q)..at(m, m, q)];
-    if skip > q && skip < m {
-        let s = skip - q - 1;
-        best.max(max_abs(&below[..s])).max(max_abs(&below[s + 1..]))
-    } else {
-        best.max(max_abs(below))
+        let below = &f[at(m, q + 1, q)..at(m, m, q)];
+        if skip > q && skip < m {
+            let s = skip - q - 1;
+            best.max(max_abs(&below[..s])).max(max_abs(&below[s + 1..]))
+        } else {
+            best.max(max_abs(below))
+        }
     }
 }
 
-/// Largest |xᵢ| (0 for none; a NaN is passed over, as by `f64::max`), in four lanes.
+/// Largest |xᵢ| (0 for none; a NaN is passed over, as by `f64::max`), in eight lanes (one
+/// AVX-512 register; a maximum of magnitudes is the same in any order).
+#[inline(always)]
 fn max_abs(x: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let mut chunks = x.chunks_exact(4);
+    let mut acc = [0.0f64; 8];
+    let mut chunks = x.chunks_exact(8);
     for c in &mut chunks {
-        for l in 0..4 {
+        for l in 0..8 {
             acc[l] = acc[l].max(c[l].abs());
         }
     }
     for &v in chunks.remainder() {
         acc[0] = acc[0].max(v.abs());
     }
-    acc[0].max(acc[1]).max(acc[2].max(acc[3]))
+    acc.iter().fold(0.0f64, |b, &v| b.max(v))
 }
 
 /// Eliminates a 1×1 pivot at position j, updating panel columns j+1..pend.
@@ -172,12 +177,14 @@ fn eliminate_1x1(f: &mut [f64], m: usize, j: usize, pend: usize) {
     scale_column(f, m, j);
 }
 
-/// The 1×1 pivot d at j: column j below the diagonal becomes L's column (divided by d).
-fn scale_column(f: &mut [f64], m: usize, j: usize) {
-    let d = f[at(m, j, j)];
-    let inv = if d != 0.0 { 1.0 / d } else { 0.0 };
-    for v in &mut f[at(m, j + 1, j)..at(m, 0, j) + m] {
-        *v *= inv;
+multiversion! {
+    /// The 1×1 pivot d at j: column j below the diagonal becomes L's column (divided by d).
+    fn scale_column / scale_column_at(f: &mut [f64], m: usize, j: usize) {
+        let d = f[at(m, j, j)];
+        let inv = if d != 0.0 { 1.0 / d } else { 0.0 };
+        for v in &mut f[at(m, j + 1, j)..at(m, 0, j) + m] {
+            *v *= inv;
+        }
     }
 }
 
@@ -223,31 +230,33 @@ fn take_2x2(
     res.n2x2 += 1;
 }
 
-/// W = L D into `w` (column-major, `rows` × e): the `rows` × e block L whose column c
-/// starts at `l[c · stride]`, times the block diagonal D of its 1×1/2×2 `pivots`; the
-/// left factor of every symmetric update L D Lᵀ, in a front or in another rank's rows.
-/// Returns e, the number of columns.
-pub(crate) fn times_d(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w: &mut Vec<f64>) -> usize {
-    // filled by extending, not zeroed first: the zeroing cost as much as the products
-    // (a 137-row panel's rank-4 updates)
-    w.clear();
-    let col = |c: usize| &l[c * stride..c * stride + rows];
-    let mut c = 0;
-    for p in pivots {
-        match *p {
-            Pivot::One(d) => {
-                w.extend(col(c).iter().map(|li| li * d));
-                c += 1;
-            }
-            Pivot::Two([a, b, d]) => {
-                w.extend(col(c).iter().zip(col(c + 1)).map(|(l1, l2)| l1 * a + l2 * b));
-                w.extend(col(c).iter().zip(col(c + 1)).map(|(l1, l2)| l1 * b + l2 * d));
-                c += 2;
+multiversion! {
+    /// W = L D into `w` (column-major, `rows` × e): the `rows` × e block L whose column c
+    /// starts at `l[c · stride]`, times the block diagonal D of its 1×1/2×2 `pivots`; the
+    /// left factor of every symmetric update L D Lᵀ, in a front or in another rank's rows.
+    /// Returns e, the number of columns.
+    pub(crate) fn times_d / times_d_at(l: &[f64], stride: usize, rows: usize, pivots: &[Pivot], w: &mut Vec<f64>) -> usize {
+        // filled by extending, not zeroed first: the zeroing cost as much as the products
+        // (a 137-row panel's rank-4 updates)
+        w.clear();
+        let col = |c: usize| &l[c * stride..c * stride + rows];
+        let mut c = 0;
+        for p in pivots {
+            match *p {
+                Pivot::One(d) => {
+                    w.extend(col(c).iter().map(|li| li * d));
+                    c += 1;
+                }
+                Pivot::Two([a, b, d]) => {
+                    w.extend(col(c).iter().zip(col(c + 1)).map(|(l1, l2)| l1 * a + l2 * b));
+                    w.extend(col(c).iter().zip(col(c + 1)).map(|(l1, l2)| l1 * b + l2 * d));
+                    c += 2;
+                }
             }
         }
+        debug_assert_eq!(w.len(), rows * c);
+        c
     }
-    debug_assert_eq!(w.len(), rows * c);
-    c
 }
 
 /// Trailing update of rows/columns `pend..m` with the eliminated columns `p0..p0+e`:
@@ -620,29 +629,18 @@ impl SubBlock {
     }
 }
 
-/// Column j (rows j..m) ← itself − L[:, start..start+e] D L[j, start..start+e]ᵀ: the
-/// updates of the panel's waiting `pivots` (positions start..start+e ≤ j, e at most
-/// [`SUB`]) on column j alone, four columns of L per pass so that each entry of column j is
-/// loaded and stored once per four multiply-adds.
-fn update_column(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor has AVX2 (checked above)
-        unsafe { update_column_avx2(f, m, j, start, pivots) };
-        return;
+multiversion! {
+    /// Column j (rows j..m) ← itself − L[:, start..start+e] D L[j, start..start+e]ᵀ: the
+    /// updates of the panel's waiting `pivots` (positions start..start+e ≤ j, e at most
+    /// [`SUB`]) on column j alone, four columns of L per pass so that each entry of column j is
+    /// loaded and stored once per four multiply-adds.
+    ///
+    /// Compiled for each level of `isa`: AVX2 took 9–11 % less of the front kernel's time
+    /// than SSE2 on fronts of 240–570 rows, 6 % on 137 (fused multiply-adds, which would
+    /// change the sums, gained nothing more: the loop waits for its loads).
+    fn update_column / update_column_at(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
+        update_column_body(f, m, j, start, pivots)
     }
-    update_column_body(f, m, j, start, pivots)
-}
-
-/// [`update_column`] compiled for AVX2: the same sums in the same order, four rows per
-/// instruction instead of the baseline's two (SSE2); fused multiply-adds gained nothing
-/// more on top (the loop waits for its loads), and without them the factor is the same,
-/// bit for bit, on processors with and without AVX2. 9–11 % less of the front kernel's
-/// time on fronts of 240–570 rows, 6 % on 137.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn update_column_avx2(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
-    update_column_body(f, m, j, start, pivots)
 }
 
 #[inline(always)]
@@ -719,6 +717,73 @@ pub(crate) fn release_work() {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::isa::{levels, Level};
+
+    /// A front of order m with entries of mixed sign and size, a NaN at `nan` (if any).
+    fn mixed_front(m: usize, nan: Option<usize>) -> Vec<f64> {
+        let mut f: Vec<f64> =
+            (0..m * m).map(|k| (((k * 7919) % 2003) as f64 - 1001.0) * 10f64.powi((k % 7) as i32 - 3)).collect();
+        if let Some(k) = nan {
+            f[k] = f64::NAN;
+        }
+        f
+    }
+
+    #[test]
+    fn the_panel_loops_give_the_same_bits_on_every_level() {
+        let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let pivots = [Pivot::One(1.5), Pivot::Two([2.0, -0.5, 3.0]), Pivot::One(-0.25)];
+        // orders around the vector widths: tails of every length
+        for m in [1usize, 7, 8, 9, 23, 64, 101] {
+            for nan in [None, Some(m * m / 2 + m / 3)] {
+                let f = mixed_front(m, nan);
+                for q in 0..m {
+                    let skip = (q + 3) % m;
+                    let base = col_max_excl_at(Level::Base, &f, m, q, q / 2, skip);
+                    for l in levels() {
+                        assert_eq!(col_max_excl_at(l, &f, m, q, q / 2, skip).to_bits(), base.to_bits(), "{l:?} m {m} q {q}");
+                    }
+                }
+                let mut w0 = Vec::new();
+                let rows = m.saturating_sub(4);
+                if m >= 4 {
+                    assert_eq!(times_d_at(Level::Base, &f, m, rows, &pivots, &mut w0), 4);
+                }
+                for l in levels() {
+                    if m >= 4 {
+                        let mut w = vec![7.0; 3];
+                        times_d_at(l, &f, m, rows, &pivots, &mut w);
+                        assert_eq!(bits(&w), bits(&w0), "{l:?} m {m}");
+                    }
+                    for j in 0..m {
+                        let (mut a, mut b) = (f.clone(), f.clone());
+                        scale_column_at(Level::Base, &mut a, m, j);
+                        scale_column_at(l, &mut b, m, j);
+                        assert_eq!(bits(&a), bits(&b), "{l:?} m {m} j {j}");
+                        if j >= 4 {
+                            let (mut a, mut b) = (f.clone(), f.clone());
+                            update_column_at(Level::Base, &mut a, m, j, j - 4, &pivots);
+                            update_column_at(l, &mut b, m, j, j - 4, &pivots);
+                            assert_eq!(bits(&a), bits(&b), "{l:?} m {m} j {j}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_largest_magnitude_passes_over_nan_and_counts_every_lane() {
+        for len in 0..40 {
+            for at in 0..len {
+                let mut x: Vec<f64> = (0..len).map(|i| -(i as f64) / 100.0).collect();
+                x[at] = -5.0;
+                assert_eq!(max_abs(&x), 5.0, "len {len} at {at}");
+                x[(at + 1) % len] = f64::NAN;
+                assert_eq!(max_abs(&x), if len == 1 { 0.0 } else { 5.0 }, "len {len} at {at}");
+            }
+        }
+    }
 
     /// Reconstructs P A Pᵀ from a complete factorization and compares with A.
     fn check_full(a: &[f64], n: usize, params: &PivotParams) -> PartialResult {

@@ -58,6 +58,7 @@ use rayon::prelude::*;
 
 use crate::dense::{factor_panel, times_d, Pivot};
 use crate::error::FactorError;
+use crate::isa::multiversion;
 use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FactorStats, FrontOutcome, Inertia, Values};
 use crate::store::{narrow, BlockDiagonal, FactorStore, FrontFactor};
 use crate::symbolic::{front_flops, trapezoid_entries, Front, Prediction, Symbolic};
@@ -811,29 +812,54 @@ fn scaled_row_maxima(comm: &Comm, a: &DistCsr, s: &[f64], parallel: bool) -> Vec
     // the owned columns' s, then the ghosts' (a local column index reads it directly)
     let mut sx = s.to_vec();
     sx.extend(a.import_plan().import(comm, s));
-    let row_max = |i: usize| {
-        let si = s[i];
-        let (c, v) = (&cols[indptr[i]..indptr[i + 1]], &vals[indptr[i]..indptr[i + 1]]);
-        // four maxima side by side: one chain of maxima waits for each compare; a NaN
-        // is passed over, as by `f64::max` (its compare is false), in one instruction
-        let up = |m: f64, w: f64| if w > m { w } else { m };
-        let mut acc = [0.0f64; 4];
-        let (c4, v4) = (c.chunks_exact(4), v.chunks_exact(4));
-        let (ct, vt) = (c4.remainder(), v4.remainder());
-        for (c, v) in c4.zip(v4) {
-            for l in 0..4 {
-                acc[l] = up(acc[l], v[l].abs() * si * sx[c[l] as usize]);
-            }
-        }
-        for (&c, &v) in ct.iter().zip(vt) {
-            acc[0] = up(acc[0], v.abs() * si * sx[c as usize]);
-        }
-        up(up(acc[0], acc[1]), up(acc[2], acc[3]))
-    };
+    let mut out = vec![0.0; s.len()];
+    let rows = RowsOf { indptr, cols, vals, s, sx: &sx };
     if parallel {
-        (0..s.len()).into_par_iter().with_min_len(256).map(row_max).collect()
+        out.par_chunks_mut(ROW_MAXIMA_CHUNK).enumerate().for_each(|(c, out)| row_maxima(rows, c * ROW_MAXIMA_CHUNK, out));
     } else {
-        (0..s.len()).map(row_max).collect()
+        row_maxima(rows, 0, &mut out);
+    }
+    out
+}
+
+/// Rows per task of the equilibration's maxima.
+const ROW_MAXIMA_CHUNK: usize = 256;
+
+/// A's local rows in CSR form with a scaling: s of the rows, sx of every local column.
+#[derive(Clone, Copy)]
+struct RowsOf<'a> {
+    indptr: &'a [usize],
+    cols: &'a [u32],
+    vals: &'a [f64],
+    s: &'a [f64],
+    sx: &'a [f64],
+}
+
+multiversion! {
+    /// max_j |aᵢⱼ| s_i s_j of the rows first.. into `out`, one row per entry. Compiled
+    /// for each level of `isa`: the gathers of s_j and the maxima take most of a
+    /// factorization's equilibration.
+    fn row_maxima / row_maxima_at(a: RowsOf<'_>, first: usize, out: &mut [f64]) {
+        for (t, o) in out.iter_mut().enumerate() {
+            let i = first + t;
+            let si = a.s[i];
+            let (c, v) = (&a.cols[a.indptr[i]..a.indptr[i + 1]], &a.vals[a.indptr[i]..a.indptr[i + 1]]);
+            // four maxima side by side: one chain of maxima waits for each compare; a NaN
+            // is passed over, as by `f64::max` (its compare is false), in one instruction
+            let up = |m: f64, w: f64| if w > m { w } else { m };
+            let mut acc = [0.0f64; 4];
+            let (c4, v4) = (c.chunks_exact(4), v.chunks_exact(4));
+            let (ct, vt) = (c4.remainder(), v4.remainder());
+            for (c, v) in c4.zip(v4) {
+                for l in 0..4 {
+                    acc[l] = up(acc[l], v[l].abs() * si * a.sx[c[l] as usize]);
+                }
+            }
+            for (&c, &v) in ct.iter().zip(vt) {
+                acc[0] = up(acc[0], v.abs() * si * a.sx[c as usize]);
+            }
+            *o = up(up(acc[0], acc[1]), up(acc[2], acc[3]));
+        }
     }
 }
 

@@ -30,6 +30,7 @@
 pub mod dense;
 pub mod dist;
 pub mod error;
+pub mod isa;
 pub mod numeric;
 pub mod ordering;
 pub mod pages;

@@ -27,6 +27,7 @@ use rayon::prelude::*;
 
 use crate::dense::{factor_front, Pivot, PivotParams};
 use crate::error::FactorError;
+use crate::isa::multiversion;
 use crate::pages::{PageBuffer, HUGE};
 use crate::store::{narrow, BlockDiagonal, FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
 use femor_distmat::DistCsr;
@@ -177,7 +178,7 @@ pub(crate) fn packed_len(k: usize) -> usize {
 }
 
 /// Offset of column j in a packed lower triangle of order k.
-#[inline]
+#[inline(always)]
 pub(crate) fn packed_col(k: usize, j: usize) -> usize {
     j * (2 * k - j + 1) / 2
 }
@@ -190,7 +191,7 @@ impl ContributionBlock {
     }
 
     /// Column j, rows j..k.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn col(&self, j: usize) -> &[f64] {
         let k = self.index.len();
         &self.data[packed_col(k, j)..packed_col(k, j) + (k - j)]
@@ -584,28 +585,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
         // a separator kept in order: about 15 rows on average on the 33 k model), each
         // added as one slice
         let run_ends: Vec<Vec<usize>> = maps.iter().map(|pos| run_ends(pos)).collect();
-        let mut next = vec![0usize; cbs.len()];
-        for c in 0..m {
-            let col = &mut fm[c * m..(c + 1) * m];
-            if c >= ncol {
-                col[c..].fill(0.0);
-            }
-            for (((cb, pos), ends), b) in cbs.iter().zip(&maps).zip(&run_ends).zip(next.iter_mut()) {
-                if *b < pos.len() && pos[*b] == c {
-                    let src = cb.col(*b);
-                    let mut t = *b;
-                    while t < pos.len() {
-                        let e = ends[t];
-                        let dst = &mut col[pos[t]..pos[t] + (e - t)];
-                        for (d, &v) in dst.iter_mut().zip(&src[t - *b..e - *b]) {
-                            *d += v;
-                        }
-                        t = e;
-                    }
-                    *b += 1;
-                }
-            }
-        }
+        extend_add_in_order(&mut fm, m, ncol, &cbs, &maps, &run_ends);
     } else {
         for c in ncol..m {
             fm[c * m + c..(c + 1) * m].fill(0.0);
@@ -675,6 +655,45 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     Ok((cb, outcome))
 }
 
+multiversion! {
+    /// Builds the front's columns from ncol on and adds every child's contribution block
+    /// into them, column by column: column c zeroed (beyond the own columns, which hold
+    /// A's entries already) and then each block's column that lands on c added, run by run
+    /// (`pos`: the front's row of each of a block's rows, increasing; `ends`: its runs).
+    /// Compiled for each level of `isa`: most runs are short (about 15 rows).
+    fn extend_add_in_order / extend_add_in_order_at(
+        fm: &mut [f64],
+        m: usize,
+        ncol: usize,
+        cbs: &[ContributionBlock],
+        maps: &[Vec<usize>],
+        run_ends: &[Vec<usize>],
+    ) {
+        let mut next = vec![0usize; cbs.len()];
+        for c in 0..m {
+            let col = &mut fm[c * m..(c + 1) * m];
+            if c >= ncol {
+                col[c..].fill(0.0);
+            }
+            for (((cb, pos), ends), b) in cbs.iter().zip(maps).zip(run_ends).zip(next.iter_mut()) {
+                if *b < pos.len() && pos[*b] == c {
+                    let src = cb.col(*b);
+                    let mut t = *b;
+                    while t < pos.len() {
+                        let e = ends[t];
+                        let dst = &mut col[pos[t]..pos[t] + (e - t)];
+                        for (d, &v) in dst.iter_mut().zip(&src[t - *b..e - *b]) {
+                            *d += v;
+                        }
+                        t = e;
+                    }
+                    *b += 1;
+                }
+            }
+        }
+    }
+}
+
 /// For each t, the end of the run of consecutive positions that holds `pos[t]`: `pos[t..e]`
 /// is `pos[t]`, `pos[t] + 1`, … for e = `ends[t]`.
 fn run_ends(pos: &[usize]) -> Vec<usize> {
@@ -685,36 +704,38 @@ fn run_ends(pos: &[usize]) -> Vec<usize> {
     ends
 }
 
-/// Adds A's entries of the front's own columns, read from A's rows (column c of the
-/// permuted lower triangle is row perm[c] of A from position c on), into the front `fm`
-/// of order m whose variables are `index`.
-fn assemble_rows(sym: &Symbolic, f: &Front, a: &DistCsr, scale: &[f64], index: &[usize], fm: &mut [f64], m: usize) {
-    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
-    POSITION.with(|pos| {
-        let mut pos = pos.borrow_mut();
-        if pos.len() < sym.n {
-            pos.resize(sym.n, 0);
-        }
-        // every row of an entry of this front's columns is one of its variables, so the
-        // entries left from earlier fronts are never read
-        for (t, &v) in index.iter().enumerate() {
-            pos[v] = t as u32;
-        }
-        for c in f.col_start..f.col_end {
-            let o = sym.perm[c];
-            let dst = &mut fm[pos[c] as usize * m..][..m];
-            let so = if scale.is_empty() { 1.0 } else { scale[o] };
-            for k in indptr[o]..indptr[o + 1] {
-                let j = a.global_col(cols[k]);
-                let r = sym.iperm[j];
-                if r < c {
-                    continue;
-                }
-                let v = if scale.is_empty() { vals[k] } else { vals[k] * so * scale[j] };
-                dst[pos[r] as usize] += v;
+multiversion! {
+    /// Adds A's entries of the front's own columns, read from A's rows (column c of the
+    /// permuted lower triangle is row perm[c] of A from position c on), into the front `fm`
+    /// of order m whose variables are `index`. Compiled for each level of `isa`.
+    fn assemble_rows / assemble_rows_at(sym: &Symbolic, f: &Front, a: &DistCsr, scale: &[f64], index: &[usize], fm: &mut [f64], m: usize) {
+        let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+        POSITION.with(|pos| {
+            let mut pos = pos.borrow_mut();
+            if pos.len() < sym.n {
+                pos.resize(sym.n, 0);
             }
-        }
-    });
+            // every row of an entry of this front's columns is one of its variables, so the
+            // entries left from earlier fronts are never read
+            for (t, &v) in index.iter().enumerate() {
+                pos[v] = t as u32;
+            }
+            for c in f.col_start..f.col_end {
+                let o = sym.perm[c];
+                let dst = &mut fm[pos[c] as usize * m..][..m];
+                let so = if scale.is_empty() { 1.0 } else { scale[o] };
+                for k in indptr[o]..indptr[o + 1] {
+                    let j = a.global_col(cols[k]);
+                    let r = sym.iperm[j];
+                    if r < c {
+                        continue;
+                    }
+                    let v = if scale.is_empty() { vals[k] } else { vals[k] * so * scale[j] };
+                    dst[pos[r] as usize] += v;
+                }
+            }
+        });
+    }
 }
 
 thread_local! {
