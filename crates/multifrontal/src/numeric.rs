@@ -496,7 +496,7 @@ const POOL_BYTES: usize = 64 << 20;
 /// them should not carry it).
 pub(crate) fn release_thread_buffers() {
     let clear = || {
-        POSITION.with(|p| drop(std::mem::take(&mut *p.borrow_mut())));
+        SLOTS.with(|p| drop(std::mem::take(&mut *p.borrow_mut())));
         crate::dense::release_work();
     };
     rayon::broadcast(|_| clear());
@@ -578,7 +578,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
                 fm[r + c * m] += values[src as usize];
             }
         }
-        Values::Rows { a, scale, .. } => assemble_rows(ctx.sym, f, a, scale, &index, &mut fm, m),
+        Values::Rows { a, scale, .. } => assemble_rows(ctx.sym, f, a, scale, &index, ndel, &mut fm, m),
     }
     if maps.iter().all(|pos| pos.windows(2).all(|w| w[0] < w[1])) {
         // a child's rows land in runs of consecutive rows of the front (the DOF of a node,
@@ -707,40 +707,97 @@ fn run_ends(pos: &[usize]) -> Vec<usize> {
 multiversion! {
     /// Adds A's entries of the front's own columns, read from A's rows (column c of the
     /// permuted lower triangle is row perm[c] of A from position c on), into the front `fm`
-    /// of order m whose variables are `index`. Compiled for each level of `isa`.
-    fn assemble_rows / assemble_rows_at(sym: &Symbolic, f: &Front, a: &DistCsr, scale: &[f64], index: &[usize], fm: &mut [f64], m: usize) {
+    /// of order m whose variables are `index` (`ndel` of them, after the own columns, are
+    /// children's delayed ones). Compiled for each level of `isa`.
+    ///
+    /// Each entry costs one lookup: A's column j (original numbering, one rank: no ghosts)
+    /// reads j's [`Slot`], whose key says at once whether j is a variable of this front at
+    /// or below the column and where. Going through the final numbering instead (j's
+    /// number, compared with c, then its position) took three dependent loads an entry.
+    #[allow(clippy::too_many_arguments)]
+    fn assemble_rows / assemble_rows_at(
+        sym: &Symbolic,
+        f: &Front,
+        a: &DistCsr,
+        scale: &[f64],
+        index: &[usize],
+        ndel: usize,
+        fm: &mut [f64],
+        m: usize,
+    ) {
+        debug_assert!(a.ghosts().is_empty(), "A's rows are all on this rank");
         let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
-        POSITION.with(|pos| {
-            let mut pos = pos.borrow_mut();
-            if pos.len() < sym.n {
-                pos.resize(sym.n, 0);
-            }
-            // every row of an entry of this front's columns is one of its variables, so the
-            // entries left from earlier fronts are never read
+        let ncol = f.ncols();
+        SLOTS.with(|t| {
+            let mut t = t.borrow_mut();
+            let hi = u64::from(t.next_front(sym.n)) << 32;
+            let slots = &mut t.slots;
+            // the own columns and the rows below; the delayed variables' entries were
+            // added in the fronts where they were own columns, so they get no slot
             for (t, &v) in index.iter().enumerate() {
-                pos[v] = t as u32;
+                if t < ncol || t >= ncol + ndel {
+                    let o = sym.perm[v];
+                    slots[o] = Slot { key: hi | t as u64, scale: if scale.is_empty() { 1.0 } else { scale[o] } };
+                }
             }
-            for c in f.col_start..f.col_end {
-                let o = sym.perm[c];
-                let dst = &mut fm[pos[c] as usize * m..][..m];
+            // a plain slice from here: through the RefCell its pointer and length would be
+            // loaded again after every store into the front
+            let slots: &[Slot] = slots;
+            for c in 0..ncol {
+                let o = sym.perm[f.col_start + c];
+                let dst = &mut fm[c * m..][..m];
                 let so = if scale.is_empty() { 1.0 } else { scale[o] };
+                // positions c..m of this front: keys lo..lo + span
+                let (lo, span) = (hi | c as u64, (m - c) as u64);
                 for k in indptr[o]..indptr[o + 1] {
-                    let j = a.global_col(cols[k]);
-                    let r = sym.iperm[j];
-                    if r < c {
-                        continue;
+                    let sl = slots[cols[k] as usize];
+                    let d = sl.key.wrapping_sub(lo);
+                    if d < span {
+                        dst[c + d as usize] += vals[k] * so * sl.scale;
                     }
-                    let v = if scale.is_empty() { vals[k] } else { vals[k] * so * scale[j] };
-                    dst[pos[r] as usize] += v;
                 }
             }
         });
     }
 }
 
+/// A variable's place in the front being assembled on this thread: `key` holds the
+/// front's stamp (high 32 bits) and the variable's position in it (low 32); `scale` its
+/// equilibration factor (1 without), read with the key.
+#[derive(Clone, Copy, Default)]
+struct Slot {
+    key: u64,
+    scale: f64,
+}
+
+/// This thread's slots, one per variable (original numbering), and the stamp of its
+/// current front.
+#[derive(Default)]
+struct Slots {
+    stamp: u32,
+    slots: Vec<Slot>,
+}
+
+impl Slots {
+    /// The stamp of the next front, with a slot for each of n variables: a key of an
+    /// earlier front never matches it (after 2³² fronts every key is cleared; the
+    /// cleared key 0 matches none).
+    fn next_front(&mut self, n: usize) -> u32 {
+        if self.slots.len() < n {
+            self.slots.resize(n, Slot::default());
+        }
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.slots.fill(Slot::default());
+            self.stamp = 1;
+        }
+        self.stamp
+    }
+}
+
 thread_local! {
-    /// Position in the current front of each variable (final numbering), of this thread.
-    static POSITION: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// This thread's [`Slots`].
+    static SLOTS: std::cell::RefCell<Slots> = std::cell::RefCell::new(Slots::default());
 }
 
 /// Inertia of D.
@@ -971,6 +1028,21 @@ mod tests {
         b.give_front(big);
         b.give_front(small);
         lens
+    }
+
+    #[test]
+    fn a_front_stamp_never_meets_an_earlier_key_even_after_wrapping() {
+        let mut t = Slots::default();
+        assert_eq!(t.next_front(3), 1);
+        t.slots[1].key = (1 << 32) | 2;
+        assert_eq!((t.next_front(5), t.slots.len()), (2, 5));
+        // the last stamp before the counter wraps, then a key that the first stamp after
+        // it would match if it were not cleared
+        t.stamp = u32::MAX - 1;
+        assert_eq!(t.next_front(5), u32::MAX);
+        t.slots[4].key = (1 << 32) | 3;
+        assert_eq!(t.next_front(5), 1);
+        assert!(t.slots.iter().all(|s| s.key == 0), "cleared at the wrap");
     }
 
     #[test]
