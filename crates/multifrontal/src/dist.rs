@@ -1603,6 +1603,34 @@ mod tests {
     use super::*;
     use crate::symbolic::{analyze_pattern, AnalysisOptions, LowerPattern};
 
+    #[test]
+    fn the_row_maxima_are_the_same_on_every_level() {
+        use crate::isa::{levels, Level};
+        // rows of 0–37 entries (every tail length of the four lanes), a NaN in one
+        let n = 300;
+        let mut indptr = vec![0usize];
+        let (mut cols, mut vals) = (Vec::new(), Vec::new());
+        for i in 0..n {
+            for t in 0..i % 38 {
+                cols.push(((i * 31 + t * 17) % n) as u32);
+                vals.push(if i == 77 && t == 5 { f64::NAN } else { ((i * 7 + t * 13) % 29) as f64 - 14.5 });
+            }
+            indptr.push(cols.len());
+        }
+        let s: Vec<f64> = (0..n).map(|i| 2f64.powi((i % 9) as i32 - 4)).collect();
+        let rows = RowsOf { indptr: &indptr, cols: &cols, vals: &vals, s: &s, sx: &s };
+        let mut base = vec![0.0; n];
+        row_maxima_at(Level::Base, rows, 0, &mut base);
+        let want =
+            |i: usize| (indptr[i]..indptr[i + 1]).map(|k| vals[k].abs() * s[i] * s[cols[k] as usize]).fold(0.0f64, f64::max);
+        assert!((0..n).all(|i| base[i] == want(i)), "baseline against the plain fold");
+        for l in levels() {
+            let mut out = vec![0.0; n - 10];
+            row_maxima_at(l, rows, 10, &mut out);
+            assert!(out.iter().zip(&base[10..]).all(|(a, b)| a.to_bits() == b.to_bits()), "{l:?}");
+        }
+    }
+
     /// The 7-point Laplacian of a k³ grid.
     fn grid(k: usize) -> Symbolic {
         let n = k * k * k;

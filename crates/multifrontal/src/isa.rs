@@ -16,10 +16,13 @@
 //! (AMD Zen 5; medians of 41 repetitions in three interleaved pairs), and these hot loops
 //! were where the difference lay.
 //!
+//! (Rust 1.89 on: the AVX-512 target features and safe `#[target_feature]` functions.)
+//!
 //! Every version computes the same sums in the same order: Rust never fuses a · b + c
 //! into one multiply-add nor reorders a sum or a maximum, whatever the instruction set,
-//! so the factor is the same bit for bit on any x86-64 processor (tested below for each
-//! function, on every level the processor has).
+//! so the factor is the same bit for bit on any x86-64 processor (tested on every level
+//! the processor has for the panel's loops in `dense`, the equilibration's row maxima in
+//! `dist` and a dot product below).
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
