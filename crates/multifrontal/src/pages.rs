@@ -187,7 +187,7 @@ mod tests {
         // across the switch to huge pages and a move of the mapping
         for len in [PAGE / 8 + 1, HUGE / 8 + 5, 3 * HUGE / 8] {
             b.grow(len);
-            assert!(b.len() >= len && b.bytes() % PAGE == 0);
+            assert!(b.len() >= len && b.bytes().is_multiple_of(PAGE));
             assert!((0..PAGE / 8).all(|i| b[i] == i as f64));
             assert!(b[PAGE / 8..].iter().all(|&v| v == 0.0));
         }

@@ -423,7 +423,7 @@ fn check_factor(comm: &Comm) -> Check {
     let mut t = random_matrix(n, &map, 0.1, 21, true);
     for k in 0..t.r.len() {
         if t.r[k] == t.c[k] {
-            t.v[k] += if t.r[k] % 3 == 0 { -2.0 } else { 2.5 };
+            t.v[k] += if t.r[k].is_multiple_of(3) { -2.0 } else { 2.5 };
         }
     }
     let a = assemble(comm, &map, &map, &t)?.with_symmetric(true);
