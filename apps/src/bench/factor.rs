@@ -15,6 +15,7 @@ use faer::{Mat, Par, Side};
 use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use femor_eigen::{nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+use femor_multifrontal::symbolic::Amalgamation;
 use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions, RefinementReport};
 use serde_json::{json, Value};
 
@@ -254,6 +255,58 @@ fn measure(comm: &Comm, a: &DistCsr, lblt: bool, reps: usize, bound: bool) -> Re
     Ok((v, shape))
 }
 
+/// The settings of the relaxed-amalgamation sweep, tightest first, the default among them:
+/// a child merges into its parent when the merged front has at most `always` columns, or
+/// at most `ncols[q]` columns with at most a fraction `zeros[q]` of explicit zeros.
+pub fn amalgamation_settings() -> Vec<(&'static str, Amalgamation)> {
+    vec![
+        ("none", Amalgamation { always: 0, ncols: [0; 3], zeros: [0.0; 3] }),
+        ("tighter", Amalgamation { always: 8, ncols: [16, 32, 64], zeros: [0.3, 0.1, 0.03] }),
+        ("default", Amalgamation::default()),
+        ("looser", Amalgamation { always: 32, ncols: [64, 128, 256], zeros: [0.6, 0.25, 0.1] }),
+        ("loosest", Amalgamation { always: 64, ncols: [128, 256, 512], zeros: [0.7, 0.35, 0.15] }),
+    ]
+}
+
+/// The relaxed-amalgamation sweep on `a`: each setting's own analysis, and `reps` numeric
+/// factorizations of each, the settings interleaved in every round (so that a drift of the
+/// machine falls on all alike), each factorization from nothing; per setting the fronts,
+/// factor entries, flops and predicted active memory it gives and the median time.
+pub fn amalgamation_sweep(comm: &Comm, a: &DistCsr, reps: usize) -> Result<Value> {
+    let settings = amalgamation_settings();
+    let mut analyses = Vec::new();
+    for (_, rule) in &settings {
+        let t = Instant::now();
+        let an = Analysis::new(comm, a, &AnalysisOptions { amalgamation: rule.clone(), ..Default::default() })?;
+        analyses.push((an, t.elapsed().as_secs_f64()));
+    }
+    let mut times = vec![Vec::new(); settings.len()];
+    let mut stats = vec![None; settings.len()];
+    for _ in 0..reps.max(1) {
+        for (q, (an, _)) in analyses.iter().enumerate() {
+            let t = Instant::now();
+            let f = Factor::new(comm, an, a, &FactorOptions::default())?;
+            times[q].push(t.elapsed().as_secs_f64());
+            stats[q] = Some(f.stats().clone());
+        }
+    }
+    let rows = settings
+        .iter()
+        .zip(&analyses)
+        .zip(times.iter().zip(&stats))
+        .map(|(((name, rule), (an, t_an)), (t, st))| {
+            let st = st.as_ref().expect("at least one round");
+            let (fm, lo, hi) = median_spread(t);
+            let p = an.prediction();
+            json!({"setting": name, "always": rule.always, "ncols": rule.ncols, "zeros": rule.zeros,
+                "fronts": p.n_fronts, "factor_entries": st.factor_entries, "flops": st.flops,
+                "predicted_peak_active_bytes": p.peak_active_bytes, "analysis_s": t_an,
+                "factor_s": fm, "factor_spread": [lo, hi], "gflops": st.flops / fm / 1e9})
+        })
+        .collect();
+    Ok(Value::Array(rows))
+}
+
 /// The peers' input format (`../shared/peers/prep.py`): magic, n, nnz, colptr (i64),
 /// row indices (i32), values (f64) of the lower triangle by columns, little endian.
 fn write_lcsc(path: &Path, a: &DistCsr) -> Result<()> {
@@ -344,8 +397,9 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, peer_inputs: Option<&Path>)
         // one pattern, one analysis: the shape bound once, after the SPD case
         let (spd, bound) = measure(comm, &apd, false, reps, true)?;
         let (ind, _) = measure(comm, &aind, true, reps, false)?;
+        let amalgamation = amalgamation_sweep(comm, &aind, reps)?;
         out.push(json!({"model": name, "shift_hz": hz, "spd_shift": spd_shift, "sigma": sigma, "spd": spd, "indefinite": ind,
-            "shape_bound": bound,
+            "shape_bound": bound, "amalgamation": amalgamation,
             "peer_inputs": dir.map(|d| d.display().to_string())}));
     }
     Ok(json!({"ranks": comm.size(), "threads": rayon::current_num_threads(), "gemm_gflops": gemm_rate(2000, 3), "models": out,
@@ -479,6 +533,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         }
     }
     shape_bound_table(&v, gemm, &mut md);
+    amalgamation_table(&v, gemm, &mut md);
     md.push_str(&format!(
         "\nPeak RSS of the worker (both models, femor and faer): {}.\n",
         crate::util::fmt_bytes(v["peak_rss_bytes"][0].as_u64().unwrap_or(0))
@@ -519,6 +574,49 @@ fn shape_bound_table(v: &Value, gemm: f64, md: &mut String) {
             b["buckets"],
             b["measured_in_s"].as_f64().unwrap_or(f64::NAN)
         ));
+    }
+}
+
+/// Each model's [`amalgamation_sweep`], against the default setting and MUMPS's entries.
+fn amalgamation_table(v: &Value, gemm: f64, md: &mut String) {
+    let models: Vec<&Value> =
+        v["models"].as_array().map(|m| m.iter().filter(|m| m["amalgamation"].is_array()).collect()).unwrap_or_default();
+    if models.is_empty() {
+        return;
+    }
+    md.push_str("\nRelaxed amalgamation, the indefinite case: each setting its own analysis (the same METIS ordering), its numeric factorizations interleaved with the other settings' in every round, medians. A child merges into its parent when the merged front has at most *always* columns, or at most *ncols*[q] columns with at most a fraction *zeros*[q] of explicit zeros (or at most a fifth of *zeros*[2] at any size). Flops and rates count the explicit zeros' flops too.\n\n| model | setting | always; ncols; zeros | fronts | factor entries | × default | × MUMPS | flops × default | factor (s) | × default | GFLOP/s | % of GEMM | predicted active memory |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for m in models {
+        let rows = m["amalgamation"].as_array().map(Vec::as_slice).unwrap_or_default();
+        let Some(def) = rows.iter().find(|r| r["setting"] == "default") else {
+            continue;
+        };
+        let f = |r: &Value, k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+        let mumps = m["peers"]["mumps_indefinite"][0]["factor_entries"].as_f64();
+        for r in rows {
+            let list = |k: &str| {
+                r[k].as_array().map(|a| a.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(", ")).unwrap_or_default()
+            };
+            md.push_str(&format!(
+                "| {} | {} | {}; {}; {} | {} | {} | {:.2} | {} | {:.2} | {:.3} ({:.3}–{:.3}) | {:.2} | {:.1} | {:.0} % | {} |\n",
+                m["model"].as_str().unwrap_or(""),
+                r["setting"].as_str().unwrap_or(""),
+                r["always"],
+                list("ncols"),
+                list("zeros"),
+                r["fronts"],
+                r["factor_entries"],
+                f(r, "factor_entries") / f(def, "factor_entries"),
+                mumps.map(|e| format!("{:.2}", f(r, "factor_entries") / e)).unwrap_or_else(|| "—".into()),
+                f(r, "flops") / f(def, "flops"),
+                f(r, "factor_s"),
+                r["factor_spread"][0].as_f64().unwrap_or(f64::NAN),
+                r["factor_spread"][1].as_f64().unwrap_or(f64::NAN),
+                f(r, "factor_s") / f(def, "factor_s"),
+                f(r, "gflops"),
+                100.0 * f(r, "gflops") / gemm,
+                crate::util::fmt_bytes(r["predicted_peak_active_bytes"].as_u64().unwrap_or(0)),
+            ));
+        }
     }
 }
 
@@ -578,6 +676,52 @@ fn peers_table(v: &Value, md: &mut String) {
 mod tests {
     use super::*;
     use femor_multifrontal::symbolic::{analyze_pattern, LowerPattern};
+
+    #[test]
+    fn the_amalgamation_sweep_applies_each_setting_and_renders_against_the_default() {
+        // 2D Laplacian plus a diagonal shift on a 30 × 30 grid (SPD: no delayed pivots, so
+        // every setting's factor has exactly its predicted entries)
+        let k = 30;
+        let (mut r, mut c, mut x) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..k * k {
+            let mut push = |j: usize, v: f64| {
+                r.push(i);
+                c.push(j);
+                x.push(v);
+            };
+            push(i, 4.5);
+            for j in [i.wrapping_sub(1), i + 1, i.wrapping_sub(k), i + k] {
+                let neighbour = j < k * k && (j / k == i / k || j % k == i % k);
+                if neighbour && j != i {
+                    push(j, -1.0);
+                }
+            }
+        }
+        let comm = Comm::single();
+        let map = femor_distmat::RowMap::uniform(k * k, 1);
+        let a = DistCsr::from_triplets(&comm, map.clone(), map, &r, &c, &x).unwrap();
+        let rows = amalgamation_sweep(&comm, &a, 2).unwrap();
+        let rows = rows.as_array().unwrap();
+        let names: Vec<&str> = rows.iter().map(|r| r["setting"].as_str().unwrap()).collect();
+        assert_eq!(names, ["none", "tighter", "default", "looser", "loosest"]);
+        let def = Analysis::new(&comm, &a, &AnalysisOptions::default()).unwrap();
+        assert_eq!(rows[2]["factor_entries"].as_u64(), Some(def.prediction().factor_entries));
+        for row in rows {
+            let rule = amalgamation_settings().into_iter().find(|s| s.0 == row["setting"]).unwrap().1;
+            let an = Analysis::new(&comm, &a, &AnalysisOptions { amalgamation: rule, ..Default::default() }).unwrap();
+            assert_eq!(row["factor_entries"].as_u64(), Some(an.prediction().factor_entries));
+            assert_eq!(row["fronts"].as_u64(), Some(an.prediction().n_fronts as u64));
+            assert!(row["factor_s"].as_f64().unwrap() > 0.0);
+        }
+        let fronts = |q: usize| rows[q]["fronts"].as_u64().unwrap();
+        assert!(fronts(0) > fronts(2) && fronts(2) > fronts(4), "looser settings merge more fronts");
+        let v = json!({"models": [{"model": "grid", "amalgamation": rows}]});
+        let mut md = String::new();
+        amalgamation_table(&v, 100.0, &mut md);
+        let default_row = md.lines().find(|l| l.starts_with("| grid | default |")).unwrap();
+        assert!(default_row.contains("| 1.00 | — | 1.00 |"), "{default_row}");
+        assert_eq!(md.lines().filter(|l| l.starts_with("| grid |")).count(), 5);
+    }
 
     #[test]
     fn shape_buckets_are_exact_to_16_then_eight_per_octave() {
