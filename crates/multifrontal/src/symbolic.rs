@@ -47,7 +47,8 @@ pub struct Amalgamation {
 
 impl Default for Amalgamation {
     fn default() -> Self {
-        // chosen by the amalgamation sweep of `femor bench factor` (see bench/RESULTS.md)
+        // the fastest of the amalgamation sweep of `femor bench factor` on both benchmark
+        // models, within MUMPS's factor entries (see bench/RESULTS.md and the README)
         Amalgamation { always: 16, ncols: [32, 64, 128], zeros: [0.5, 0.15, 0.05] }
     }
 }
