@@ -639,66 +639,61 @@ multiversion! {
     /// than SSE2 on fronts of 240–570 rows, 6 % on 137 (fused multiply-adds, which would
     /// change the sums, gained nothing more: the loop waits for its loads).
     fn update_column / update_column_at(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
-        update_column_body(f, m, j, start, pivots)
-    }
-}
-
-#[inline(always)]
-fn update_column_body(f: &mut [f64], m: usize, j: usize, start: usize, pivots: &[Pivot]) {
-    let e: usize = pivots.iter().map(Pivot::order).sum();
-    debug_assert!(start + e <= j && e <= SUB + 1);
-    let mut s = [0.0f64; SUB + 1];
-    let mut c = 0;
-    for p in pivots {
-        match *p {
-            Pivot::One(d) => {
-                s[c] = d * f[at(m, j, start + c)];
-                c += 1;
-            }
-            Pivot::Two([a, b, d]) => {
-                let (x, y) = (f[at(m, j, start + c)], f[at(m, j, start + c + 1)]);
-                s[c] = a * x + b * y;
-                s[c + 1] = b * x + d * y;
-                c += 2;
+        let e: usize = pivots.iter().map(Pivot::order).sum();
+        debug_assert!(start + e <= j && e <= SUB + 1);
+        let mut s = [0.0f64; SUB + 1];
+        let mut c = 0;
+        for p in pivots {
+            match *p {
+                Pivot::One(d) => {
+                    s[c] = d * f[at(m, j, start + c)];
+                    c += 1;
+                }
+                Pivot::Two([a, b, d]) => {
+                    let (x, y) = (f[at(m, j, start + c)], f[at(m, j, start + c + 1)]);
+                    s[c] = a * x + b * y;
+                    s[c + 1] = b * x + d * y;
+                    c += 2;
+                }
             }
         }
-    }
-    let (left, right) = f.split_at_mut(at(m, 0, j));
-    let col = &mut right[j..m];
-    let n = col.len();
-    let l = |k: usize| &left[at(m, j, start + k)..at(m, j, start + k) + n];
-    let mut k = 0;
-    while k < e {
-        match e - k {
-            1 => {
-                let (l0, s0) = (l(k), s[k]);
-                for i in 0..n {
-                    col[i] -= s0 * l0[i];
+        let (left, right) = f.split_at_mut(at(m, 0, j));
+        let col = &mut right[j..m];
+        let n = col.len();
+        let l = |k: usize| &left[at(m, j, start + k)..at(m, j, start + k) + n];
+        let mut k = 0;
+        while k < e {
+            match e - k {
+                1 => {
+                    let (l0, s0) = (l(k), s[k]);
+                    for i in 0..n {
+                        col[i] -= s0 * l0[i];
+                    }
+                    k += 1;
                 }
-                k += 1;
-            }
-            2 => {
-                let (l0, l1, s0, s1) = (l(k), l(k + 1), s[k], s[k + 1]);
-                for i in 0..n {
-                    col[i] -= s0 * l0[i] + s1 * l1[i];
+                2 => {
+                    let (l0, l1, s0, s1) = (l(k), l(k + 1), s[k], s[k + 1]);
+                    for i in 0..n {
+                        col[i] -= s0 * l0[i] + s1 * l1[i];
+                    }
+                    k += 2;
                 }
-                k += 2;
-            }
-            3 => {
-                let (l0, l1, l2) = (l(k), l(k + 1), l(k + 2));
-                let (s0, s1, s2) = (s[k], s[k + 1], s[k + 2]);
-                for i in 0..n {
-                    col[i] -= s0 * l0[i] + s1 * l1[i] + s2 * l2[i];
+                3 => {
+                    let (l0, l1, l2) = (l(k), l(k + 1), l(k + 2));
+                    let (s0, s1, s2) = (s[k], s[k + 1], s[k + 2]);
+                    for i in 0..n {
+                        col[i] -= s0 * l0[i] + s1 * l1[i] + s2 * l2[i];
+                    }
+                    k += 3;
                 }
-                k += 3;
-            }
-            _ => {
-                let (l0, l1, l2, l3) = (l(k), l(k + 1), l(k + 2), l(k + 3));
-                let (s0, s1, s2, s3) = (s[k], s[k + 1], s[k + 2], s[k + 3]);
-                for i in 0..n {
-                    col[i] -= s0 * l0[i] + s1 * l1[i] + s2 * l2[i] + s3 * l3[i];
+                _ => {
+                    let (l0, l1, l2, l3) = (l(k), l(k + 1), l(k + 2), l(k + 3));
+                    let (s0, s1, s2, s3) = (s[k], s[k + 1], s[k + 2], s[k + 3]);
+                    for i in 0..n {
+                        col[i] -= s0 * l0[i] + s1 * l1[i] + s2 * l2[i] + s3 * l3[i];
+                    }
+                    k += 4;
                 }
-                k += 4;
             }
         }
     }
