@@ -46,4 +46,9 @@ pub mod stability;
 pub mod tfc;
 
 pub use error::MorError;
+
+/// The README's library example, compiled and run as a doc test.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+pub struct ReadmeExample;
 pub use problem::Problem;
