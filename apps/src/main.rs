@@ -3,7 +3,6 @@
 //! Every subcommand runs unchanged under `mpiexec -n K`; with `--json` it prints one JSON
 //! object on stdout (rank 0) and logs on stderr.
 
-mod bench;
 mod cmd_couple;
 mod cmd_demo;
 mod cmd_eigen;
@@ -16,11 +15,10 @@ mod cmd_plan;
 mod cmd_reduce;
 mod cmd_tfc;
 mod reduce_out;
-mod util;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use femor_distmat::Runtime;
+use femor_cli::{startup, util};
 
 #[derive(Parser)]
 #[command(name = "femor", version, about = "Model order reduction of large FE models for multibody simulation", long_about = None)]
@@ -30,6 +28,14 @@ struct Cli {
     log: String,
     #[command(subcommand)]
     command: Command,
+}
+
+/// `femor bench …`: everything after `bench` goes to the `femor-bench` binary.
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Suites and options of `femor-bench` (`femor bench --help` lists them)
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+    args: Vec<String>,
 }
 
 #[derive(Subcommand)]
@@ -56,44 +62,16 @@ enum Command {
     Info(cmd_info::Args),
     /// The main job on a built-in model (what `make demo` runs).
     Demo(cmd_demo::Args),
-    /// Run a benchmark suite and record its figures under bench/.
-    Bench(bench::Args),
-    /// Internal: one benchmark worker run (launched by `femor bench`, possibly under mpiexec).
-    #[command(hide = true)]
-    BenchWorker(bench::WorkerArgs),
+    /// Run benchmark suites and record their figures under bench/ (runs `femor-bench`).
+    #[command(disable_help_flag = true)]
+    Bench(BenchArgs),
 }
 
 fn main() {
-    // Blocks of 4 MiB and more (panels, contribution blocks, messages) get their own
-    // mappings, returned to the system when freed: glibc's adaptive threshold would
-    // otherwise move them into the heap after the first free, where a factorization's
-    // freed panels stay resident (out of core, that is most of its memory).
-    // FEMOR_MMAP_THRESHOLD (bytes; 0: glibc's adaptive default) trades that against the
-    // page faults of fresh mappings.
-    let threshold = match std::env::var("FEMOR_MMAP_THRESHOLD") {
-        Err(_) => 4 << 20,
-        Ok(v) => v.trim().parse::<i32>().ok().filter(|&t| t >= 0).unwrap_or_else(|| {
-            eprintln!("femor: FEMOR_MMAP_THRESHOLD={v:?} is not a byte count (0 … 2147483647; 0: glibc's adaptive default)");
-            std::process::exit(2)
-        }),
-    };
-    if threshold > 0 {
-        // SAFETY: mallopt only changes allocator parameters, before any thread starts
-        unsafe {
-            libc::mallopt(libc::M_MMAP_THRESHOLD, threshold);
-        }
-    }
+    startup::set_mmap_threshold("femor");
     let cli = Cli::parse();
-    let filter =
-        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
-    let rt = match mpi_wanted().and_then(|launched| Runtime::init_if(launched).map_err(|e| e.to_string())) {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("femor: {e}");
-            std::process::exit(2);
-        }
-    };
+    startup::init_logging(&cli.log);
+    let rt = startup::runtime("femor");
     let comm = rt.world();
     let result: Result<()> = match cli.command {
         Command::Generate(a) => cmd_generate::run(&comm, a),
@@ -107,8 +85,11 @@ fn main() {
         Command::Couple(a) => cmd_couple::run(&comm, a),
         Command::Info(a) => cmd_info::run(&comm, a),
         Command::Demo(a) => cmd_demo::run(&comm, &rt, a),
-        Command::Bench(a) => bench::run(&comm, a),
-        Command::BenchWorker(a) => bench::worker(&comm, a),
+        Command::Bench(a) => {
+            drop(comm);
+            drop(rt);
+            std::process::exit(run_bench(&a.args));
+        }
     };
     if let Err(e) = result {
         // every rank reports; the message carries the file, line or DOF
@@ -119,20 +100,19 @@ fn main() {
     }
 }
 
-/// Whether to initialize MPI: `FEMOR_MPI=auto` (the default) when an MPI launcher started
-/// this process, `always` or `never` to decide regardless.
-fn mpi_wanted() -> std::result::Result<bool, String> {
-    let launched = || femor_distmat::comm::started_by_mpi_launcher(|v| std::env::var(v).ok());
-    match std::env::var("FEMOR_MPI").as_deref().map(str::trim) {
-        Err(_) | Ok("auto") => Ok(launched()),
-        Ok("always") => Ok(true),
-        Ok("never") => {
-            if launched() {
-                Err("FEMOR_MPI=never, but an MPI launcher started this process (every rank would run alone)".into())
-            } else {
-                Ok(false)
-            }
+/// Runs the `femor-bench` binary beside this one (or on PATH) with `args` and returns its
+/// exit status.
+fn run_bench(args: &[String]) -> i32 {
+    let beside = std::env::current_exe().ok().map(|e| e.with_file_name("femor-bench")).filter(|p| p.is_file());
+    let exe = beside.unwrap_or_else(|| "femor-bench".into());
+    match std::process::Command::new(&exe).args(args).status() {
+        Ok(s) => s.code().unwrap_or(1),
+        Err(e) => {
+            eprintln!(
+                "femor: cannot start {} ({e}): the benchmarks are the femor-bench binary of the workspace (`cargo build --release --workspace --bins`)",
+                exe.display()
+            );
+            1
         }
-        Ok(v) => Err(format!("FEMOR_MPI={v:?} is not one of auto, always, never")),
     }
 }

@@ -4,10 +4,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use femor_cli::plot::{Chart, Series};
 use femor_distmat::Comm;
 use femor_io::result::{write_result, ReducedModel};
 use femor_mor::pipeline::{error_table, RunReport};
-use femor_mor::plot::{Chart, Series};
 use serde_json::json;
 
 /// The configuration's name of a method kind (`modal`, `craig-bampton`, `moment-matching`).
@@ -36,7 +36,7 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
 
 /// Writes `chart` as `stem.svg` and `stem.png` in `dir`. A PNG that cannot be rendered
 /// (no system font) is a warning: the SVG, which needs none, is still written.
-pub fn write_chart(dir: &Path, stem: &str, chart: &femor_mor::plot::Chart, written: &mut Vec<PathBuf>) -> Result<()> {
+pub fn write_chart(dir: &Path, stem: &str, chart: &femor_cli::plot::Chart, written: &mut Vec<PathBuf>) -> Result<()> {
     let p = dir.join(format!("{stem}.svg"));
     write_atomic(&p, &chart.to_svg())?;
     written.push(p);

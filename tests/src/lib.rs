@@ -11,6 +11,8 @@
 //! see `.cargo/config.toml`), else `mpiexec`. Open MPI launchers get
 //! `--allow-run-as-root --oversubscribe`.
 
+pub mod stability;
+
 use std::io::Read;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -245,7 +245,7 @@ fn far_modes_are_finished_by_slicing() {
 /// reductions.
 #[test]
 fn calculix_singular_mass_case_meets_the_stability_bar() {
-    use femor_mor::stability::{calculix_case, run_case, SuiteOptions};
+    use femor_tests::stability::{calculix_case, run_case, SuiteOptions};
     let comm = Comm::single();
     let case = calculix_case(&comm, &model_dir()).unwrap();
     let r = run_case(&comm, &case, &SuiteOptions::default());

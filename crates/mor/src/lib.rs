@@ -28,7 +28,7 @@
 //! The steps a reader follows: [`problem`] (K, M, the clamped variant, input sets),
 //! [`session`] (the shared analysis, factorizations and modes), one module per method
 //! ([`modal`], [`cms`], [`krylov`]), [`project`], [`tfc`] (transfer functions and their
-//! error), [`pipeline`] (a whole configured run), [`plot`] (SVG figures).
+//! error), [`pipeline`] (a whole configured run).
 
 pub mod cms;
 pub mod dense;
@@ -38,11 +38,9 @@ pub mod invariants;
 pub mod krylov;
 pub mod modal;
 pub mod pipeline;
-pub mod plot;
 pub mod problem;
 pub mod project;
 pub mod session;
-pub mod stability;
 pub mod tfc;
 
 pub use error::MorError;

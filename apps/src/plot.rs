@@ -3,7 +3,7 @@
 //! with `resvg` (pure Rust) using the system's fonts.
 //!
 //! ```
-//! use femor_mor::plot::{Chart, Series};
+//! use femor_cli::plot::{Chart, Series};
 //! let chart = Chart {
 //!     title: "error".into(), x_label: "f [Hz]".into(), y_label: "e".into(),
 //!     log_x: false, log_y: true,
@@ -14,7 +14,7 @@
 
 use std::fmt::Write;
 
-use crate::MorError;
+use anyhow::{anyhow, Result};
 
 /// One line of a chart.
 pub struct Series {
@@ -143,7 +143,7 @@ impl Chart {
 /// size. Text needs a system font: the generic `sans-serif` family is mapped to the first
 /// installed sans face (DejaVu Sans on Debian); with no font at all this is an error rather
 /// than a picture without labels.
-pub fn svg_to_png(svg: &str, scale: f32) -> Result<Vec<u8>, MorError> {
+pub fn svg_to_png(svg: &str, scale: f32) -> Result<Vec<u8>> {
     use resvg::{tiny_skia, usvg};
     let mut opt = usvg::Options::default();
     let db = opt.fontdb_mut();
@@ -157,25 +157,23 @@ pub fn svg_to_png(svg: &str, scale: f32) -> Result<Vec<u8>, MorError> {
             .or_else(|| names.iter().find(|n| n.contains("Sans")).or(names.first()).map(|s| s.to_string()))
     };
     let Some(family) = family else {
-        return Err(MorError::Invalid(
-            "PNG plot: no system font found for the labels (install fonts-dejavu-core; the SVG plots need none)".into(),
+        return Err(anyhow!(
+            "PNG plot: no system font found for the labels (install fonts-dejavu-core; the SVG plots need none)"
         ));
     };
     db.set_sans_serif_family(family);
-    let tree =
-        usvg::Tree::from_str(svg, &opt).map_err(|e| MorError::Invalid(format!("PNG plot: the SVG does not parse: {e}")))?;
+    let tree = usvg::Tree::from_str(svg, &opt).map_err(|e| anyhow!("PNG plot: the SVG does not parse: {e}"))?;
     let size = tree.size();
     let (w, h) = ((size.width() * scale).ceil() as u32, (size.height() * scale).ceil() as u32);
-    let mut pixmap =
-        tiny_skia::Pixmap::new(w, h).ok_or_else(|| MorError::Invalid(format!("PNG plot: cannot allocate {w} × {h} pixels")))?;
+    let mut pixmap = tiny_skia::Pixmap::new(w, h).ok_or_else(|| anyhow!("PNG plot: cannot allocate {w} × {h} pixels"))?;
     pixmap.fill(tiny_skia::Color::WHITE);
     resvg::render(&tree, tiny_skia::Transform::from_scale(scale, scale), &mut pixmap.as_mut());
-    pixmap.encode_png().map_err(|e| MorError::Invalid(format!("PNG plot: encoding failed: {e}")))
+    pixmap.encode_png().map_err(|e| anyhow!("PNG plot: encoding failed: {e}"))
 }
 
 impl Chart {
     /// The chart as PNG bytes (1600 × 1000 pixels: the SVG at twice its size).
-    pub fn to_png(&self) -> Result<Vec<u8>, MorError> {
+    pub fn to_png(&self) -> Result<Vec<u8>> {
         svg_to_png(&self.to_svg(), 2.0)
     }
 }

@@ -6,7 +6,7 @@
 //!
 //! ```no_run
 //! use femor_distmat::Comm;
-//! use femor_mor::stability::{hard_cases, run_case, CaseSize, SuiteOptions};
+//! use femor_tests::stability::{hard_cases, run_case, CaseSize, SuiteOptions};
 //! let comm = Comm::single();
 //! for case in hard_cases(&comm, CaseSize::Small).unwrap() {
 //!     let r = run_case(&comm, &case, &SuiteOptions::default());
@@ -32,8 +32,8 @@ use femor_io::generate::{generate, ElementKind, GeneratorSpec, Material, Shape};
 use femor_io::model::{DofTable, FeModel, NodeTable};
 use femor_multifrontal::{Analysis, AnalysisOptions, Factor, FactorOptions, RefineOptions};
 
-use crate::problem::Problem;
-use crate::session::Session;
+use femor_mor::problem::Problem;
+use femor_mor::session::Session;
 
 /// How big the generated cases are.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -840,7 +840,7 @@ pub fn calculix_case(comm: &Comm, dir: &std::path::Path) -> Result<HardCase, Str
 /// above index k (geometric mean of two neighbours at least 2 % apart), in Hz.
 fn mm_point_hz(lam: &[f64], k: usize) -> f64 {
     let j = (k..lam.len().saturating_sub(1)).find(|&j| lam[j] > 0.0 && lam[j + 1] > 1.02 * lam[j]);
-    j.map(|j| crate::dense::hz((lam[j] * lam[j + 1]).sqrt())).unwrap_or(100.0)
+    j.map(|j| femor_mor::dense::hz((lam[j] * lam[j + 1]).sqrt())).unwrap_or(100.0)
 }
 
 fn lower(s: &str) -> String {
@@ -1044,7 +1044,7 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
             );
             let mut config = femor_io::config::RunConfig::from_toml_str(&cfg, "stability case").map_err(|e| e.to_string())?;
             config.solver.static_pivoting = opts.static_pivoting;
-            let report = crate::pipeline::run(comm, &case.model, &config, |_| {}).map_err(|e| e.to_string())?;
+            let report = femor_mor::pipeline::run(comm, &case.model, &config, |_| {}).map_err(|e| e.to_string())?;
             for m in &report.methods {
                 let (med, max) = m.curve.as_ref().map(|c| (c.median, c.max)).unwrap_or((f64::NAN, f64::NAN));
                 r.reductions.push((m.label.clone(), med, max));

@@ -1,4 +1,4 @@
-//! Suite `stability`: every hard case of `femor_mor::stability` under three solver
+//! Suite `stability`: every hard case of `femor_tests::stability` under three solver
 //! settings — the default (delayed pivots, symmetric equilibration), static pivoting with
 //! refinement, and delayed pivots without equilibration — with the verdict, backward
 //! errors, inertia and time of each; the eigensolver and the reductions under the first
@@ -6,7 +6,7 @@
 
 use anyhow::Result;
 use femor_distmat::Comm;
-use femor_mor::stability::{calculix_case, hard_cases, run_case, CaseResult, CaseSize, SuiteOptions};
+use femor_tests::stability::{calculix_case, hard_cases, run_case, CaseResult, CaseSize, SuiteOptions};
 use serde_json::{json, Value};
 
 pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
@@ -35,7 +35,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
         "{} hard cases: generated ones ({} DOF bars, hex20; references: dense shift-invert eigenvalues with Rayleigh-quotient refinement of the lowest, a dense LU solve, a dense null(M)) and {calculix}; 1 rank. Acceptance: backward error ≤ 1e-14 after ≤ 3 refinement steps, inertia equal to the reference count, eigen residuals ≤ τ = 1e-8, frequencies within 1e-6 of the reference, returned eigenvectors M-orthonormal to {:.0e} and (singular M) with components along null(M) ≤ τ and femor's null(M) dimension equal to the reference's — or an error naming the cause. Columns per setting: verdict, backward error before → after refinement (steps). A failure is *warned* when femor stopped with an error or printed a warning (static pivoting's replaced pivots, with their DOF), *silent* when it returned its numbers without a word.\n\n",
         cases.len(),
         if quick { "≈ 400–800" } else { "≈ 1 500–3 000" },
-        femor_mor::stability::M_ORTHONORMALITY_TOL
+        femor_tests::stability::M_ORTHONORMALITY_TOL
     );
     md.push_str("| case | what | default: verdict | be (steps) | fwd error | inertia | eigen: res / freq err / ‖ΦᵀMΦ−I‖ | null(M): femor / ref, component | TF median: modal+static / CB / MM | static pivoting: verdict | be (steps) | no equilibration: verdict | be (steps) |\n|---|---|---|---|---:|---|---|---|---:|---|---|---|---|\n");
     let short = |r: &CaseResult| -> String {

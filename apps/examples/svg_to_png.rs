@@ -1,6 +1,6 @@
-//! Renders an SVG written by `femor_mor::plot` (e.g. a bench plot) to PNG at twice its size.
+//! Renders an SVG written by `femor_cli::plot` (e.g. a bench plot) to PNG at twice its size.
 //!
-//! `cargo run --release -p femor-mor --example svg_to_png -- plot.svg plot.png`
+//! `cargo run --release -p femor --example svg_to_png -- plot.svg plot.png`
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -8,6 +8,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err("usage: svg_to_png IN.svg OUT.png".into());
     };
     let svg = std::fs::read_to_string(src)?;
-    std::fs::write(dst, femor_mor::plot::svg_to_png(&svg, 2.0)?)?;
+    std::fs::write(dst, femor_cli::plot::svg_to_png(&svg, 2.0)?)?;
     Ok(())
 }

@@ -1,9 +1,12 @@
-//! `femor bench`: benchmark suites whose figures are written to `bench/results/*.json`
-//! and rendered into `bench/RESULTS.md` (regenerated from the JSON, never hand-edited).
+//! `femor-bench` (also `femor bench …`): benchmark suites whose figures are written to
+//! `bench/results/*.json` and rendered into `bench/RESULTS.md` (regenerated from the JSON,
+//! never hand-edited).
 //!
-//! The driver runs each measurement in a worker process (`femor bench-worker …`), on one
+//! The driver runs each measurement in a worker process (`femor-bench worker …`), on one
 //! rank with all threads and under `mpiexec -n 2` with one thread per rank, so that MPI
-//! initialization stays one per process and layouts are compared in the same run.
+//! initialization stays one per process and layouts are compared in the same run; whole
+//! jobs run as `femor` commands (the binary beside this one), each in its own process,
+//! and the peers as the scripts of `../shared/peers/`.
 
 mod eigen;
 mod export;
@@ -20,8 +23,51 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context, Result};
+use clap::Parser;
+use femor_cli::{startup, util};
 use femor_distmat::Comm;
 use serde_json::{json, Value};
+
+#[derive(Parser)]
+#[command(name = "femor-bench", version, about = "femor's benchmark suites, side by side with the peer solvers")]
+struct Cli {
+    #[command(flatten)]
+    args: Args,
+}
+
+#[derive(Parser)]
+#[command(name = "femor-bench worker", about = "one benchmark worker run (launched by the driver, possibly under mpiexec)")]
+struct WorkerCli {
+    #[command(flatten)]
+    args: WorkerArgs,
+}
+
+fn main() {
+    startup::set_mmap_threshold("femor-bench");
+    let argv: Vec<String> = std::env::args().collect();
+    // `femor-bench worker …` is one measurement; anything else is the driver
+    let is_worker = argv.get(1).is_some_and(|a| a == "worker");
+    let (worker_args, driver_args) = if is_worker {
+        let rest = std::iter::once("femor-bench worker".to_string()).chain(argv[2..].iter().cloned());
+        (Some(WorkerCli::parse_from(rest).args), None)
+    } else {
+        (None, Some(Cli::parse().args))
+    };
+    startup::init_logging("info");
+    let rt = startup::runtime("femor-bench");
+    let comm = rt.world();
+    let result = match (worker_args, driver_args) {
+        (Some(w), _) => worker(&comm, w),
+        (None, Some(a)) => run(&comm, a),
+        (None, None) => unreachable!("one of the two was parsed"),
+    };
+    if let Err(e) = result {
+        eprintln!("femor-bench: error (rank {}): {e:#}", comm.rank());
+        drop(comm);
+        drop(rt);
+        std::process::exit(1);
+    }
+}
 
 pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability", "pcg", "scaling"];
 
@@ -99,26 +145,40 @@ impl Layout {
     }
 }
 
-/// This femor binary in `layout`: under the launcher with `-n ranks` when there are
-/// several, `--log warn`, and `RAYON_NUM_THREADS` set to the layout's threads.
+/// The `femor` binary beside this one, in `layout`, logging warnings only: a whole job
+/// in its own process, as a user runs it.
 pub fn femor_command(layout: Layout) -> Result<Command> {
-    let exe = std::env::current_exe().context("locating the femor binary")?;
+    let exe = std::env::current_exe().context("locating the femor-bench binary")?.with_file_name("femor");
+    anyhow::ensure!(
+        exe.is_file(),
+        "{} is missing: build the workspace's binaries (cargo build --release --workspace --bins)",
+        exe.display()
+    );
+    let mut cmd = launched(&exe, layout);
+    cmd.arg("--log").arg("warn");
+    Ok(cmd)
+}
+
+/// `exe` in `layout`: under the MPI launcher with `-n ranks` when there are several, and
+/// `RAYON_NUM_THREADS` set to the layout's threads.
+fn launched(exe: &Path, layout: Layout) -> Command {
     let mut cmd = if layout.ranks > 1 {
-        let (prog, flags) = launcher();
+        let (prog, flags) = femor_tests::launcher();
         let mut c = Command::new(prog);
-        c.args(flags).arg("-n").arg(layout.ranks.to_string()).arg(&exe);
+        c.args(flags).arg("-n").arg(layout.ranks.to_string()).arg(exe);
         c
     } else {
-        Command::new(&exe)
+        Command::new(exe)
     };
-    cmd.arg("--log").arg("warn").env("RAYON_NUM_THREADS", layout.threads.to_string());
-    Ok(cmd)
+    cmd.env("RAYON_NUM_THREADS", layout.threads.to_string()).env("RUST_LOG", "warn");
+    cmd
 }
 
 /// Runs the worker for `suite` in `layout` and returns the JSON it printed.
 pub fn run_worker(layout: Layout, suite: &str, extra: &[String]) -> Result<Value> {
-    let mut cmd = femor_command(layout)?;
-    cmd.arg("bench-worker").arg(suite).args(extra);
+    let exe = std::env::current_exe().context("locating the femor-bench binary")?;
+    let mut cmd = launched(&exe, layout);
+    cmd.arg("worker").arg(suite).args(extra);
     let out = cmd.output().with_context(|| format!("starting the {suite} worker"))?;
     if !out.status.success() {
         bail!("{suite} worker ({}) failed: {}\n{}", layout.label(), out.status, String::from_utf8_lossy(&out.stderr));
@@ -130,24 +190,6 @@ pub fn run_worker(layout: Layout, suite: &str, extra: &[String]) -> Result<Value
         bail!("{suite} worker ran on {ranks} ranks, expected {} (mpiexec of another MPI?)", layout.ranks);
     }
     Ok(v)
-}
-
-/// The launcher of the MPI the binary was built with (see tests/src/lib.rs).
-pub fn launcher() -> (String, Vec<String>) {
-    let prog = std::env::var("FEMOR_MPIEXEC").ok().filter(|s| !s.is_empty()).unwrap_or_else(|| {
-        let has = std::env::var_os("PATH")
-            .map(|p| std::env::split_paths(&p).any(|d| d.join("mpiexec.mpich").is_file()))
-            .unwrap_or(false);
-        if has {
-            "mpiexec.mpich".into()
-        } else {
-            "mpiexec".into()
-        }
-    });
-    let v =
-        Command::new(&prog).arg("--version").output().map(|o| String::from_utf8_lossy(&o.stdout).to_string()).unwrap_or_default();
-    let flags = if v.contains("Open MPI") { vec!["--allow-run-as-root".into(), "--oversubscribe".into()] } else { vec![] };
-    (prog, flags)
 }
 
 /// Size of the last-level cache as the kernel reports it (e.g. "480M"), or "unknown".
@@ -185,9 +227,9 @@ fn commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-pub fn run(comm: &Comm, a: Args) -> Result<()> {
+fn run(comm: &Comm, a: Args) -> Result<()> {
     if comm.size() > 1 {
-        bail!("run `femor bench` without mpiexec: it launches its own MPI runs");
+        bail!("run `femor-bench` (`femor bench`) without mpiexec: it launches its own MPI runs");
     }
     let named: Vec<String> = a.suites.iter().chain(&a.suite_flags).cloned().collect();
     let suites: Vec<String> = if named.is_empty() { SUITES.iter().map(|s| s.to_string()).collect() } else { named };
@@ -220,13 +262,13 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {
             std::fs::create_dir_all(&a.out)?;
             write_atomic(&a.out.join("reduce-pareto.svg"), svg.as_bytes())?;
-            write_atomic(&a.out.join("reduce-pareto.png"), &femor_mor::plot::svg_to_png(svg, 2.0)?)?;
+            write_atomic(&a.out.join("reduce-pareto.png"), &femor_cli::plot::svg_to_png(svg, 2.0)?)?;
         }
         for (key, file) in [("memory_svg", "scaling-memory"), ("strong_svg", "scaling-strong")] {
             if let (Some(svg), false) = (figures[key].as_str(), a.quick || a.discard) {
                 std::fs::create_dir_all(&a.out)?;
                 write_atomic(&a.out.join(format!("{file}.svg")), svg.as_bytes())?;
-                write_atomic(&a.out.join(format!("{file}.png")), &femor_mor::plot::svg_to_png(svg, 2.0)?)?;
+                write_atomic(&a.out.join(format!("{file}.png")), &femor_cli::plot::svg_to_png(svg, 2.0)?)?;
             }
         }
         let mut figures = figures;
@@ -367,7 +409,7 @@ fn fmt_duration(s: f64) -> String {
     }
 }
 
-use crate::util::write_atomic;
+use util::write_atomic;
 
 /// Regenerates `RESULTS.md` from every full-suite result file.
 fn render_report(out: &Path) -> Result<()> {
@@ -377,7 +419,7 @@ fn render_report(out: &Path) -> Result<()> {
         .filter(|p| p.extension().is_some_and(|x| x == "json"))
         .collect();
     entries.sort();
-    let mut md = String::from("# femor benchmark results\n\nGenerated by `femor bench` from `bench/results/*.json`; do not edit by hand.\nRatios are measured side by side in one run; times are medians of the stated repetitions with their (min–max) spread.\n");
+    let mut md = String::from("# femor benchmark results\n\nGenerated by `femor bench` (the `femor-bench` binary) from `bench/results/*.json`; do not edit by hand.\nRatios are measured side by side in one run; times are medians of the stated repetitions with their (min–max) spread.\n");
     for p in entries {
         let v: Value = serde_json::from_str(&std::fs::read_to_string(&p)?).with_context(|| format!("parsing {}", p.display()))?;
         md.push_str(&format!(
@@ -388,14 +430,14 @@ fn render_report(out: &Path) -> Result<()> {
             v["date"].as_str().unwrap_or(""),
             v["machine"]["cpu"].as_str().unwrap_or(""),
             v["machine"]["cores"],
-            crate::util::fmt_bytes(v["machine"]["memory_bytes"].as_u64().unwrap_or(0)),
+            util::fmt_bytes(v["machine"]["memory_bytes"].as_u64().unwrap_or(0)),
             v["markdown"].as_str().unwrap_or("")
         ));
     }
     write_atomic(&out.join("RESULTS.md"), md.as_bytes())
 }
 
-pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
+fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
     let v = match a.suite.as_str() {
         "spmm" => spmm::worker(comm, a.dofs, a.reps)?,
         "factor" => factor::worker(comm, a.dofs, a.reps, a.peer_inputs.as_deref())?,
@@ -406,7 +448,7 @@ pub fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
         "pcg-amg" => pcg::worker(comm, a.dofs, a.reps, true)?,
         s => bail!("unknown worker suite {s:?}"),
     };
-    crate::util::print_json(comm, &v);
+    util::print_json(comm, &v);
     Ok(())
 }
 

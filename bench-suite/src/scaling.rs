@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use femor_mor::plot::{Chart, Series};
+use femor_cli::plot::{Chart, Series};
 use serde_json::{json, Value};
 
 use super::Layout;

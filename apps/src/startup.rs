@@ -1,0 +1,63 @@
+//! Process start-up shared by `femor` and `femor-bench`: the allocator's mapping
+//! threshold, the stderr log and the decision whether to initialize MPI.
+
+use femor_distmat::Runtime;
+
+/// Gives blocks of 4 MiB and more (panels, contribution blocks, messages) their own
+/// mappings, returned to the system when freed: glibc's adaptive threshold would otherwise
+/// move them into the heap after the first free, where a factorization's freed panels stay
+/// resident (out of core, that is most of its memory). `FEMOR_MMAP_THRESHOLD` (bytes; 0:
+/// glibc's adaptive default) trades that against the page faults of fresh mappings. Call
+/// it before any thread starts.
+pub fn set_mmap_threshold(program: &str) {
+    let threshold = match std::env::var("FEMOR_MMAP_THRESHOLD") {
+        Err(_) => 4 << 20,
+        Ok(v) => v.trim().parse::<i32>().ok().filter(|&t| t >= 0).unwrap_or_else(|| {
+            eprintln!("{program}: FEMOR_MMAP_THRESHOLD={v:?} is not a byte count (0 … 2147483647; 0: glibc's adaptive default)");
+            std::process::exit(2)
+        }),
+    };
+    if threshold > 0 {
+        // SAFETY: mallopt only changes allocator parameters, before any thread starts
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, threshold);
+        }
+    }
+}
+
+/// Logs to stderr at `level` (error, warn, info, debug, trace), or as `RUST_LOG` says.
+pub fn init_logging(level: &str) {
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
+}
+
+/// The MPI runtime (or the one-process one), initialized as `FEMOR_MPI` says; exits with
+/// status 2 and the reason when that is impossible.
+pub fn runtime(program: &str) -> Runtime {
+    match mpi_wanted().and_then(|launched| Runtime::init_if(launched).map_err(|e| e.to_string())) {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("{program}: {e}");
+            std::process::exit(2);
+        }
+    }
+}
+
+/// Whether to initialize MPI: `FEMOR_MPI=auto` (the default) when an MPI launcher started
+/// this process, `always` or `never` to decide regardless.
+fn mpi_wanted() -> Result<bool, String> {
+    let launched = || femor_distmat::comm::started_by_mpi_launcher(|v| std::env::var(v).ok());
+    match std::env::var("FEMOR_MPI").as_deref().map(str::trim) {
+        Err(_) | Ok("auto") => Ok(launched()),
+        Ok("always") => Ok(true),
+        Ok("never") => {
+            if launched() {
+                Err("FEMOR_MPI=never, but an MPI launcher started this process (every rank would run alone)".into())
+            } else {
+                Ok(false)
+            }
+        }
+        Ok(v) => Err(format!("FEMOR_MPI={v:?} is not one of auto, always, never")),
+    }
+}
