@@ -34,8 +34,10 @@ pub mod isa;
 pub mod numeric;
 pub mod ordering;
 pub mod pages;
+pub mod panel;
 pub mod scaling;
 pub mod solve;
+pub mod stats;
 pub mod store;
 pub mod symbolic;
 pub mod update_kernel;
@@ -47,8 +49,9 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec, ReduceOp};
 use rayon::prelude::*;
 
 pub use error::FactorError;
-pub use numeric::{FactorOptions, FactorStats, Inertia, NumericFactor};
+pub use numeric::{FactorOptions, NumericFactor};
 pub use ordering::Ordering;
+pub use stats::{FactorStats, Inertia, RankStats};
 pub use store::OocOptions;
 pub use symbolic::{AnalysisOptions, Prediction, Symbolic};
 
@@ -345,7 +348,7 @@ impl Factor {
             // the equilibration's last pass finds the largest scaled magnitude on the way
             let mut amax = None;
             if opts.scaling {
-                let e = dist::distributed_equilibration(comm, a, opts.parallel);
+                let e = scaling::distributed_equilibration(comm, a, opts.parallel);
                 (scale, amax) = (e.scale, Some(e.local_max));
             }
             outcome = numeric::factor_rows(sym, a, &scale, amax, opts).map(Some);

@@ -32,7 +32,9 @@ use crate::pages::{PageBuffer, HUGE};
 use crate::store::{narrow, BlockDiagonal, FactorStore, FrontFactor, InCoreStore, OocOptions, OutOfCoreStore};
 use femor_distmat::DistCsr;
 
-use crate::symbolic::{front_flops, trapezoid_entries, Front, Symbolic};
+use crate::panel::trapezoid_entries;
+use crate::stats::{FactorStats, Inertia};
+use crate::symbolic::{front_flops, Front, Symbolic};
 
 /// Options of the numeric phase.
 #[derive(Clone, Debug, PartialEq)]
@@ -79,79 +81,6 @@ impl Default for FactorOptions {
             ooc: None,
             scaling: true,
         }
-    }
-}
-
-/// Sylvester inertia of A: numbers of positive, negative and zero eigenvalues.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct Inertia {
-    pub positive: usize,
-    pub negative: usize,
-    pub zero: usize,
-}
-
-/// Figures of one numeric factorization.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct FactorStats {
-    pub factor_entries: u64,
-    /// panel bytes held in memory (all of them in core)
-    pub factor_bytes: u64,
-    /// panel bytes written to disk by an out-of-core store
-    #[serde(default)]
-    pub factor_bytes_on_disk: u64,
-    pub flops: f64,
-    pub delayed_pivots: usize,
-    pub two_by_two_pivots: usize,
-    pub static_pivots: usize,
-    /// original indices of the DOF whose pivots static pivoting replaced (first 100)
-    #[serde(default)]
-    pub static_pivot_dofs: Vec<usize>,
-    /// replaced pivots that were null (their whole remaining column ≤ null_pivot_tol·max|aᵢⱼ|):
-    /// the matrix is singular there
-    #[serde(default)]
-    pub static_null_pivots: usize,
-    pub null_pivots: usize,
-    /// original indices of the DOF with null pivots (first 100)
-    pub null_pivot_dofs: Vec<usize>,
-    /// nonzero pivots with |d| ≤ tiny_pivot_tol·max|aᵢⱼ| (near-singular directions)
-    pub tiny_pivots: usize,
-    pub inertia: Inertia,
-    pub peak_active_bytes: u64,
-    pub max_front: usize,
-    pub time_s: f64,
-    /// thread-seconds in assembly (A entries, extend-add), dense kernels, panel copies
-    pub time_assembly_s: f64,
-    pub time_dense_s: f64,
-    pub time_copy_s: f64,
-    pub gflops: f64,
-    /// several ranks: each rank's factor bytes, peak active memory, flops and time
-    #[serde(default)]
-    pub per_rank: Vec<crate::dist::RankStats>,
-}
-
-impl FactorStats {
-    /// What a caller should tell the user about a factorization that succeeded: pivots
-    /// that static pivoting replaced (the factor is of a perturbed matrix, its inertia may
-    /// be wrong, and a replaced null pivot means the matrix is singular there).
-    pub fn warnings(&self) -> Vec<String> {
-        let mut w = vec![];
-        if self.static_pivots > 0 {
-            let more = self.static_pivots.saturating_sub(self.static_pivot_dofs.len());
-            let tail = if more > 0 { format!(" and {more} more") } else { String::new() };
-            let nulls = if self.static_null_pivots > 0 {
-                format!(
-                    "; {} of them were null pivots (pivot and its column at round-off): the matrix is singular or nearly so",
-                    self.static_null_pivots
-                )
-            } else {
-                String::new()
-            };
-            w.push(format!(
-                "static pivoting replaced {} pivot(s) by ±√ε·max|aᵢⱼ| at DOF {:?}{tail}{nulls}; the inertia (+{}/−{}) may be wrong and solves rely on iterative refinement",
-                self.static_pivots, self.static_pivot_dofs, self.inertia.positive, self.inertia.negative
-            ));
-        }
-        w
     }
 }
 
@@ -222,7 +151,7 @@ impl Values<'_> {
             // the entries that are factored, those on and right of the diagonal; one rank
             // holds every row, so A's columns are its local columns and there are no ghosts
             Values::Rows { amax: Some(m), .. } => m,
-            Values::Rows { a, scale, amax: None } => crate::dist::scaled_upper_max(a, scale, &[]),
+            Values::Rows { a, scale, amax: None } => crate::scaling::scaled_upper_max(a, scale, &[]),
         }
     }
 }
@@ -268,7 +197,7 @@ impl<'a> Ctx<'a> {
             block: opts.block,
             cb_block: opts.cb_block,
         };
-        let subtree_flops = crate::dist::subtree_flops(sym);
+        let subtree_flops = crate::symbolic::subtree_flops(sym);
         Ctx {
             sym,
             values,
@@ -641,7 +570,7 @@ pub(crate) fn process(ctx: &Ctx<'_>, s: usize) -> Result<(Option<ContributionBlo
     // the panel: the first ne columns
     // out of core the panel is on its way to disk: its buffer comes back from the store
     // into this thread's pool; in core it stays, so it gets its own pages
-    let len = crate::store::panel_len(m, ne);
+    let len = crate::panel::panel_len(m, ne);
     let mut panel = if ctx.opts.ooc.is_some() { ctx.buffers.take_block(len) } else { alloc_large(len) };
     crate::store::pack_panel(&mut panel, &fm, m, ne);
     ctx.buffers.give_front(fm);

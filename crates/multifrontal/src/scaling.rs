@@ -17,6 +17,10 @@
 //! equilibration every DOF is measured against its own row. Sylvester's law keeps the
 //! inertia, and A⁻¹ = S (S A S)⁻¹ S.
 
+use femor_distmat::{Comm, DistCsr};
+use rayon::prelude::*;
+
+use crate::isa::multiversion;
 use crate::symbolic::LowerPattern;
 
 /// Ruiz passes at most (each halves the log-distance of every row maximum from 1).
@@ -101,9 +105,158 @@ pub fn apply(p: &LowerPattern, s: &[f64], values: &mut [f64]) {
     }
 }
 
+/// Largest |aᵢⱼ s_i s_j| by Ruiz's iteration on the distributed rows (the same passes and
+/// powers of two as [`equilibrate`] on a bare lower pattern): the scaling
+/// of this rank's rows, on one rank and on several, with the largest scaled magnitude of
+/// this rank's rows on the way. `parallel`: the passes use the threads of the current
+/// rayon pool. Collective.
+///
+/// A holds both triangles, so each row's maximum is a gather over that row alone: no
+/// column maxima to scatter and send back to their owners, and rows independent on every
+/// thread. The scatter over the upper triangle it replaces (each entry also raised its
+/// column's maximum) was bound by that read-modify-write chain and did not gain from a
+/// second thread: 4.5 ms a pass on the 33 k model, a sixth of its factorization.
+pub fn distributed_equilibration(comm: &Comm, a: &DistCsr, parallel: bool) -> Equilibration {
+    let nl = a.local_nrows();
+    debug_assert_eq!(a.n_owned_cols(), nl, "a square matrix distributed like its rows");
+    // every scaled entry is in its row's maximum, so with s unchanged the largest row
+    // maximum is the largest scaled magnitude
+    let largest = |rmax: &[f64]| rmax.iter().fold(0.0f64, |m, &v| m.max(v));
+    let mut s = vec![1.0f64; nl];
+    for _ in 0..MAX_PASSES {
+        let rmax = scaled_row_maxima(comm, a, &s, parallel);
+        let local_max = largest(&rmax);
+        let done = ruiz_step(&mut s, &rmax);
+        if comm.all_ok(done) {
+            return Equilibration { scale: s, local_max };
+        }
+    }
+    let local_max = largest(&scaled_row_maxima(comm, a, &s, parallel));
+    Equilibration { scale: s, local_max }
+}
+
+/// max_j |aᵢⱼ| s_i s_j of each local row i (s: this rank's rows; the ghost columns' s
+/// imported). Collective.
+fn scaled_row_maxima(comm: &Comm, a: &DistCsr, s: &[f64], parallel: bool) -> Vec<f64> {
+    let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
+    // the owned columns' s, then the ghosts' (a local column index reads it directly)
+    let mut sx = s.to_vec();
+    sx.extend(a.import_plan().import(comm, s));
+    let mut out = vec![0.0; s.len()];
+    let rows = RowsOf { indptr, cols, vals, s, sx: &sx };
+    if parallel {
+        out.par_chunks_mut(ROW_MAXIMA_CHUNK).enumerate().for_each(|(c, out)| row_maxima(rows, c * ROW_MAXIMA_CHUNK, out));
+    } else {
+        row_maxima(rows, 0, &mut out);
+    }
+    out
+}
+
+/// Rows per task of the equilibration's maxima.
+const ROW_MAXIMA_CHUNK: usize = 256;
+
+/// A's local rows in CSR form with a scaling: s of the rows, sx of every local column.
+#[derive(Clone, Copy)]
+struct RowsOf<'a> {
+    indptr: &'a [usize],
+    cols: &'a [u32],
+    vals: &'a [f64],
+    s: &'a [f64],
+    sx: &'a [f64],
+}
+
+multiversion! {
+    /// max_j |aᵢⱼ| s_i s_j of the rows first.. into `out`, one row per entry. Compiled
+    /// for each level of `isa`: the gathers of s_j and the maxima take most of a
+    /// factorization's equilibration.
+    fn row_maxima / row_maxima_at(a: RowsOf<'_>, first: usize, out: &mut [f64]) {
+        for (t, o) in out.iter_mut().enumerate() {
+            let i = first + t;
+            let si = a.s[i];
+            let (c, v) = (&a.cols[a.indptr[i]..a.indptr[i + 1]], &a.vals[a.indptr[i]..a.indptr[i + 1]]);
+            // four maxima side by side: one chain of maxima waits for each compare; a NaN
+            // is passed over, as by `f64::max` (its compare is false), in one instruction
+            let up = |m: f64, w: f64| if w > m { w } else { m };
+            let mut acc = [0.0f64; 4];
+            let (c4, v4) = (c.chunks_exact(4), v.chunks_exact(4));
+            let (ct, vt) = (c4.remainder(), v4.remainder());
+            for (c, v) in c4.zip(v4) {
+                for l in 0..4 {
+                    acc[l] = up(acc[l], v[l].abs() * si * a.sx[c[l] as usize]);
+                }
+            }
+            for (&c, &v) in ct.iter().zip(vt) {
+                acc[0] = up(acc[0], v.abs() * si * a.sx[c as usize]);
+            }
+            *o = up(up(acc[0], acc[1]), up(acc[2], acc[3]));
+        }
+    }
+}
+
+/// A symmetric scaling and the largest magnitude it leaves on this rank.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Equilibration {
+    /// s, one entry per local row (powers of two)
+    pub scale: Vec<f64>,
+    /// max |s_i aᵢⱼ s_j| over this rank's entries on and right of the diagonal
+    pub local_max: f64,
+}
+
+/// max |s_i aᵢⱼ s_j| over this rank's entries on and right of the diagonal (`ghost_scale`:
+/// s of the ghost columns; `s` empty: max |aᵢⱼ|).
+pub(crate) fn scaled_upper_max(a: &DistCsr, s: &[f64], ghost_scale: &[f64]) -> f64 {
+    let n_own = a.n_owned_cols();
+    let (cols, vals) = (a.local_cols(), a.values());
+    (0..a.local_nrows())
+        .into_par_iter()
+        .map(|i| {
+            let (own, ghost) = a.upper_ranges(i);
+            own.chain(ghost)
+                .map(|k| {
+                    let l = cols[k] as usize;
+                    let v = vals[k].abs();
+                    if s.is_empty() {
+                        v
+                    } else {
+                        v * s[i] * if l < n_own { s[l] } else { ghost_scale[l - n_own] }
+                    }
+                })
+                .fold(0.0f64, f64::max)
+        })
+        .reduce(|| 0.0, f64::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_row_maxima_are_the_same_on_every_level() {
+        use crate::isa::{levels, Level};
+        // rows of 0–37 entries (every tail length of the four lanes), a NaN in one
+        let n = 300;
+        let mut indptr = vec![0usize];
+        let (mut cols, mut vals) = (Vec::new(), Vec::new());
+        for i in 0..n {
+            for t in 0..i % 38 {
+                cols.push(((i * 31 + t * 17) % n) as u32);
+                vals.push(if i == 77 && t == 5 { f64::NAN } else { ((i * 7 + t * 13) % 29) as f64 - 14.5 });
+            }
+            indptr.push(cols.len());
+        }
+        let s: Vec<f64> = (0..n).map(|i| 2f64.powi((i % 9) as i32 - 4)).collect();
+        let rows = RowsOf { indptr: &indptr, cols: &cols, vals: &vals, s: &s, sx: &s };
+        let mut base = vec![0.0; n];
+        row_maxima_at(Level::Base, rows, 0, &mut base);
+        let want =
+            |i: usize| (indptr[i]..indptr[i + 1]).map(|k| vals[k].abs() * s[i] * s[cols[k] as usize]).fold(0.0f64, f64::max);
+        assert!((0..n).all(|i| base[i] == want(i)), "baseline against the plain fold");
+        for l in levels() {
+            let mut out = vec![0.0; n - 10];
+            row_maxima_at(l, rows, 10, &mut out);
+            assert!(out.iter().zip(&base[10..]).all(|(a, b)| a.to_bits() == b.to_bits()), "{l:?}");
+        }
+    }
 
     /// The exponent arithmetic equals the library's log₂ and rounding wherever that log₂ is
     /// exact (powers of two and their neighbourhoods far from them), halves included.

@@ -20,6 +20,7 @@ use std::sync::{Arc, Mutex};
 
 use crate::dense::Pivot;
 use crate::error::FactorError;
+use crate::panel::{panel_len, PANEL_BLOCK};
 
 /// The eliminated part of one front: `index` (final positions of its m rows in front
 /// order), the m × ne panel [L₁₁; L₂₁] (unit diagonal implied, 2×2 blocks' sub-diagonal
@@ -81,24 +82,6 @@ impl BlockDiagonal {
     pub fn bytes(&self) -> usize {
         8 * self.diag.len() + 16 * self.two.len()
     }
-}
-
-/// Column width of the blocks in which a panel is stored.
-pub const PANEL_BLOCK: usize = 64;
-
-/// Stored entries of an m × ne panel: L's lower trapezoid (diagonal included), nothing
-/// more. It is kept in column blocks of [`PANEL_BLOCK`] columns, one after the other; a
-/// block of w columns starting at column j₀ holds first the rows below its diagonal block
-/// (an (m − j₀ − w) × w column-major rectangle, the operand of the solves' products), then
-/// its diagonal block's lower triangle packed by columns (w(w+1)/2 entries).
-pub fn panel_len(m: usize, ne: usize) -> usize {
-    crate::symbolic::trapezoid_entries(m, ne) as usize
-}
-
-/// Bytes of the panel an m × ne front leaves in the factor ([`FrontFactor::bytes`] with ne
-/// pivots of their own: no 2×2 pivots).
-pub fn panel_bytes(m: usize, ne: usize) -> u64 {
-    (8 * panel_len(m, ne) + 4 * m + 8 * ne) as u64
 }
 
 /// The column blocks of an m × ne panel: (j₀, w).

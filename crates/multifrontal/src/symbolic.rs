@@ -25,6 +25,7 @@
 
 use crate::error::FactorError;
 use crate::ordering::{self, Graph, Ordering};
+use crate::panel::trapezoid_entries;
 
 /// The pattern of the lower triangle of a symmetric matrix by columns (row ≥ column),
 /// in the original numbering; entries of column j are `rowidx[colptr[j]..colptr[j+1]]`.
@@ -109,7 +110,7 @@ pub struct Prediction {
     pub factor_entries: u64,
     /// floating-point operations of the numeric factorization
     pub flops: f64,
-    /// bytes of the stored factor: panels, index lists and pivots ([`crate::store::panel_bytes`])
+    /// bytes of the stored factor: panels, index lists and pivots ([`crate::panel::panel_bytes`])
     pub factor_bytes: u64,
     /// peak bytes of fronts plus contribution blocks in a sequential postorder traversal
     /// (exact without delayed pivots: `FactorOptions::parallel` off)
@@ -138,11 +139,6 @@ pub struct Symbolic {
 /// triangle updated): Σₖ (m−k−1) divisions + (m−k−1)(m−k) for the rank-1 updates.
 pub fn front_flops(m: usize, ne: usize) -> f64 {
     (0..ne).map(|k| (m - k - 1) as f64 * (1.0 + (m - k) as f64)).sum()
-}
-
-/// Entries of the lower trapezoid of an m × ne panel (diagonal included).
-pub fn trapezoid_entries(m: usize, ne: usize) -> u64 {
-    (ne * (ne + 1) / 2 + ne * (m - ne)) as u64
 }
 
 /// Full symmetric adjacency (no self loops) from the lower pattern.
@@ -613,7 +609,7 @@ fn predict(fronts: &[Front], nsv: usize) -> Prediction {
         let m = c + r;
         p.factor_entries += trapezoid_entries(m, c);
         p.flops += front_flops(m, c);
-        p.factor_bytes += crate::store::panel_bytes(m, c);
+        p.factor_bytes += crate::panel::panel_bytes(m, c);
         p.max_front = p.max_front.max(m);
     }
     p.peak_active_bytes = active_peak(fronts);
@@ -663,6 +659,25 @@ pub(crate) fn active_peak(fronts: &[Front]) -> u64 {
         }
     }
     peak
+}
+
+/// Sums of a per-front quantity over each front's subtree (the front and all its
+/// descendants; fronts are in postorder).
+pub(crate) fn subtree_sums(sym: &Symbolic, own: impl Fn(&Front) -> f64) -> Vec<f64> {
+    let mut w = vec![0.0; sym.fronts.len()];
+    for (s, f) in sym.fronts.iter().enumerate() {
+        w[s] += own(f);
+        if let Some(p) = f.parent {
+            let v = w[s];
+            w[p] += v;
+        }
+    }
+    w
+}
+
+/// Subtree flops: the front's own elimination plus all its descendants'.
+pub(crate) fn subtree_flops(sym: &Symbolic) -> Vec<f64> {
+    subtree_sums(sym, |f| front_flops(f.ncols() + f.rows.len(), f.ncols()))
 }
 
 #[cfg(test)]

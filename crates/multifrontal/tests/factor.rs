@@ -487,7 +487,7 @@ fn a_matrix_with_another_layout_is_refused() {
 /// magnitude on the way.
 #[test]
 fn equilibration_on_rows_equals_the_one_on_the_lower_pattern() {
-    use femor_multifrontal::dist::distributed_equilibration;
+    use femor_multifrontal::scaling::distributed_equilibration;
     use femor_multifrontal::scaling::equilibrate;
     let comm = Comm::single();
     let n = 200;
