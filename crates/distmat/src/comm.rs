@@ -550,6 +550,21 @@ impl Comm {
     pub fn all_ok(&self, ok: bool) -> bool {
         self.allreduce(if ok { 0u64 } else { 1u64 }, ReduceOp::Max) == 0
     }
+
+    /// The lowest rank whose `failure` is `Some`, with its message, on every rank; None when
+    /// no rank failed. Collective: every rank calls it, failed or not, so that the ranks
+    /// agree on an outcome before a collective that a failed rank would skip.
+    pub fn first_failure(&self, failure: Option<&str>) -> Option<(usize, String)> {
+        let mine = if failure.is_some() { self.rank() as u64 } else { u64::MAX };
+        let first = self.allreduce(mine, ReduceOp::Min);
+        if first == u64::MAX {
+            return None;
+        }
+        let first = first as usize;
+        let mut message = if first == self.rank() { failure.unwrap_or_default().as_bytes().to_vec() } else { Vec::new() };
+        self.broadcast_vec(&mut message, first);
+        Some((first, String::from_utf8_lossy(&message).into_owned()))
+    }
 }
 
 /// Messages posted with [`Comm::post`] that may still be on their way: their buffers live

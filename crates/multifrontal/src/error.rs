@@ -1,5 +1,6 @@
 //! Typed errors of the multifrontal solver.
 
+use femor_distmat::Comm;
 use thiserror::Error;
 
 /// Errors of analysis, factorization and solve.
@@ -19,8 +20,28 @@ pub enum FactorError {
     PatternMismatch(String),
     #[error("dimension mismatch: {0}")]
     DimMismatch(String),
+    #[error("{rows} rows: the factor keeps row positions as 32-bit indices, at most 2^32 − 1 rows")]
+    TooManyRows { rows: usize },
     #[error("factor store: {0}")]
     Store(String),
+    #[error("cannot start {0}")]
+    Thread(String),
+    #[error("a message between ranks: {0}")]
+    Protocol(String),
+    #[error("rank {rank} failed: {message}")]
+    OnOtherRank { rank: usize, message: String },
     #[error(transparent)]
     Dist(#[from] femor_distmat::DistError),
+}
+
+/// `r` on every rank that has it, unless another rank failed: then that rank's error as
+/// [`FactorError::OnOtherRank`] (the lowest failed rank's, with its message). Every rank
+/// returns an error when one does, so none goes on into a collective the others skip.
+/// Collective.
+pub(crate) fn agree<T>(comm: &Comm, r: Result<T, FactorError>) -> Result<T, FactorError> {
+    let mine = r.as_ref().err().map(|e| e.to_string());
+    match comm.first_failure(mine.as_deref()) {
+        Some((rank, message)) if r.is_ok() => Err(FactorError::OnOtherRank { rank, message }),
+        _ => r,
+    }
 }

@@ -1,20 +1,12 @@
 //! femor's own loops compiled for the widest vector instructions the processor has.
 //!
-//! ```
-//! use femor_multifrontal::isa::{level, Level};
-//! // what this processor runs: AVX-512, AVX2 with FMA, or baseline x86-64 (SSE2)
-//! let l = level();
-//! assert!(matches!(l, Level::V4 | Level::V3 | Level::Base));
-//! ```
-//!
 //! The crate is built for baseline x86-64, so without help its loops (the panel's column
 //! passes, the pivot search, the assembly of fronts, the equilibration) use two-lane SSE2
 //! while faer's kernels pick AVX-512 at run time. `multiversion!` compiles a function's
 //! body three times — baseline, x86-64-v3 (AVX2, FMA) and x86-64-v4 (AVX-512) — and calls
-//! the widest one the processor runs. A build of everything for the processor
-//! (`-C target-cpu=native`) factored the 33 k model 10 % faster on an AVX-512 machine
-//! (AMD Zen 5; medians of 41 repetitions in three interleaved pairs), and these hot loops
-//! were where the difference lay.
+//! the widest one the processor runs. These hot loops are where a build of everything
+//! for the processor (`-C target-cpu=native`) differs from the baseline build (the
+//! measurement: docs/performance-notes.md).
 //!
 //! (Rust 1.89 on: the AVX-512 target features and safe `#[target_feature]` functions.)
 //!
@@ -74,7 +66,8 @@ fn detect() -> Level {
 }
 
 /// The levels this processor runs, narrowest first (for tests that compare them).
-pub fn levels() -> Vec<Level> {
+#[cfg(test)]
+pub(crate) fn levels() -> Vec<Level> {
     [Level::Base, Level::V3, Level::V4].into_iter().filter(|&l| l <= level()).collect()
 }
 
@@ -124,6 +117,14 @@ pub(crate) use multiversion;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// What the module docs describe, run.
+    #[test]
+    fn the_module_example_runs() {
+        // what this processor runs: AVX-512, AVX2 with FMA, or baseline x86-64 (SSE2)
+        let l = level();
+        assert!(matches!(l, Level::V4 | Level::V3 | Level::Base));
+    }
 
     multiversion! {
         /// Σ xᵢ yᵢ in one chain: the order of the sum fixed

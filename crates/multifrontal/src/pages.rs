@@ -1,23 +1,13 @@
 //! Work arrays in anonymous mappings of their own, for the numeric phase's frontal
 //! matrices.
 //!
-//! ```
-//! use femor_multifrontal::pages::PageBuffer;
-//! let mut b = PageBuffer::zeroed(1000);
-//! assert!(b.len() >= 1000 && b.iter().all(|&v| v == 0.0));
-//! b[999] = 2.0;
-//! b.grow(1 << 20);
-//! assert_eq!(b[999], 2.0);
-//! ```
-//!
 //! Why not `Vec`: a frontal-matrix buffer is reused by front after front and grows
 //! when a larger one comes. malloc grows a chunk of its heap by copying it into a new
 //! chunk, which faults every page of the copy (on these VMs a fresh page costs more than
 //! the arithmetic of most fronts), and `Vec::resize` then writes zeros the assembly writes
 //! again. A mapping of our own grows with `mremap`, which moves the page tables and keeps
-//! every page already touched, and its new pages are zero without a write. On the 421 k
-//! DOF model this took the assembly from 4.3–5.1 to 3.2–3.5 thread-seconds (indefinite
-//! case, the two builds side by side).
+//! every page already touched, and its new pages are zero without a write (the
+//! measurement: docs/performance-notes.md).
 
 use std::ptr::NonNull;
 
@@ -65,6 +55,21 @@ pub(crate) fn advise_huge(ptr: *mut libc::c_void, bytes: usize) {
     }
 }
 
+/// An empty vector with room for `len` entries, with transparent huge pages asked for over
+/// the whole 2 MiB pages of its allocation (from two on): first-touch page faults on base
+/// pages cost more than copying a panel.
+pub(crate) fn huge_vec(len: usize) -> Vec<f64> {
+    let v: Vec<f64> = Vec::with_capacity(len);
+    let bytes = v.capacity() * 8;
+    if bytes >= 2 * HUGE {
+        let start = v.as_ptr() as usize;
+        let aligned = (start + HUGE - 1) & !(HUGE - 1);
+        let end = (start + bytes) & !(HUGE - 1);
+        advise_huge(aligned as *mut libc::c_void, end.saturating_sub(aligned));
+    }
+    v
+}
+
 impl PageBuffer {
     /// An empty buffer (no mapping).
     pub fn new() -> PageBuffer {
@@ -98,11 +103,6 @@ impl PageBuffer {
     /// Entries held (the whole mapping).
     pub fn len(&self) -> usize {
         self.len
-    }
-
-    /// Whether the buffer holds nothing.
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
     }
 
     /// Bytes mapped.
@@ -175,10 +175,20 @@ impl std::fmt::Debug for PageBuffer {
 mod tests {
     use super::*;
 
+    /// What the module docs describe, run.
+    #[test]
+    fn the_module_example_runs() {
+        let mut b = PageBuffer::zeroed(1000);
+        assert!(b.len() >= 1000 && b.iter().all(|&v| v == 0.0));
+        b[999] = 2.0;
+        b.grow(1 << 20);
+        assert_eq!(b[999], 2.0);
+    }
+
     #[test]
     fn buffers_start_zero_and_keep_their_contents_as_they_grow() {
-        assert!(PageBuffer::new().is_empty());
-        assert!(PageBuffer::zeroed(0).is_empty());
+        assert_eq!(PageBuffer::new().len(), 0);
+        assert_eq!(PageBuffer::zeroed(0).len(), 0);
         let mut b = PageBuffer::zeroed(3);
         assert_eq!(b.len(), PAGE / 8);
         for (i, v) in b.iter_mut().enumerate() {

@@ -17,6 +17,7 @@
 //! equilibration every DOF is measured against its own row. Sylvester's law keeps the
 //! inertia, and A⁻¹ = S (S A S)⁻¹ S.
 
+use faer::Par;
 use femor_distmat::{Comm, DistCsr};
 use rayon::prelude::*;
 
@@ -67,7 +68,8 @@ pub(crate) fn ruiz_step(s: &mut [f64], rmax: &[f64]) -> bool {
 
 /// round(log₂(r) / 2), halves away from zero, for a positive finite r: from r's binary
 /// exponent e and whether r is a power of two, exactly (a library log₂, a rounding and an
-/// integer power took ≈ 30 ns a row, 2 ms of the 33 k model's factorization).
+/// integer power cost a visible part of a small model's factorization:
+/// docs/performance-notes.md).
 fn half_log2_rounded(r: f64) -> i32 {
     if r < f64::MIN_POSITIVE {
         // subnormal: no exponent field to read
@@ -108,15 +110,15 @@ pub fn apply(p: &LowerPattern, s: &[f64], values: &mut [f64]) {
 /// Largest |aᵢⱼ s_i s_j| by Ruiz's iteration on the distributed rows (the same passes and
 /// powers of two as [`equilibrate`] on a bare lower pattern): the scaling
 /// of this rank's rows, on one rank and on several, with the largest scaled magnitude of
-/// this rank's rows on the way. `parallel`: the passes use the threads of the current
-/// rayon pool. Collective.
+/// this rank's rows on the way. `par`: [`Par::Rayon`] runs the passes on the threads of the
+/// current rayon pool. Collective.
 ///
 /// A holds both triangles, so each row's maximum is a gather over that row alone: no
 /// column maxima to scatter and send back to their owners, and rows independent on every
-/// thread. The scatter over the upper triangle it replaces (each entry also raised its
-/// column's maximum) was bound by that read-modify-write chain and did not gain from a
-/// second thread: 4.5 ms a pass on the 33 k model, a sixth of its factorization.
-pub fn distributed_equilibration(comm: &Comm, a: &DistCsr, parallel: bool) -> Equilibration {
+/// thread. A scatter over the upper triangle (each entry also raising its column's
+/// maximum) is bound by that read-modify-write chain and does not gain from more threads
+/// (docs/performance-notes.md).
+pub fn distributed_equilibration(comm: &Comm, a: &DistCsr, par: Par) -> Equilibration {
     let nl = a.local_nrows();
     debug_assert_eq!(a.n_owned_cols(), nl, "a square matrix distributed like its rows");
     // every scaled entry is in its row's maximum, so with s unchanged the largest row
@@ -124,27 +126,27 @@ pub fn distributed_equilibration(comm: &Comm, a: &DistCsr, parallel: bool) -> Eq
     let largest = |rmax: &[f64]| rmax.iter().fold(0.0f64, |m, &v| m.max(v));
     let mut s = vec![1.0f64; nl];
     for _ in 0..MAX_PASSES {
-        let rmax = scaled_row_maxima(comm, a, &s, parallel);
+        let rmax = scaled_row_maxima(comm, a, &s, par);
         let local_max = largest(&rmax);
         let done = ruiz_step(&mut s, &rmax);
         if comm.all_ok(done) {
             return Equilibration { scale: s, local_max };
         }
     }
-    let local_max = largest(&scaled_row_maxima(comm, a, &s, parallel));
+    let local_max = largest(&scaled_row_maxima(comm, a, &s, par));
     Equilibration { scale: s, local_max }
 }
 
 /// max_j |aᵢⱼ| s_i s_j of each local row i (s: this rank's rows; the ghost columns' s
 /// imported). Collective.
-fn scaled_row_maxima(comm: &Comm, a: &DistCsr, s: &[f64], parallel: bool) -> Vec<f64> {
+fn scaled_row_maxima(comm: &Comm, a: &DistCsr, s: &[f64], par: Par) -> Vec<f64> {
     let (indptr, cols, vals) = (a.indptr(), a.local_cols(), a.values());
     // the owned columns' s, then the ghosts' (a local column index reads it directly)
     let mut sx = s.to_vec();
     sx.extend(a.import_plan().import(comm, s));
     let mut out = vec![0.0; s.len()];
     let rows = RowsOf { indptr, cols, vals, s, sx: &sx };
-    if parallel {
+    if par != Par::Seq {
         out.par_chunks_mut(ROW_MAXIMA_CHUNK).enumerate().for_each(|(c, out)| row_maxima(rows, c * ROW_MAXIMA_CHUNK, out));
     } else {
         row_maxima(rows, 0, &mut out);

@@ -24,11 +24,11 @@
 use faer::{MatMut, Par};
 use rayon::prelude::*;
 
-use crate::dense::Pivot;
 use crate::error::FactorError;
+use crate::forward_kernel::forward_update;
+use crate::front_ldlt::Pivot;
 use crate::store::{FactorStore, FrontFactor};
 use crate::symbolic::Symbolic;
-use crate::update_kernel::forward_update;
 
 /// Subtrees solved in parallel and the fronts above them.
 #[derive(Clone, Debug, Default)]

@@ -1,7 +1,7 @@
 //! Factor stores: where finished L panels go when they leave their front.
 //!
 //! ```
-//! use femor_multifrontal::dense::Pivot;
+//! use femor_multifrontal::front_ldlt::Pivot;
 //! use femor_multifrontal::store::{BlockDiagonal, FactorStore, InCoreStore, FrontFactor};
 //! let store = InCoreStore::new(1);
 //! store.put(0, FrontFactor { index: vec![0], ne: 1, l: vec![1.0], d: BlockDiagonal::from_pivots(&[Pivot::One(2.0)]) }).unwrap();
@@ -18,8 +18,8 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-use crate::dense::Pivot;
 use crate::error::FactorError;
+use crate::front_ldlt::Pivot;
 use crate::panel::{panel_len, PANEL_BLOCK};
 
 /// The eliminated part of one front: `index` (final positions of its m rows in front
@@ -467,6 +467,32 @@ impl FactorStore for InCoreStore {
     fn bytes_in_core(&self) -> u64 {
         self.bytes.load(std::sync::atomic::Ordering::Relaxed)
     }
+}
+
+/// Refuses to start when the directory cannot hold what the budget leaves for the disk
+/// (the predicted factor bytes plus a quarter for delayed pivots and encoding).
+pub(crate) fn check_disk_space(o: &OocOptions, factor_bytes: u64) -> Result<(), FactorError> {
+    let need = (factor_bytes.saturating_sub(o.budget_bytes) as f64 * 1.25) as u64;
+    let c = std::ffi::CString::new(o.dir.as_os_str().as_encoded_bytes())
+        .map_err(|_| FactorError::Store(format!("out-of-core directory {}: invalid path", o.dir.display())))?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path and `st` a valid out-parameter
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(FactorError::Store(format!(
+            "out-of-core directory {}: {}",
+            o.dir.display(),
+            std::io::Error::last_os_error()
+        )));
+    }
+    let free = st.f_bavail as u64 * st.f_frsize as u64;
+    if free < need {
+        return Err(FactorError::Store(format!(
+            "out-of-core directory {} has {free} bytes free; the factor needs about {need} bytes on disk beyond the {}-byte budget",
+            o.dir.display(),
+            o.budget_bytes
+        )));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -135,7 +135,7 @@ fn predictions_match_the_numeric_phase_without_delays() {
                 .unwrap();
         let p = an.prediction();
         // one thread: the traversal the analysis counts, to the byte
-        let f = Factor::new(&comm, &an, &d, &FactorOptions { parallel: false, ..Default::default() }).unwrap();
+        let f = Factor::new(&comm, &an, &d, &FactorOptions { par: femor_multifrontal::Par::Seq, ..Default::default() }).unwrap();
         let s = f.stats();
         assert_eq!(s.delayed_pivots, 0);
         assert_eq!(p.factor_entries, s.factor_entries);
@@ -510,9 +510,9 @@ fn equilibration_on_rows_equals_the_one_on_the_lower_pattern() {
         }
     }
     let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
-    for parallel in [false, true] {
-        let e = pool.install(|| distributed_equilibration(&comm, &d, parallel));
-        assert_eq!(e.scale, want, "parallel: {parallel}");
-        assert_eq!(e.local_max, amax, "parallel: {parallel}");
+    for par in [femor_multifrontal::Par::Seq, femor_multifrontal::Par::rayon(0)] {
+        let e = pool.install(|| distributed_equilibration(&comm, &d, par));
+        assert_eq!(e.scale, want, "{par:?}");
+        assert_eq!(e.local_max, amax, "{par:?}");
     }
 }

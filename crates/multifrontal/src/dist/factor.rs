@@ -14,9 +14,10 @@ use femor_distmat::{Comm, DistCsr, Outbox, ReduceOp};
 use super::mapping::subtree_schedule;
 use super::messages::*;
 use super::plan::*;
-use crate::dense::{factor_panel, times_d};
 use crate::error::FactorError;
-use crate::numeric::{alloc_large, process, Ctx, FactorOptions, FrontOutcome, Values};
+use crate::front_ldlt::{factor_panel, times_d};
+use crate::numeric::{factor_subtree, Ctx, FactorOptions, FrontOutcome, Values, PARALLEL_FRONT};
+use crate::pages::huge_vec;
 use crate::panel::trapezoid_entries;
 use crate::scaling::distributed_equilibration;
 use crate::stats::RankStats;
@@ -100,7 +101,7 @@ pub fn factor(
 ) -> Result<(DistFactor, FactorStats), FactorError> {
     let t0 = Instant::now();
     let me = comm.rank();
-    let scale = if opts.scaling { distributed_equilibration(comm, a, opts.parallel).scale } else { Vec::new() };
+    let scale = if opts.scaling { distributed_equilibration(comm, a, opts.par).scale } else { Vec::new() };
     let lower = local_lower_values(comm, a, &scale);
     // the values of the subtrees' fronts and of the shared fronts travel apart: the first
     // are freed before the shared fronts, where the factor is largest
@@ -138,7 +139,7 @@ pub fn factor(
     let nf = sym.fronts.len();
     // 1. this rank's subtrees, the largest stack peaks first
     for (s, _, _) in subtree_schedule(sym, &plan.place, me) {
-        let result = if failure.is_none() { process(&ctx, s) } else { Err(FactorError::Store("skipped".into())) };
+        let result = if failure.is_none() { factor_subtree(&ctx, s) } else { Err(FactorError::Store("skipped".into())) };
         let (cb, o) = match result {
             Ok(x) => (x.0, x.1),
             Err(e) => {
@@ -352,7 +353,7 @@ pub(super) fn master_front(
     let shift = |nominal: usize| if nominal < ncol { nominal } else { nominal + ndel };
     let bytes = (8 * m * nfs) as u64;
     ctx.alloc(bytes);
-    let mut panel = alloc_large(m * nfs);
+    let mut panel = huge_vec(m * nfs);
     panel.resize(m * nfs, 0.0);
     if ok {
         let Values::Entries(values) = ctx.values else { unreachable!("several ranks route A's values to their fronts") };
@@ -409,7 +410,7 @@ pub(super) fn master_front(
     ctx.t_assemble.fetch_add((t_dense - t_start).as_nanos() as u64, AtomicOrdering::Relaxed);
     let res = if ok {
         let params = if root { &ctx.params_root } else { &ctx.params_inner };
-        let par = if ctx.opts.parallel && m >= 384 { Par::rayon(0) } else { Par::Seq };
+        let par = if m >= PARALLEL_FRONT { ctx.opts.par } else { Par::Seq };
         Some(factor_panel(&mut panel, m, nfs, &mut perm, params, par))
     } else {
         None
@@ -469,7 +470,7 @@ pub(super) fn owner_front(ctx: &Ctx<'_>, mb: &mut Mailbox<'_>, plan: &DistPlan, 
     let bytes = (8 * ld * hi) as u64;
     ctx.alloc(bytes);
     let t_start = Instant::now();
-    let mut blk = alloc_large(ld * hi);
+    let mut blk = huge_vec(ld * hi);
     blk.resize(ld * hi, 0.0);
     let mut ok = true;
     for &c in &fr.children {
@@ -508,7 +509,7 @@ pub(super) fn owner_front(ctx: &Ctx<'_>, mb: &mut Mailbox<'_>, plan: &DistPlan, 
         times_d(&l[lo..], hi, ld, &pivots, &mut wd);
         if ne > 0 {
             let wm = MatRef::from_column_major_slice(&wd, ld, ne);
-            let par = if ctx.opts.parallel && ld * hi >= 384 * 384 { Par::rayon(0) } else { Par::Seq };
+            let par = if ld * hi >= PARALLEL_FRONT * PARALLEL_FRONT { ctx.opts.par } else { Par::Seq };
             let mut bm = MatMut::from_column_major_slice_mut(&mut blk, ld, hi);
             let (left, diag) = bm.as_mut().split_at_col_mut(lo);
             if lo > 0 {

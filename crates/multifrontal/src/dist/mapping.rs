@@ -74,10 +74,9 @@ pub(crate) fn subtree_schedule(sym: &Symbolic, place: &[Placement], me: usize) -
 }
 
 /// How far above the mean load the most loaded rank may be when the subtrees are dealt:
-/// 1.10 left the 383 k-DOF model's 2 ranks with 1.12 and 0.97 GB of factor and the largest
-/// rank at 0.66 × the one-rank peak; 1.03 gave 1.05 and 1.04 GB, 0.61 ×, at the same time
-/// for factor and solve (more shared fronts make the solve slower, the factorization
-/// faster; measured when the loads were flops alone).
+/// a tight deal balances the ranks' factor memory and lowers the largest rank's peak at the
+/// same factor and solve time (more shared fronts make the solve slower, the
+/// factorization faster; the measurement: docs/performance-notes.md).
 pub const DEAL_TOLERANCE: f64 = 1.03;
 
 /// Subtree-to-rank mapping (Geist and Ng): the heaviest subtree is opened into its

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use femor_distmat::{Comm, Outbox};
 
 use super::plan::*;
-use crate::dense::Pivot;
+use crate::front_ldlt::Pivot;
 
 pub(super) const FRONT_TAG: i32 = 0x6d00;
 pub(super) const K_DELAYED: u64 = 1;

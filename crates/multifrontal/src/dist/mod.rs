@@ -31,7 +31,7 @@
 //! 3. Factorization: each rank factors its subtrees with the one-rank code (threads inside),
 //!    then walks the shared fronts. A master assembles A's entries and the fully summed
 //!    part of the children's contribution blocks, factors its panel
-//!    (`dense::factor_panel`), keeps it in its own factor store and sends L₂₁
+//!    (`front_ldlt::factor_panel`), keeps it in its own factor store and sends L₂₁
 //!    and D to the row owners, which update their rows F₂₂ ← F₂₂ − L₂₁ D L₂₁ᵀ with GEMMs.
 //!    Contribution blocks travel from the ranks holding them straight to the parent's
 //!    master and row owners (point to point, never through one rank); delayed variables

@@ -1,25 +1,15 @@
 //! The forward solve's update y₂ −= L₂₁ y₁ of one panel block, with L₂₁ streamed from
 //! memory once.
 //!
-//! ```
-//! use faer::Mat;
-//! use femor_multifrontal::update_kernel::forward_update;
-//! let l = Mat::from_fn(37, 5, |i, j| (i + 2 * j) as f64);
-//! let y1 = Mat::from_fn(5, 3, |i, j| (i * j) as f64 - 1.0);
-//! let mut y2 = Mat::<f64>::zeros(37, 3);
-//! forward_update(l.as_ref(), y1.as_ref(), y2.as_mut());
-//! assert_eq!(y2[(4, 2)], -(0..5).map(|j| (4 + 2 * j) as f64 * (2 * j) as f64 - (4 + 2 * j) as f64).sum::<f64>());
-//! ```
-//!
 //! Why not faer's GEMM: the solve does 2k flops per entry of L (k right-hand sides, e.g.
 //! 24), so it is bound by how fast L arrives. L₂₁ is a tall column-major block of up to 64
-//! columns; a GEMM kernel reading it unpacked walks 64 columns at once, more streams
-//! than the hardware prefetcher follows, and reaches about 3 GB/s of L on this machine
-//! (measured: 18–19 GFLOP/s for k = 24 on one thread). This kernel takes 8 rows of every
-//! column at a time, keeps 8 × 6 sums in registers per group of 6 right-hand sides, and
-//! prefetches the rows 32 ahead in every column itself: about 5 GB/s (29–31 GFLOP/s) on
-//! the same blocks. The backward update y₁ −= L₂₁ᵀ y₂ reads each column of L₂₁ as one
-//! stream already, and faer's GEMM is as fast there as a kernel of ours.
+//! columns; a GEMM kernel reading it unpacked walks 64 columns at once, more streams than
+//! the hardware prefetcher follows. This kernel takes 8 rows of every column at a time,
+//! keeps 8 × 6 sums in registers per group of 6 right-hand sides, and prefetches the rows
+//! 32 ahead in every column itself, so L arrives at a rate closer to the memory's (the
+//! comparison: docs/performance-notes.md; `femor bench factor` times the solves). The
+//! backward update y₁ −= L₂₁ᵀ y₂ reads each column of L₂₁ as one stream already, and
+//! faer's GEMM is as fast there as a kernel of ours.
 //!
 //! Each entry of y₂ is summed over the columns in order, the same whatever the thread
 //! count. Without AVX2 and FMA the update is faer's GEMM.
@@ -169,6 +159,17 @@ mod avx {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// What the module docs describe, run.
+    #[test]
+    fn the_module_example_runs() {
+        use faer::Mat;
+        let l = Mat::from_fn(37, 5, |i, j| (i + 2 * j) as f64);
+        let y1 = Mat::from_fn(5, 3, |i, j| (i * j) as f64 - 1.0);
+        let mut y2 = Mat::<f64>::zeros(37, 3);
+        forward_update(l.as_ref(), y1.as_ref(), y2.as_mut());
+        assert_eq!(y2[(4, 2)], -(0..5).map(|j| (4 + 2 * j) as f64 * (2 * j) as f64 - (4 + 2 * j) as f64).sum::<f64>());
+    }
     use faer::Mat;
 
     /// The kernel against faer's GEMM on every remainder of rows (0..8 past the strips)

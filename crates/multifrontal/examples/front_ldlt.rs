@@ -3,11 +3,11 @@
 //! numeric phase's distance to the GEMM rate that lies in the front kernel itself.
 //!
 //! ```text
-//! cargo run --release -p femor-multifrontal --example dense_front -- [m nfs threads reps block]
+//! cargo run --release -p femor-multifrontal --example front_ldlt -- [m nfs threads reps block]
 //! ```
 
 use faer::{Mat, Par};
-use femor_multifrontal::dense::{factor_front, PivotParams};
+use femor_multifrontal::front_ldlt::{factor_front, PivotParams};
 use std::time::Instant;
 
 fn main() {
