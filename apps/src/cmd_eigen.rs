@@ -134,7 +134,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     pb.finish_and_clear();
     let sol = &r.solution;
     let st = &sol.stats;
-    let freqs: Vec<f64> = sol.eigenvalues.iter().map(|&l| femor_mor::dense::hz(l)).collect();
+    let freqs: Vec<f64> = sol.eigenvalues.iter().map(|&l| femor_mor::reduced::hz(l)).collect();
     let v = json!({
         "model": a.model.display().to_string(), "n": k.nrows(), "fixed_set": a.fix, "shift": sigma,
         "nev": a.nev, "block_size": st.block_size, "basis_size": st.basis_size, "num_blocks": st.num_blocks, "tol": a.tol,

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
-use femor_mor::dense::hz;
+use femor_mor::reduced::hz;
 use femor_mor::session::Session;
 use femor_mor::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function, RanksPerPoint};
 use femor_mor::Problem;

@@ -132,7 +132,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     let freq_err = |lam: &[f64]| -> Option<f64> {
         let r = ccx.as_ref()?;
         (6..40.min(r.len()).min(lam.len()))
-            .map(|j| (femor_mor::dense::hz(lam[j]) - r[j]).abs() / r[j])
+            .map(|j| (femor_mor::reduced::hz(lam[j]) - r[j]).abs() / r[j])
             .fold(None, |a: Option<f64>, e| Some(a.map_or(e, |a| a.max(e))))
     };
     // (time, time with the check, complete, n_sol, frequency error vs CalculiX) per repetition

@@ -73,7 +73,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             times.push(util::secs(t));
         }
         let body = body.expect("one repetition");
-        let (_, x) = femor_mor::dense::reduced_eigenpairs(red.kr.as_ref(), red.mr.as_ref())?;
+        let (_, x) = femor_mor::reduced::reduced_eigenpairs(red.kr.as_ref(), red.mr.as_ref())?;
         let keep = Mat::from_fn(n, body.nq(), |i, j| x[(i, j + body.dropped_rigid)]);
         let phi = v.mul_small(keep.as_ref())?;
         for _ in 0..reps {
@@ -124,8 +124,8 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     let couple_s = util::secs(t);
     let cp = Problem::new(&comm, &coupled, None)?;
     let mut cs = Session::new(&comm, &cp);
-    let f_orig: Vec<f64> = session.lowest_modes(nmax)?.solution.eigenvalues.iter().map(|&l| femor_mor::dense::hz(l)).collect();
-    let f_cpl: Vec<f64> = cs.lowest_modes(nmax)?.solution.eigenvalues.iter().map(|&l| femor_mor::dense::hz(l)).collect();
+    let f_orig: Vec<f64> = session.lowest_modes(nmax)?.solution.eigenvalues.iter().map(|&l| femor_mor::reduced::hz(l)).collect();
+    let f_cpl: Vec<f64> = cs.lowest_modes(nmax)?.solution.eigenvalues.iter().map(|&l| femor_mor::reduced::hz(l)).collect();
     let dev = f_orig.iter().zip(&f_cpl).skip(6).map(|(a, b)| (a - b).abs() / a).fold(0.0, f64::max);
     md.push_str(&format!(
         "\nRBE3-like reference nodes at both end journals ({} and {} patch nodes, {} DOF eliminated, fit conditions {:.1e} / {:.1e}): coupling {couple_s:.3} s; the {} elastic frequencies of the coupled model differ from the original's by at most {dev:.1e} relative (averaging adds no stiffness).\n",

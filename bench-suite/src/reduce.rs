@@ -9,7 +9,7 @@ use femor_cli::plot::{Chart, Series};
 use femor_distmat::Comm;
 use femor_io::config::RunConfig;
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
-use femor_mor::dense::hz;
+use femor_mor::reduced::hz;
 use femor_mor::session::Session;
 use femor_mor::tfc::{error_curve, frequency_grid, full_transfer, reduced_transfer_function, RanksPerPoint};
 use femor_mor::Problem;

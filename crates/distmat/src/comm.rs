@@ -22,6 +22,10 @@ use std::collections::VecDeque;
 use std::sync::Mutex;
 
 use crate::error::CommError;
+pub use crate::launcher::{started_by_mpi_launcher, LAUNCHER_VARIABLES};
+use crate::outbox::Outbox;
+#[cfg(feature = "mpi")]
+use crate::outbox::PendingSend;
 
 /// Reduction operators for [`Comm::allreduce`] and [`Comm::allreduce_slice`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -41,23 +45,6 @@ pub trait Reducible: Pod + PartialOrd + std::ops::Add<Output = Self> {}
 impl Reducible for f64 {}
 impl Reducible for i64 {}
 impl Reducible for u64 {}
-
-/// Process-manager variables that MPI launchers set in every process they start:
-/// MPICH's and Intel MPI's hydra and Slurm's PMI-1/PMI-2 (`PMI_*`), PMIx (Open MPI 5,
-/// Slurm `--mpi=pmix`) and Open MPI's own `OMPI_COMM_WORLD_SIZE`.
-pub const LAUNCHER_VARIABLES: &[&str] = &["PMI_RANK", "PMI_SIZE", "PMI_FD", "PMI_PORT", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE"];
-
-/// Whether a process whose environment `var` looks up was started by an MPI launcher
-/// (`mpiexec`, `mpirun`, `srun`): one of [`LAUNCHER_VARIABLES`] is set.
-///
-/// ```
-/// use femor_distmat::comm::started_by_mpi_launcher;
-/// assert!(started_by_mpi_launcher(|v| (v == "PMI_RANK").then(|| "0".to_string())));
-/// assert!(!started_by_mpi_launcher(|_| None));
-/// ```
-pub fn started_by_mpi_launcher(var: impl Fn(&str) -> Option<String>) -> bool {
-    LAUNCHER_VARIABLES.iter().any(|v| var(v).is_some())
-}
 
 /// Owns the MPI environment (or nothing, for one process); MPI is finalized when dropped.
 pub struct Runtime {
@@ -567,84 +554,6 @@ impl Comm {
     }
 }
 
-/// Messages posted with [`Comm::post`] that may still be on their way: their buffers live
-/// here until MPI has delivered them. [`Comm::flush`] waits for all of them; dropping a
-/// non-empty outbox waits too, so no buffer is ever freed under MPI's feet.
-#[derive(Default)]
-pub struct Outbox {
-    #[cfg(feature = "mpi")]
-    pending: Vec<PendingSend>,
-}
-
-#[cfg(feature = "mpi")]
-struct PendingSend {
-    requests: Vec<mpi::request::Request<'static, [u8], mpi::request::StaticScope>>,
-    /// the leaked buffers behind the requests, freed once they completed
-    buffers: Vec<*mut [u64]>,
-}
-
-#[cfg(feature = "mpi")]
-impl PendingSend {
-    /// Tests the requests; true (and the buffers freed) when all completed.
-    fn test(&mut self) -> bool {
-        let mut left = Vec::new();
-        for r in self.requests.drain(..) {
-            if let Err(r) = r.test() {
-                left.push(r);
-            }
-        }
-        self.requests = left;
-        if self.requests.is_empty() {
-            self.free();
-            true
-        } else {
-            false
-        }
-    }
-    fn wait(&mut self) {
-        for r in self.requests.drain(..) {
-            r.wait();
-        }
-        self.free();
-    }
-    fn free(&mut self) {
-        for b in self.buffers.drain(..) {
-            // SAFETY: each pointer came from Box::leak in `Comm::post`, and every request
-            // reading it has completed
-            unsafe { drop(Box::from_raw(b)) };
-        }
-    }
-}
-
-impl Outbox {
-    /// Messages not yet known to be delivered.
-    pub fn len(&self) -> usize {
-        #[cfg(feature = "mpi")]
-        {
-            self.pending.len()
-        }
-        #[cfg(not(feature = "mpi"))]
-        0
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    /// Frees the buffers of messages already delivered.
-    pub fn progress(&mut self) {
-        #[cfg(feature = "mpi")]
-        self.pending.retain_mut(|p| !p.test());
-    }
-}
-
-impl Drop for Outbox {
-    fn drop(&mut self) {
-        #[cfg(feature = "mpi")]
-        for p in &mut self.pending {
-            p.wait();
-        }
-    }
-}
-
 impl Comm {
     /// Posts `words` to rank `dest` with `tag` and returns at once (a non-blocking send
     /// that owns its buffer). Large messages travel in chunks behind an 8-byte length;
@@ -680,6 +589,7 @@ impl Comm {
     }
 
     /// Waits until every message of `outbox` has been delivered.
+    #[cfg_attr(not(feature = "mpi"), allow(unused_variables))]
     pub fn flush(&self, outbox: &mut Outbox) {
         #[cfg(feature = "mpi")]
         for mut p in outbox.pending.drain(..) {

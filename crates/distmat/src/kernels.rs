@@ -62,7 +62,7 @@ pub fn block_width(rem: usize) -> usize {
     }
 }
 
-/// Σₑ vals[e] · x[(cols[e] − shift)·k + c0 .. + W]: W columns of a weighted sum of rows of
+/// Σₑ `vals[e] · x[(cols[e] − shift)·k + c0 .. + W]`: W columns of a weighted sum of rows of
 /// a row-major block with k columns. Even and odd entries go to separate accumulators
 /// (summed at the end), so two chains of dependent additions run at once.
 #[inline(always)]

@@ -22,13 +22,16 @@ pub mod error;
 pub mod groups;
 pub mod halo;
 pub mod kernels;
+pub mod launcher;
 pub mod multivec;
+pub mod outbox;
 pub mod product;
 pub mod rowmap;
 
-pub use comm::{Comm, Outbox, ReduceOp, Runtime};
+pub use comm::{Comm, ReduceOp, Runtime};
 pub use csr::{CombinationPlan, DistCsr, IndexSet, SpmmWorkspace};
 pub use error::{CommError, DistError};
 pub use groups::RankGroups;
 pub use multivec::{rigid_body_motions, DistMultiVec};
+pub use outbox::Outbox;
 pub use rowmap::RowMap;

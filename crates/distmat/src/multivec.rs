@@ -14,7 +14,6 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 use crate::comm::{Comm, ReduceOp};
-use crate::csr::DistCsr;
 use crate::error::DistError;
 use crate::rowmap::RowMap;
 
@@ -212,13 +211,6 @@ impl DistMultiVec {
         let mut flat: Vec<f64> = (0..y.ncols).flat_map(|j| (0..x.ncols).map(move |i| (i, j))).map(|(i, j)| g[(i, j)]).collect();
         comm.allreduce_slice(&mut flat, ReduceOp::Sum);
         Ok(Mat::from_fn(x.ncols, y.ncols, |i, j| flat[j * x.ncols + i]))
-    }
-
-    /// Xᵀ A Y (k × j, replicated). Collective.
-    pub fn gram_a(comm: &Comm, x: &DistMultiVec, a: &DistCsr, y: &DistMultiVec) -> Result<Mat<f64>, DistError> {
-        let mut ay = DistMultiVec::zeros(comm, a.row_map().clone(), y.ncols);
-        a.spmm(comm, y, &mut ay)?;
-        DistMultiVec::gram(comm, x, &ay)
     }
 
     /// X · S for a small dense S (k × j), e.g. rotating a basis. Local only.

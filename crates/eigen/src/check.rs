@@ -94,7 +94,7 @@ pub fn rayleigh_ritz(
     let residuals = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
     let before = RayleighResiduals { lambda, residuals, xmx };
     // (the pencil routine reads G's lower triangle and symmetrizes the projected H)
-    let Some((mu, u)) = crate::dense::generalized_symmetric(&h, &g) else {
+    let Some((mu, u)) = crate::projected::generalized_symmetric(&h, &g) else {
         return Ok((before, None));
     };
     let vectors = x.mul_small(u.as_ref())?;

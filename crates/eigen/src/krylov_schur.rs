@@ -17,7 +17,7 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec};
 
 use crate::basis::{random_block, InnerProduct, Orthogonalizer};
 use crate::check::{rayleigh_and_residuals, rayleigh_ritz, true_residuals};
-use crate::dense::{residual_estimates, ritz_pairs};
+use crate::projected::{residual_estimates, ritz_pairs};
 use crate::st::{Operator, ShiftInvert};
 use crate::EigenError;
 

@@ -33,17 +33,17 @@
 //! Layered like SLEPc, each layer testable alone: [`st`] (the spectral transformation
 //! S = (K − σM)⁻¹M through the multifrontal factor, λ = σ + 1/θ), [`basis`] (block
 //! Gram–Schmidt with DGKS re-orthogonalization and SVQB with deflation in the M-inner
-//! product), [`dense`] (the small projected problem), [`krylov_schur`] and [`arnoldi`]
+//! product), [`projected`] (the small projected problem), [`krylov_schur`](mod@krylov_schur) and [`arnoldi`]
 //! (the solver loops), [`check`] (true residuals, the inertia count that proves no
 //! eigenvalue was missed, the null space of M).
 
 pub mod arnoldi;
 pub mod basis;
 pub mod check;
-pub mod dense;
 pub mod driver;
 pub mod error;
 pub mod krylov_schur;
+pub mod projected;
 pub mod rigid;
 pub mod st;
 

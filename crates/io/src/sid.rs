@@ -60,7 +60,7 @@ impl std::str::FromStr for M1Order {
     }
 }
 
-/// One Taylor-expanded matrix A(q) = m0 + Σ_k m1[k] q_k.
+/// One Taylor-expanded matrix A(q) = m0 + Σ_k `m1[k]` q_k.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Taylor {
     pub name: String,
@@ -108,13 +108,13 @@ pub struct SidNode {
     pub id: u64,
     /// name of the reference frame its data are given in
     pub rframe: String,
-    /// position: m0 the undeformed position (3 × 1), m1[k] the translation of mode k
+    /// position: m0 the undeformed position (3 × 1), `m1[k]` the translation of mode k
     pub origin: Taylor,
     /// translational mode shapes (3 × n_q)
     pub phi: Taylor,
     /// rotational mode shapes (3 × n_q; zero where the node has no rotations)
     pub psi: Taylor,
-    /// orientation of the node frame: m0 the initial one, m1[k] = skew(ψ_k)
+    /// orientation of the node frame: m0 the initial one, `m1[k]` = skew(ψ_k)
     pub ap: Taylor,
 }
 
@@ -128,13 +128,13 @@ pub struct Sid {
     /// `ielastq`: one name per coordinate, `… : f Hz`
     pub mode_names: Vec<String>,
     pub nodes: Vec<SidNode>,
-    /// m·c (3 × 1, order 1: m1[k] = C_t row k)
+    /// m·c (3 × 1, order 1: `m1[k]` = C_t row k)
     pub md: Taylor,
     /// inertia tensor about the reference point (3 × 3, symmetric, order 1)
     pub inertia: Taylor,
     /// C_t (n_q × 3, order 1)
     pub ct: Taylor,
-    /// C_r (n_q × 3, order 1: m1[k](i, a) = K_r,a(i, k))
+    /// C_r (n_q × 3, order 1: `m1[k](i, a)` = K_r,a(i, k))
     pub cr: Taylor,
     /// modal mass (n_q × n_q, symmetric)
     pub me: Taylor,

@@ -31,9 +31,9 @@ use femor_io::model::{FeModel, Units};
 use femor_io::result::ReducedModel;
 use femor_io::sid::{Sid, SidNode, Taylor};
 
-use crate::dense::{hz, reduced_eigenpairs};
 use crate::invariants::{mass_invariants, MassInvariants, OMEGA_PAIRS};
 use crate::modal::RIGID_FRACTION;
+use crate::reduced::{hz, reduced_eigenpairs};
 use crate::MorError;
 
 /// Which coordinates the exported body has.
@@ -418,7 +418,7 @@ mod tests {
         // the frequencies of the file (names, and the eigenvalues of its Ke, Me) are the reduction's elastic ones
         let named: Vec<f64> = back.mode_frequencies_hz().into_iter().map(|f| f.unwrap()).collect();
         let from_matrices: Vec<f64> =
-            crate::dense::reduced_eigenvalues(back.ke.m0.as_ref(), back.me.m0.as_ref()).unwrap().into_iter().map(hz).collect();
+            crate::reduced::reduced_eigenvalues(back.ke.m0.as_ref(), back.me.m0.as_ref()).unwrap().into_iter().map(hz).collect();
         for k in 0..10 {
             let f = freqs[6 + k];
             assert!((named[k] - f).abs() <= 1e-3, "named {} vs {f}", named[k]);

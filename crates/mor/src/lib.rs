@@ -31,7 +31,6 @@
 //! error), [`pipeline`] (a whole configured run).
 
 pub mod cms;
-pub mod dense;
 pub mod error;
 pub mod export;
 pub mod invariants;
@@ -40,6 +39,7 @@ pub mod modal;
 pub mod pipeline;
 pub mod problem;
 pub mod project;
+pub mod reduced;
 pub mod session;
 pub mod tfc;
 

@@ -11,11 +11,11 @@ use femor_io::model::FeModel;
 use femor_multifrontal::{AnalysisOptions, FactorOptions, Ordering};
 
 use crate::cms::{constraint_solver_from_config, craig_bampton_basis, ConstraintSolver, CraigBamptonOptions};
-use crate::dense::{hz, reduced_eigenvalues};
 use crate::krylov::{moment_matching_basis, MomentMatchingOptions};
 use crate::modal::{modal_basis, ModalOptions, RIGID_FRACTION};
 use crate::problem::{named_set, Problem};
 use crate::project::{project, Projected};
+use crate::reduced::{hz, reduced_eigenvalues};
 use crate::session::{Session, Timings};
 use crate::tfc::{
     error_curve, frequency_grid, full_transfer, reduced_transfer_function, ErrorCurve, RanksPerPoint, TransferFunction,

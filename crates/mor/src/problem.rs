@@ -108,7 +108,7 @@ impl Problem {
             .collect()
     }
 
-    /// Unit loads at the given problem rows: B (n × p), column c = e_{rows[c]}.
+    /// Unit loads at the given problem rows: B (n × p), column c = `e_{rows[c]}`.
     pub fn unit_loads(&self, comm: &Comm, rows: &[usize]) -> DistMultiVec {
         let map = self.k.row_map().clone();
         let start = map.start(comm.rank());

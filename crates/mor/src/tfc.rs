@@ -10,7 +10,7 @@ use femor_distmat::{Comm, DistMultiVec, RankGroups, ReduceOp};
 use femor_eigen::ShiftedMatrix;
 use femor_multifrontal::{Analysis, Factor, FactorError};
 
-use crate::dense::{reduced_transfer, relative_error};
+use crate::reduced::{reduced_transfer, relative_error};
 use crate::session::Session;
 use crate::MorError;
 

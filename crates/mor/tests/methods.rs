@@ -8,10 +8,10 @@ use femor_io::config::RunConfig;
 use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
 use femor_io::model::FeModel;
 use femor_mor::cms::{craig_bampton_basis, CraigBamptonOptions};
-use femor_mor::dense::reduced_eigenvalues;
 use femor_mor::krylov::{moment_matching_basis, MomentMatchingOptions};
 use femor_mor::modal::{modal_basis, ModalOptions};
 use femor_mor::project::project;
+use femor_mor::reduced::reduced_eigenvalues;
 use femor_mor::session::Session;
 use femor_mor::{MorError, Problem};
 
@@ -177,7 +177,7 @@ fn moment_matching_matches_the_transfer_function_and_its_derivatives() {
         let fm = full_moments(&mut s, &b, sigma, 2 * qj);
         let rm = reduced_moments(&red.kr, &red.mr, &red.br, sigma, 2 * qj);
         for k in 0..2 * qj {
-            let e = femor_mor::dense::relative_error(fm[k].as_ref(), rm[k].as_ref());
+            let e = femor_mor::reduced::relative_error(fm[k].as_ref(), rm[k].as_ref());
             assert!(e < 1e-8, "f = {f} Hz, derivative {k}: relative error {e:e}");
         }
     }
@@ -187,7 +187,7 @@ fn moment_matching_matches_the_transfer_function_and_its_derivatives() {
     let sigma = (2.0 * std::f64::consts::PI * 300.0f64).powi(2);
     let fm = full_moments(&mut s, &b, sigma, 3);
     let rm = reduced_moments(&red.kr, &red.mr, &red.br, sigma, 3);
-    let e: Vec<f64> = (0..3).map(|k| femor_mor::dense::relative_error(fm[k].as_ref(), rm[k].as_ref())).collect();
+    let e: Vec<f64> = (0..3).map(|k| femor_mor::reduced::relative_error(fm[k].as_ref(), rm[k].as_ref())).collect();
     assert!(e[0] < 1e-8 && e[1] < 1e-8 && e[2] > 1e-6, "{e:?}");
 }
 

@@ -101,7 +101,7 @@ pub(crate) enum Tree {
     Distributed(Arc<DistPlan>),
 }
 
-/// The symbolic analysis, held whole (one rank) or as each rank's [`DistPlan`]; the
+/// The symbolic analysis, held whole (one rank) or as each rank's plan (`dist::DistPlan`); the
 /// prediction is known on every rank.
 pub struct Analysis {
     pub(crate) tree: Tree,

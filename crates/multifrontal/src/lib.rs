@@ -20,7 +20,8 @@
 //! predicted factor size, flops and memory — once per sparsity pattern) and [`Factor`]
 //! (the numeric factorization for one set of values, e.g. one shift σ of K − σM, with
 //! solves, iterative refinement and the inertia). The API is distributed: it takes a
-//! [`DistCsr`] and a [`Comm`] and solves for [`DistMultiVec`]s in their row distribution.
+//! [`DistCsr`](femor_distmat::DistCsr) and a [`Comm`](femor_distmat::Comm) and solves for
+//! [`DistMultiVec`](femor_distmat::DistMultiVec)s in their row distribution.
 //! On more than one rank the analysis (ordering, tree) runs on rank 0 on the gathered
 //! pattern, and the factorization and solves are distributed over the ranks by
 //! [`dist`]: subtrees on single ranks, the fronts above them shared, A's values and the

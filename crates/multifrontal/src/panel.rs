@@ -18,7 +18,7 @@ pub fn panel_len(m: usize, ne: usize) -> usize {
     trapezoid_entries(m, ne) as usize
 }
 
-/// Bytes of the panel an m × ne front leaves in the factor ([`FrontFactor::bytes`] with ne
+/// Bytes of the panel an m × ne front leaves in the factor ([`FrontFactor::bytes`](crate::store::FrontFactor::bytes) with ne
 /// pivots of their own: no 2×2 pivots).
 pub fn panel_bytes(m: usize, ne: usize) -> u64 {
     (8 * panel_len(m, ne) + 4 * m + 8 * ne) as u64

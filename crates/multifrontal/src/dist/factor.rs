@@ -368,13 +368,13 @@ pub(super) fn master_front(
             for t in 0..nd {
                 let col = off + t;
                 for u in t..nd {
-                    panel[(off + u) + col * m] += f(w[at]);
+                    panel[(off + u) + col * m] += word_to_f64(w[at]);
                     at += 1;
                 }
                 for i in 0..child.rows.len() {
                     let rp = shift(child.parent_map[i] as usize);
                     let (rr, cc) = if rp >= col { (rp, col) } else { (col, rp) };
-                    panel[rr + cc * m] += f(w[at]);
+                    panel[rr + cc * m] += word_to_f64(w[at]);
                     at += 1;
                 }
             }
@@ -397,7 +397,7 @@ pub(super) fn master_front(
             for i in a..b {
                 let row = shift(pm[i] as usize);
                 for j in 0..j0.min(i + 1) {
-                    panel[row + pm[j] as usize * m] += f(w[at]);
+                    panel[row + pm[j] as usize * m] += word_to_f64(w[at]);
                     at += 1;
                 }
             }
@@ -488,7 +488,7 @@ pub(super) fn owner_front(ctx: &Ctx<'_>, mb: &mut Mailbox<'_>, plan: &DistPlan, 
                 let pi = pm[i] as usize - ncol - lo;
                 for j in j0..=i {
                     let pj = pm[j] as usize - ncol;
-                    blk[pi + pj * ld] += f(w[at]);
+                    blk[pi + pj * ld] += word_to_f64(w[at]);
                     at += 1;
                 }
             }

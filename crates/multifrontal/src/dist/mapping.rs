@@ -85,7 +85,7 @@ pub const DEAL_TOLERANCE: f64 = 1.03;
 /// factored by one rank, the opened fronts above them are shared by all ranks (below
 /// `min_shared_flops` of work, everything stays on rank 0). Masters of shared fronts are
 /// chosen by the least factor bytes so far, and the contribution rows are split so that
-/// master and owners hold similar bytes ([`place_fronts`]).
+/// master and owners hold similar bytes (`place_fronts`).
 pub fn proportional_mapping(sym: &Symbolic, nranks: usize, min_shared_flops: f64) -> Vec<Placement> {
     place_fronts(sym, &map_groups(sym, nranks, min_shared_flops), nranks)
 }

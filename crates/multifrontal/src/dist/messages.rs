@@ -70,7 +70,8 @@ impl Mailbox<'_> {
 }
 
 #[inline]
-pub(super) fn f(w: u64) -> f64 {
+/// The f64 a message word carries (its bits).
+pub(super) fn word_to_f64(w: u64) -> f64 {
     f64::from_bits(w)
 }
 
@@ -90,10 +91,10 @@ pub(super) fn decode_pivots(w: &[u64], at: &mut usize) -> Vec<Pivot> {
     let mut out = Vec::with_capacity(n);
     for _ in 0..n {
         if w[*at] == 0 {
-            out.push(Pivot::One(f(w[*at + 1])));
+            out.push(Pivot::One(word_to_f64(w[*at + 1])));
             *at += 2;
         } else {
-            out.push(Pivot::Two([f(w[*at + 1]), f(w[*at + 2]), f(w[*at + 3])]));
+            out.push(Pivot::Two([word_to_f64(w[*at + 1]), word_to_f64(w[*at + 2]), word_to_f64(w[*at + 3])]));
             *at += 4;
         }
     }

@@ -26,7 +26,7 @@
 //!    *shared* by the ranks of its subtrees: its **master** holds the fully summed columns
 //!    (all m rows × nfs columns, so the threshold pivot test sees whole columns) and its
 //!    **row owners** hold blocks of rows of the contribution block F₂₂.
-//! 2. [`DistPlan`] (built at analysis time on rank 0, scattered): every rank receives only
+//! 2. `DistPlan` (built at analysis time on rank 0, scattered): every rank receives only
 //!    the fronts it works on and the lists of its A entries that other ranks' fronts need.
 //! 3. Factorization: each rank factors its subtrees with the one-rank code (threads inside),
 //!    then walks the shared fronts. A master assembles A's entries and the fully summed
@@ -53,7 +53,7 @@ mod plan;
 mod predict;
 mod solve;
 
-pub use factor::{factor, DistFactor};
-pub use mapping::{map_groups, place_fronts, proportional_mapping, split_shared_fronts, Placement, DEAL_TOLERANCE};
-pub use plan::{DistPlan, EncodedPlans};
+pub(crate) use factor::{factor, DistFactor};
+pub use mapping::{proportional_mapping, Placement, DEAL_TOLERANCE};
+pub(crate) use plan::{DistPlan, EncodedPlans};
 pub use predict::{predict_ranks, RankPrediction};

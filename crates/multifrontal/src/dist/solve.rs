@@ -39,7 +39,7 @@ impl DistFactor {
             for row in part.chunks_exact(k + 1) {
                 let new = row[0] as usize;
                 for c in 0..k {
-                    xp[at(new) + c] = f(row[1 + c]);
+                    xp[at(new) + c] = word_to_f64(row[1 + c]);
                 }
             }
         }
@@ -59,7 +59,7 @@ impl DistFactor {
                     let vals = &w[HEAD + 1 + cnt..];
                     for (t, &r) in rows.iter().enumerate() {
                         for c in 0..k {
-                            xp[at(r) + c] += f(vals[t * k + c]);
+                            xp[at(r) + c] += word_to_f64(vals[t * k + c]);
                         }
                     }
                     child_rows.insert(c, rows);
@@ -102,7 +102,7 @@ impl DistFactor {
                 let w = mb.recv(master(q), K_BWD, s);
                 for (t, &r) in p.index[p.ne..].iter().enumerate() {
                     for c in 0..k {
-                        xp[at(r as usize) + c] = f(w[HEAD + t * k + c]);
+                        xp[at(r as usize) + c] = word_to_f64(w[HEAD + t * k + c]);
                     }
                 }
             }
@@ -142,7 +142,7 @@ impl DistFactor {
                 let i = row[0] as usize - start;
                 let si = if self.scale.is_empty() { 1.0 } else { self.scale[i] };
                 for c in 0..k {
-                    data[i + c * nl] = f(row[1 + c]) * si;
+                    data[i + c * nl] = word_to_f64(row[1 + c]) * si;
                 }
             }
         }

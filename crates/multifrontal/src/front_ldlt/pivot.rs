@@ -32,7 +32,7 @@ pub struct PivotParams {
     /// roots: 1×1 candidates smaller than this are deferred to the final, rank-revealing
     /// pass (largest diagonal first), so that near-null directions are eliminated last
     pub defer_tol: f64,
-    /// panel width; 0: by the front's order ([`panel_width`])
+    /// panel width; 0: by the front's order ([`panel_width`](super::panel_width))
     pub block: usize,
     /// pivot columns per GEMM of the contribution block's update: wide enough for the
     /// GEMM rate (a low-rank update runs well below a rank-256 one), with a scratch

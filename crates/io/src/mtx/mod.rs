@@ -28,6 +28,13 @@ use femor_distmat::{Comm, DistCsr, ReduceOp, RowMap};
 
 use crate::IoError;
 
+mod lines;
+#[cfg(test)]
+mod tests;
+
+pub use lines::Triplets;
+pub(crate) use lines::{parse_lines, LineFormat};
+
 /// Largest number of rows or columns accepted (row pointers alone would need 128 GiB).
 pub const MAX_DIMENSION: usize = 1 << 34;
 
@@ -68,14 +75,6 @@ pub struct MtxHeader {
     /// byte offset of the first entry in the (decompressed) stream
     pub data_offset: u64,
     pub gzip: bool,
-}
-
-/// Entries parsed from a file (0-based indices).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Triplets {
-    pub rows: Vec<usize>,
-    pub cols: Vec<usize>,
-    pub vals: Vec<f64>,
 }
 
 fn ioe(path: &Path, e: std::io::Error) -> IoError {
@@ -209,118 +208,6 @@ fn parse_banner(line: &str) -> Result<(Field, Symmetry), String> {
         s => return Err(format!("symmetry {s:?} is not supported (general, symmetric)")),
     };
     Ok((field, sym))
-}
-
-/// What the entry parser expects on each line.
-#[derive(Clone, Copy)]
-pub(crate) struct LineFormat {
-    pub nrows: usize,
-    pub ncols: usize,
-    pub value: bool,
-    /// reject entries above the diagonal (symmetric files store the lower triangle)
-    pub lower_only: bool,
-    /// swap row and column (files that store the upper triangle, e.g. CalculiX)
-    pub transpose: bool,
-}
-
-#[inline]
-fn skip_ws(b: &[u8], mut p: usize) -> usize {
-    while p < b.len() && (b[p] == b' ' || b[p] == b'\t' || b[p] == b'\r') {
-        p += 1;
-    }
-    p
-}
-
-#[inline]
-fn parse_uint(b: &[u8], p: usize) -> Option<(u64, usize)> {
-    let mut q = p;
-    let mut v: u64 = 0;
-    while q < b.len() && b[q].is_ascii_digit() {
-        v = v.checked_mul(10)?.checked_add((b[q] - b'0') as u64)?;
-        q += 1;
-    }
-    if q == p {
-        None
-    } else {
-        Some((v, q))
-    }
-}
-
-#[inline]
-fn parse_f64(b: &[u8], p: usize) -> Option<(f64, usize)> {
-    let mut q = p;
-    while q < b.len() && !matches!(b[q], b' ' | b'\t' | b'\r' | b'\n') {
-        q += 1;
-    }
-    if q == p {
-        return None;
-    }
-    // ASCII was checked by the caller's token scan; std's parser (Eisel–Lemire) is exact
-    let s = std::str::from_utf8(&b[p..q]).ok()?;
-    let s = s.strip_prefix('+').unwrap_or(s);
-    let v: f64 = s.parse().ok().or_else(|| s.replace(['d', 'D'], "e").parse().ok())?;
-    Some((v, q))
-}
-
-/// Parses entry lines of `b` (complete lines only) into `out`. On error returns the
-/// 0-based line index within `b` and the message. Returns the number of lines seen.
-pub(crate) fn parse_lines(b: &[u8], fmt: LineFormat, out: &mut Triplets) -> Result<u64, (u64, String)> {
-    let mut p = 0;
-    let mut line = 0u64;
-    while p < b.len() {
-        let start = skip_ws(b, p);
-        if start >= b.len() {
-            break;
-        }
-        if b[start] == b'\n' || b[start] == b'%' {
-            // blank or comment line
-            p = match b[start..].iter().position(|&c| c == b'\n') {
-                Some(k) => start + k + 1,
-                None => b.len(),
-            };
-            line += 1;
-            continue;
-        }
-        let (i, q) = parse_uint(b, start).ok_or((line, "expected a row index (a positive integer)".to_string()))?;
-        let q1 = skip_ws(b, q);
-        if q1 == q {
-            return Err((line, "expected whitespace after the row index".into()));
-        }
-        let (j, q) = parse_uint(b, q1).ok_or((line, "expected a column index (a positive integer)".to_string()))?;
-        let mut q = skip_ws(b, q);
-        let v = if fmt.value {
-            let (v, q2) = parse_f64(b, q).ok_or((line, "expected a value".to_string()))?;
-            q = skip_ws(b, q2);
-            if !v.is_finite() {
-                return Err((line, format!("value {v} is not finite")));
-            }
-            v
-        } else {
-            1.0
-        };
-        if q < b.len() && b[q] != b'\n' {
-            return Err((line, "unexpected text after the entry".into()));
-        }
-        let (i, j) = if fmt.transpose { (j, i) } else { (i, j) };
-        if i == 0 || j == 0 {
-            return Err((line, "indices are 1-based: 0 is not a valid index".into()));
-        }
-        if i as usize > fmt.nrows || j as usize > fmt.ncols {
-            return Err((line, format!("entry ({i}, {j}) is outside the {} × {} matrix", fmt.nrows, fmt.ncols)));
-        }
-        if fmt.lower_only && j > i {
-            return Err((
-                line,
-                format!("entry ({i}, {j}) is above the diagonal in a symmetric file (only the lower triangle may be stored)"),
-            ));
-        }
-        out.rows.push(i as usize - 1);
-        out.cols.push(j as usize - 1);
-        out.vals.push(v);
-        p = q + 1;
-        line += 1;
-    }
-    Ok(line)
 }
 
 /// This rank's share of the entry lines: (local triplets, lines seen, first error as
@@ -617,104 +504,4 @@ pub fn write_matrix(comm: &Comm, a: &DistCsr, path: &Path, comment: &str) -> Res
         return Err(IoError::Invalid(format!("{}: rank 0 failed to rename", path.display())));
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn tmpdir(tag: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("femor-mtx-{tag}-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
-
-    fn err_of(content: &[u8]) -> String {
-        let d = tmpdir("err");
-        let p = d.join(format!("x{}.mtx", content.len()));
-        std::fs::write(&p, content).unwrap();
-        let e = read_matrix(&Comm::single(), &p, Triangle::Both).unwrap_err().to_string();
-        std::fs::remove_file(&p).unwrap();
-        e
-    }
-
-    #[test]
-    fn bad_inputs_have_clear_errors() {
-        let h = "%%MatrixMarket matrix coordinate real general\n";
-        assert!(err_of(b"").contains(":1: empty file"));
-        assert!(err_of(b"1 2 3\n").contains("banner"));
-        assert!(err_of(b"%%MatrixMarket matrix array real general\n2 2\n").contains("coordinate"));
-        assert!(err_of(format!("{h}% c\n").as_bytes()).contains("before the size line"));
-        let e = err_of(format!("{h}2 2 3\n1 1 1.0\n2 2 2.0\n").as_bytes());
-        assert!(e.contains("announces 3 entries, the file holds 2 (truncated?)"), "{e}");
-        let e = err_of(format!("{h}2 2 1\n1 1 1.0\n2 2 2.0\n").as_bytes());
-        assert!(e.contains("announces 1 entries, the file holds 2"), "{e}");
-        let e = err_of(format!("{h}2 2 2\n1 1 1.0\n3 1 2.0\n").as_bytes());
-        assert!(e.contains(":4:") && e.contains("outside the 2 × 2"), "{e}");
-        let e = err_of(format!("{h}2 2 2\n1 1 1.0\n0 1 2.0\n").as_bytes());
-        assert!(e.contains(":4:") && e.contains("1-based"), "{e}");
-        let e = err_of(format!("{h}2 2 2\n1 1 nan\n2 1 2.0\n").as_bytes());
-        assert!(e.contains(":3:") && e.contains("not finite"), "{e}");
-        let e = err_of(format!("{h}2 2 2\n1 1 inf\n2 1 2.0\n").as_bytes());
-        assert!(e.contains("not finite"), "{e}");
-        let e = err_of(b"%%MatrixMarket matrix coordinate real symmetric\n2 2 2\n1 1 1.0\n1 2 2.0\n");
-        assert!(e.contains(":4:") && e.contains("above the diagonal"), "{e}");
-        let e = err_of(format!("{h}2 2 1\n1 1 1.0 7\n").as_bytes());
-        assert!(e.contains("unexpected text"), "{e}");
-        let e = err_of(format!("{h}2 2 1\n1 1\n").as_bytes());
-        assert!(e.contains("expected a value"), "{e}");
-        let d = tmpdir("dir");
-        let e = read_matrix(&Comm::single(), &d, Triangle::Both).unwrap_err().to_string();
-        assert!(e.contains("is a directory"), "{e}");
-    }
-
-    #[test]
-    fn truncated_gzip_is_an_error() {
-        let d = tmpdir("gz");
-        let mut body = String::from("%%MatrixMarket matrix coordinate real general\n300 300 300\n");
-        for i in 1..=300 {
-            body.push_str(&format!("{i} {i} {}.5\n", i));
-        }
-        let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
-        enc.write_all(body.as_bytes()).unwrap();
-        let gz = enc.finish().unwrap();
-        let p = d.join("a.mtx.gz");
-        std::fs::write(&p, &gz).unwrap();
-        let a = read_matrix(&Comm::single(), &p, Triangle::Both).unwrap();
-        assert_eq!(a.diagonal()[299], 300.5);
-        std::fs::write(&p, &gz[..gz.len() / 2]).unwrap();
-        let e = read_matrix(&Comm::single(), &p, Triangle::Both).unwrap_err().to_string();
-        assert!(e.contains("truncated or corrupt") || e.contains("truncated?"), "{e}");
-    }
-
-    #[test]
-    fn round_trip_symmetric_pattern_integer() {
-        let d = tmpdir("rt");
-        let p = d.join("s.mtx");
-        std::fs::write(
-            &p,
-            "%%MatrixMarket matrix coordinate real symmetric\n% c\n3 3 4\n1 1 2\n2 1 -1e0\n3 3 4.25\n3 2 1.5D-1\n",
-        )
-        .unwrap();
-        let comm = Comm::single();
-        let a = read_matrix(&comm, &p, Triangle::Both).unwrap();
-        assert_eq!(a.global_nnz(&comm), 6);
-        let lower = read_matrix(&comm, &p, Triangle::Lower).unwrap();
-        assert_eq!(lower.global_nnz(&comm), 4);
-        let q = d.join("out.mtx");
-        write_matrix(&comm, &a, &q, "round trip").unwrap();
-        let b = read_matrix(&comm, &q, Triangle::Both).unwrap();
-        for i in 0..3 {
-            let mut x: Vec<_> = a.row(i).collect();
-            let mut y: Vec<_> = b.row(i).collect();
-            x.sort_by_key(|e| e.0);
-            y.sort_by_key(|e| e.0);
-            assert_eq!(x, y);
-        }
-        std::fs::write(&p, "%%MatrixMarket matrix coordinate pattern general\n2 3 2\n1 3\n2 1\n").unwrap();
-        let pa = read_matrix(&comm, &p, Triangle::Both).unwrap();
-        assert_eq!((pa.nrows(), pa.ncols(), pa.row(0).collect::<Vec<_>>()), (2, 3, vec![(2, 1.0)]));
-        std::fs::write(&p, "%%MatrixMarket matrix coordinate integer general\n1 1 1\n1 1 -7\n").unwrap();
-        assert_eq!(read_matrix(&comm, &p, Triangle::Both).unwrap().diagonal(), vec![-7.0]);
-    }
 }
