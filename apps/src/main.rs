@@ -73,6 +73,8 @@ fn main() {
     startup::init_logging(&cli.log);
     let rt = startup::runtime("femor");
     let comm = rt.world();
+    // a panic on one rank ends every rank instead of leaving them in a collective
+    femor_distmat::abort::abort_on_panic(&comm);
     let result: Result<()> = match cli.command {
         Command::Generate(a) => cmd_generate::run(&comm, a),
         Command::Import(a) => cmd_import::run(&comm, a),

@@ -56,6 +56,7 @@ fn main() {
     startup::init_logging("info");
     let rt = startup::runtime("femor-bench");
     let comm = rt.world();
+    femor_distmat::abort::abort_on_panic(&comm);
     let result = match (worker_args, driver_args) {
         (Some(w), _) => worker(&comm, w),
         (None, Some(a)) => run(&comm, a),

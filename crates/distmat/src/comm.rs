@@ -257,6 +257,20 @@ impl Comm {
     /// Element-wise reduction of `buf` over all ranks, in place.
     pub fn allreduce_slice<T: Reducible>(&self, buf: &mut [T], op: ReduceOp) {
         #[cfg(feature = "mpi")]
+        if std::any::TypeId::of::<T>() == std::any::TypeId::of::<u64>() && op != ReduceOp::Sum {
+            // MPICH compares MPI_UINT64_T as signed in MIN and MAX (u64::MAX came out below
+            // 1): the order of u64 is that of i64 after flipping the top bit, and i64 is
+            // compared right everywhere
+            const TOP: u64 = 1 << 63;
+            let words: &mut [u64] = bytemuck::cast_slice_mut(buf);
+            let mut ordered: Vec<i64> = words.iter().map(|&w| (w ^ TOP) as i64).collect();
+            self.allreduce_slice(&mut ordered, op);
+            for (w, v) in words.iter_mut().zip(ordered) {
+                *w = v as u64 ^ TOP;
+            }
+            return;
+        }
+        #[cfg(feature = "mpi")]
         if let Inner::Mpi(c) = &self.inner {
             use mpi::collective::SystemOperation;
             use mpi::traits::*;

@@ -16,6 +16,7 @@
 //! Layers above see matrices and vectors only through this crate. No operation holds a
 //! global-sized array on one rank except the explicit gathers.
 
+pub mod abort;
 pub mod comm;
 pub mod csr;
 pub mod error;

@@ -36,6 +36,16 @@ fn h5err(path: &Path, e: hdf5::Error) -> IoError {
     IoError::Format { path: path.display().to_string(), msg: e.to_string() }
 }
 
+impl IoError {
+    /// The error with the dataset or group it concerns named in front of its message.
+    fn in_dataset(self, name: &str) -> IoError {
+        match self {
+            IoError::Format { path, msg } => IoError::Format { path, msg: format!("{}: {msg}", name.trim_end_matches('/')) },
+            e => e,
+        }
+    }
+}
+
 /// A temporary sibling of `path` that is renamed onto it when complete.
 pub fn temp_path(path: &Path) -> PathBuf {
     temp_path_with(path, std::process::id())
@@ -286,19 +296,61 @@ pub fn read_header(path: &Path) -> Result<ModelHeader, IoError> {
     })
 }
 
+/// Checks this rank's slice `ptr` of a CSR row-pointer array (rows from `first` on)
+/// against the `nnz` stored entries: it starts at 0 on the first row, never decreases, and
+/// stays within the entries, ending on them at the last row (`last`). The error names the
+/// entry, as a suffix of the array's name.
+fn check_row_pointers(ptr: &[u64], first: usize, nnz: u64, last: bool) -> Result<(), String> {
+    if first == 0 && ptr[0] != 0 {
+        return Err(format!("[0] = {}: the first row must start at 0", ptr[0]));
+    }
+    if let Some(k) = ptr.windows(2).position(|w| w[1] < w[0]) {
+        return Err(format!(
+            "[{}] = {} is below [{}] = {}: row pointers never decrease",
+            first + k + 1,
+            ptr[k + 1],
+            first + k,
+            ptr[k]
+        ));
+    }
+    let end = *ptr.last().expect("one pointer at least");
+    let at = first + ptr.len() - 1;
+    if end > nnz || (last && end != nnz) {
+        return Err(format!("[{at}] = {end}, but the matrix stores {nnz} entries"));
+    }
+    Ok(())
+}
+
 /// Reads one lower-triangle matrix's rows `rows` and expands it to both triangles.
 fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowMap) -> Result<DistCsr, IoError> {
-    let pe = |e| h5err(path, e);
+    let named = |what: &'static str| move |e: hdf5::Error| h5err(path, e).in_dataset(&format!("{g}/{what}"));
     let rows = map.range(comm.rank());
-    let grp = f.group(g).map_err(pe)?;
-    let ptr: Vec<u64> =
-        grp.dataset("indptr").and_then(|d| d.read_slice_1d::<u64, _>(rows.start..rows.end + 1)).map_err(pe)?.to_vec();
+    let grp = f.group(g).map_err(named(""))?;
+    let bad = |msg: String| IoError::Format { path: path.display().to_string(), msg };
+    let size = |what: &'static str| grp.dataset(what).map(|d| d.size()).map_err(named(what));
+    let (nptr, nidx, ndata) = (size("indptr")?, size("indices")?, size("data")?);
+    if nptr != map.n() + 1 {
+        return Err(bad(format!("{g}/indptr has {nptr} entries; a model of n = {} DOF needs {}", map.n(), map.n() + 1)));
+    }
+    if nidx != ndata {
+        return Err(bad(format!("{g}/indices has {nidx} entries but {g}/data has {ndata}")));
+    }
+    let ptr: Vec<u64> = grp
+        .dataset("indptr")
+        .and_then(|d| d.read_slice_1d::<u64, _>(rows.start..rows.end + 1))
+        .map_err(named("indptr"))?
+        .to_vec();
+    check_row_pointers(&ptr, rows.start, nidx as u64, rows.end == map.n()).map_err(|m| bad(format!("{g}/indptr{m}")))?;
     let (s, e) = (ptr[0] as usize, *ptr.last().unwrap() as usize);
     // the arrays as read (no copies: on one rank they are the whole lower triangle)
     let (cols, vals): (Vec<u64>, Vec<f64>) = if e > s {
         (
-            grp.dataset("indices").and_then(|d| d.read_slice_1d::<u64, _>(s..e)).map_err(pe)?.into_raw_vec_and_offset().0,
-            grp.dataset("data").and_then(|d| d.read_slice_1d::<f64, _>(s..e)).map_err(pe)?.into_raw_vec_and_offset().0,
+            grp.dataset("indices")
+                .and_then(|d| d.read_slice_1d::<u64, _>(s..e))
+                .map_err(named("indices"))?
+                .into_raw_vec_and_offset()
+                .0,
+            grp.dataset("data").and_then(|d| d.read_slice_1d::<f64, _>(s..e)).map_err(named("data"))?.into_raw_vec_and_offset().0,
         )
     } else {
         (vec![], vec![])
@@ -316,6 +368,32 @@ fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowM
     Ok(DistCsr::from_lower_rows(comm, map.clone(), &indptr, &cols, &vals)?)
 }
 
+/// Refuses a model whose DOF count is 0 or disagrees with its DOF tables (every rank
+/// reads the same attributes, so every rank refuses alike).
+fn check_dof_tables(f: &hdf5::File, path: &Path, n: usize) -> Result<(), IoError> {
+    let bad = |msg: String| IoError::Format { path: path.display().to_string(), msg };
+    if n == 0 {
+        return Err(bad("attribute n = 0: a model has at least one DOF".into()));
+    }
+    for name in ["dofs/node", "dofs/direction"] {
+        let len = f.dataset(name).map(|d| d.size()).map_err(|e| h5err(path, e).in_dataset(name))?;
+        if len != n {
+            return Err(bad(format!("{name} has {len} entries; attribute n = {n}")));
+        }
+    }
+    Ok(())
+}
+
+/// `r` on every rank that has it, unless another rank failed: then that rank's error (the
+/// lowest failed rank's message), so that every rank stops with the cause. Collective.
+fn agree<T>(comm: &Comm, r: Result<T, IoError>) -> Result<T, IoError> {
+    let mine = r.as_ref().err().map(|e| e.to_string());
+    match comm.first_failure(mine.as_deref()) {
+        Some((rank, message)) if r.is_ok() => Err(IoError::Invalid(format!("{message} (found by rank {rank})"))),
+        _ => r,
+    }
+}
+
 /// Reads a model (collective): each rank reads its block of rows of a uniform row map.
 pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
     let opened = open_model(path);
@@ -327,14 +405,10 @@ pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
     let header = read_header(path)?;
     let pe = |e| h5err(path, e);
     let n = header.n as usize;
+    check_dof_tables(&f, path, n)?;
     let map = RowMap::uniform(n, comm.size());
-    let k = read_sym_matrix(comm, &f, path, "K", &map);
-    let m = read_sym_matrix(comm, &f, path, "M", &map);
-    if !comm.all_ok(k.is_ok() && m.is_ok()) {
-        k?;
-        m?;
-        return Err(IoError::Invalid("another rank failed to read the matrices".into()));
-    }
+    let km = read_sym_matrix(comm, &f, path, "K", &map).and_then(|k| Ok((k, read_sym_matrix(comm, &f, path, "M", &map)?)));
+    let (k, m) = agree(comm, km)?;
     let rows = map.range(comm.rank());
     let node: Vec<u64> = f.dataset("dofs/node").and_then(|d| d.read_slice_1d::<u64, _>(rows.clone())).map_err(pe)?.to_vec();
     let dir: Vec<u8> = f.dataset("dofs/direction").and_then(|d| d.read_slice_1d::<u8, _>(rows.clone())).map_err(pe)?.to_vec();
@@ -364,8 +438,8 @@ pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
     }
     Ok(FeModel {
         name: header.name,
-        k: k?,
-        m: m?,
+        k,
+        m,
         dofs: DofTable { node, dir },
         nodes,
         sets,
@@ -409,6 +483,48 @@ mod tests {
         drop(f);
         assert!(read_header(&dir.join("bad.h5")).unwrap_err().to_string().contains("incomplete"));
         assert!(read_header(&dir).unwrap_err().to_string().contains("directory"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A model file whose arrays disagree is refused with the dataset named, never read:
+    /// row pointers that decrease, point past the entries or do not start at 0, index and
+    /// value arrays of different lengths, n = 0 and DOF tables of another length.
+    #[test]
+    fn inconsistent_model_arrays_are_refused_naming_the_dataset() {
+        let comm = Comm::single();
+        let dir = std::env::temp_dir().join(format!("femor-h5-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.h5");
+        let model = generate(&comm, &GeneratorSpec::new(Shape::Bar, ElementKind::Tet10, 600)).unwrap();
+        write_model(&comm, &model, &good).unwrap();
+        let n = model.n();
+        let nnz = read_header(&good).unwrap().nnz_k;
+        // each corruption on a fresh copy; the message must name what is wrong
+        let corrupt = |tag: &str, change: &dyn Fn(&hdf5::File), want: &[&str]| {
+            let p = dir.join(format!("{tag}.h5"));
+            std::fs::copy(&good, &p).unwrap();
+            change(&hdf5::File::open_rw(&p).unwrap());
+            let e = read_model(&comm, &p).unwrap_err().to_string();
+            for w in want {
+                assert!(e.contains(w), "{tag}: {e:?} lacks {w:?}");
+            }
+        };
+        let set_ptr = |f: &hdf5::File, at: usize, v: u64| {
+            f.dataset("K/indptr").unwrap().write_slice(&[v], at..at + 1).unwrap();
+        };
+        corrupt("decreasing", &|f| set_ptr(f, n / 2, 1), &["K/indptr", "never decrease"]);
+        corrupt("past-the-end", &|f| set_ptr(f, n, nnz + 5), &["K/indptr", "stores"]);
+        corrupt("not-from-0", &|f| set_ptr(f, 0, 1), &["K/indptr[0]"]);
+        corrupt(
+            "short-data",
+            &|f| {
+                f.unlink("M/data").unwrap();
+                f.group("M").unwrap().new_dataset::<f64>().shape(3).create("data").unwrap();
+            },
+            &["M/indices", "M/data"],
+        );
+        corrupt("n-zero", &|f| f.attr("n").unwrap().write_scalar(&0u64).unwrap(), &["n = 0"]);
+        corrupt("n-larger", &|f| f.attr("n").unwrap().write_scalar(&(n as u64 + 3)).unwrap(), &["dofs/node"]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -222,16 +222,12 @@ fn parse_plain_share(comm: &Comm, path: &Path, data_offset: u64, fmt: LineFormat
     let span = size.saturating_sub(data_offset);
     let mut start = data_offset + span * r / p;
     let end_nominal = data_offset + span * (r + 1) / p;
-    // a range starts after the first newline at or after its nominal start (unless first)
-    let mut probe = [0u8; 1];
-    if r > 0 && start > data_offset {
-        f.seek(SeekFrom::Start(start - 1)).map_err(|e| ioe(path, e))?;
-        f.read_exact(&mut probe).map_err(|e| ioe(path, e))?;
-        if probe[0] != b'\n' {
-            start = next_line_start(&mut f, path, start, size)?;
-        }
+    // a range starts and ends at the first line start at or after its nominal bounds: the
+    // end of one rank's range is the start of the next one's, so every line is parsed once
+    if r > 0 {
+        start = line_start_at_or_after(&mut f, path, start, data_offset, size)?;
     }
-    let end = if r + 1 == p { size } else { next_line_start_from(&mut f, path, end_nominal, size)? };
+    let end = if r + 1 == p { size } else { line_start_at_or_after(&mut f, path, end_nominal, data_offset, size)? };
     let mut out = Triplets::default();
     let mut lines = 0u64;
     if start >= end {
@@ -262,8 +258,23 @@ fn parse_plain_share(comm: &Comm, path: &Path, data_offset: u64, fmt: LineFormat
     Ok((out, lines, None))
 }
 
-fn next_line_start(f: &mut File, path: &Path, from: u64, size: u64) -> Result<u64, IoError> {
-    next_line_start_from(f, path, from, size)
+/// `pos` when a line starts there (the data's first byte, or one after a newline), else
+/// the start of the next line (or `size`).
+fn line_start_at_or_after(f: &mut File, path: &Path, pos: u64, data_offset: u64, size: u64) -> Result<u64, IoError> {
+    if pos <= data_offset {
+        return Ok(data_offset);
+    }
+    if pos >= size {
+        return Ok(size);
+    }
+    let mut probe = [0u8; 1];
+    f.seek(SeekFrom::Start(pos - 1)).map_err(|e| ioe(path, e))?;
+    f.read_exact(&mut probe).map_err(|e| ioe(path, e))?;
+    if probe[0] == b'\n' {
+        Ok(pos)
+    } else {
+        next_line_start_from(f, path, pos, size)
+    }
 }
 
 /// The offset just past the first newline at or after `from` (or `size`).
@@ -369,17 +380,13 @@ pub(crate) fn read_shares(
     let (before, _) = comm.exscan_sum(if header.gzip { 0 } else { lines });
     // gzip shares are counted in entry lines; plain shares in all lines of the byte range
     let base = if header.gzip { header.nnz * comm.rank() as u64 / comm.size() as u64 } else { before };
-    let any_err = !comm.all_ok(ok);
-    if any_err {
-        // report the first failing line over all ranks
-        let my = err.as_ref().map(|(l, _)| header.header_lines + base + l + 1).unwrap_or(u64::MAX);
-        let first = comm.allreduce(my, ReduceOp::Min);
-        if let Some((_, m)) = err {
-            if my == first {
-                return Err(perr(path, my, m));
-            }
-        }
-        return Err(perr(path, first, "(reported by another rank)"));
+    if !comm.all_ok(ok) {
+        // the ranks' byte ranges are in file order, so the lowest failed rank holds the
+        // first bad line: every rank reports its line and reason
+        let mine = err.as_ref().map(|(l, m)| format!("{}\n{m}", header.header_lines + base + l + 1));
+        let (_, first) = comm.first_failure(mine.as_deref()).unwrap_or_default();
+        let (line, msg) = first.split_once('\n').unwrap_or(("0", first.as_str()));
+        return Err(perr(path, line.parse().unwrap_or(0), msg));
     }
     let count = comm.allreduce(trip.rows.len() as u64, ReduceOp::Sum);
     // u64::MAX: a format without an entry count (CalculiX matrix storage)

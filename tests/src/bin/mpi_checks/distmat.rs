@@ -11,6 +11,11 @@ pub(crate) fn check_comm(comm: &Comm) -> Check {
     ensure!(comm.allreduce(r as f64, ReduceOp::Sum) == (p * (p - 1) / 2) as f64, "allreduce sum");
     ensure!(comm.allreduce(r as i64, ReduceOp::Max) == p as i64 - 1, "allreduce max");
     ensure!(comm.allreduce(r as u64 + 5, ReduceOp::Min) == 5, "allreduce min");
+    // the whole range of u64, sentinels included
+    let big = if r == 0 { u64::MAX } else { r as u64 };
+    ensure!(comm.allreduce(big, ReduceOp::Min) == if p > 1 { 1 } else { u64::MAX }, "allreduce min over u64::MAX");
+    ensure!(comm.allreduce((1u64 << 63) + r as u64, ReduceOp::Max) == (1 << 63) + p as u64 - 1, "allreduce max above 2^63");
+    ensure!(comm.allreduce(if r + 1 == p { u64::MAX } else { 3 }, ReduceOp::Max) == u64::MAX, "allreduce max to u64::MAX");
     let mut s = vec![r as f64, 1.0];
     comm.allreduce_slice(&mut s, ReduceOp::Sum);
     ensure!(s == vec![(p * (p - 1) / 2) as f64, p as f64], "allreduce slice {s:?}");
@@ -251,4 +256,15 @@ pub(crate) fn check_bad_input(comm: &Comm) -> Check {
     let mut y = DistMultiVec::zeros(comm, map, 1);
     ensure!(matches!(a.spmm(comm, &x, &mut y), Err(DistError::MapMismatch { .. })), "mismatched maps accepted");
     Ok(())
+}
+
+/// A panic on one rank ends every rank: the last rank panics while the others wait in a
+/// barrier it never reaches (the harness checks that the job ends, and how).
+pub(crate) fn check_panic_one_rank(comm: &Comm) -> Check {
+    femor_distmat::abort::abort_on_panic(comm);
+    if comm.rank() + 1 == comm.size() {
+        panic!("injected panic on rank {}", comm.rank());
+    }
+    comm.barrier();
+    Err("the barrier returned although a rank had panicked".into())
 }

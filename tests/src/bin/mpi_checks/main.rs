@@ -82,6 +82,8 @@ fn run(case: &str, comm: &Comm) -> Check {
         "reduce" => check_reduce(comm),
         "export" => check_export(comm),
         "pcg" => check_pcg(comm),
+        "mtx-ranges" => check_mtx_ranges(comm),
+        "panic-one-rank" => check_panic_one_rank(comm),
         other => Err(format!("unknown check {other:?}")),
     }
 }

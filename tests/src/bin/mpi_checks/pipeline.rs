@@ -307,3 +307,45 @@ pub(crate) fn check_export(comm: &Comm) -> Check {
     }
     Ok(())
 }
+
+/// Matrix Market files read alike on any number of ranks: a file whose rank boundaries
+/// all fall on line starts (equal-width lines), with a comment line among the entries,
+/// gives its entries once each; a bad value gives every rank the file, line and reason.
+pub(crate) fn check_mtx_ranges(comm: &Comm) -> Check {
+    let mut pid = [std::process::id()];
+    comm.broadcast(&mut pid, 0);
+    let dir = std::env::temp_dir().join(format!("femor-mpi-mtx-{}", pid[0]));
+    let (even, bad) = (dir.join("even.mtx"), dir.join("bad.mtx"));
+    // 24 lines of 16 bytes after the size line: every split of 2, 3 or 4 ranks lands on a
+    // line start; line 10 of the entries is a comment
+    let lines = |value: &dyn Fn(usize) -> String| -> String {
+        let mut s = String::from("%%MatrixMarket matrix coordinate real general\n24 24 23\n");
+        for k in 0..24 {
+            let line =
+                if k == 9 { format!("{:<15}\n", "% a comment") } else { format!("{:>3} {:>3} {:>7}\n", k + 1, k + 1, value(k)) };
+            s.push_str(&line);
+        }
+        s
+    };
+    if comm.is_root() {
+        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+        std::fs::write(&even, lines(&|k| format!("{}.5", k + 1))).map_err(|e| e.to_string())?;
+        std::fs::write(&bad, lines(&|k| if k == 20 { "nan".into() } else { "1.0".into() })).map_err(|e| e.to_string())?;
+    }
+    comm.barrier();
+    let a = femor_io::mtx::read_matrix(comm, &even, femor_io::mtx::Triangle::Both);
+    let e = femor_io::mtx::read_matrix(comm, &bad, femor_io::mtx::Triangle::Both);
+    comm.barrier();
+    if comm.is_root() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let a = a.map_err(|e| format!("the equal-width file: {e}"))?;
+    ensure!(a.global_nnz(comm) == 23, "{} entries read, the file holds 23", a.global_nnz(comm));
+    let e = match e {
+        Ok(_) => return Err("a NaN value was accepted".into()),
+        Err(e) => e.to_string(),
+    };
+    // entry 21 is line 23 of the file (banner, size line, then the entries)
+    ensure!(e.contains("bad.mtx:23:") && e.contains("not finite"), "rank {}: {e:?}", comm.rank());
+    Ok(())
+}
