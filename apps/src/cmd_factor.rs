@@ -104,6 +104,14 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let analysis = Analysis::new(comm, &mat, &AnalysisOptions { ordering: a.ordering.clone(), ..Default::default() })?;
     let t_an = util::secs(t);
     util::release_free_memory();
+    // the factor (in core) and the right-hand sides, solutions and the solve's block, by
+    // the analysis' prediction, before any of it is allocated
+    let n = mat.nrows() as u128;
+    let in_core = if a.ooc.is_some() { 0 } else { analysis.prediction().factor_bytes as u128 };
+    util::check_fits(
+        &format!("the factor and --nrhs {} right-hand sides of {n} DOF", a.nrhs),
+        in_core + 3 * 8 * n * a.nrhs as u128,
+    )?;
     pb.set_message("numeric factorization");
     trace.mark("factor");
     let fopts = FactorOptions {

@@ -84,13 +84,49 @@ pub fn fmt_bytes(b: u64) -> String {
     }
 }
 
-/// Sets the size of the global rayon pool (`None`: all cores).
+/// Threads per core that `--threads` may ask for: beyond a few per core more threads only
+/// add switching and memory (a thread's stack and scratch), never speed.
+pub const MAX_THREADS_PER_CORE: usize = 8;
+
+/// Sets the size of the global rayon pool (`None`: all cores), refusing 0 and more than
+/// [`MAX_THREADS_PER_CORE`] per core of this machine.
 pub fn set_threads(threads: Option<usize>) -> anyhow::Result<()> {
     if let Some(t) = threads {
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        let max = MAX_THREADS_PER_CORE * cores;
         if t == 0 {
             anyhow::bail!("--threads must be at least 1");
         }
-        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().ok();
+        if t > max {
+            anyhow::bail!("--threads {t}: at most {max} ({MAX_THREADS_PER_CORE} per core of the {cores} this machine has)");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .map_err(|e| anyhow::anyhow!("--threads {t}: cannot start the thread pool: {e}"))?;
+    }
+    Ok(())
+}
+
+/// Bytes of memory this machine has available now (`MemAvailable` of /proc/meminfo);
+/// None where it cannot be read.
+pub fn available_memory_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let kib: u64 = s.lines().find(|l| l.starts_with("MemAvailable:"))?.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Refuses work whose blocks of vectors alone would not fit: `what` needs `bytes` (all
+/// ranks of a node together, at worst), and the machine has less available.
+pub fn check_fits(what: &str, bytes: u128) -> anyhow::Result<()> {
+    if let Some(avail) = available_memory_bytes() {
+        if bytes > avail as u128 {
+            anyhow::bail!(
+                "{what} need {} and this machine has {} available",
+                fmt_bytes(bytes.min(u64::MAX as u128) as u64),
+                fmt_bytes(avail)
+            );
+        }
     }
     Ok(())
 }

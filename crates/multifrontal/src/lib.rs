@@ -49,9 +49,7 @@ pub mod symbolic;
 pub use analysis::Analysis;
 pub use error::FactorError;
 pub use factor::Factor;
-/// How much parallelism a factorization uses (faer's type, re-exported).
-pub use faer::Par;
-pub use numeric::{FactorOptions, NumericFactor};
+pub use numeric::{FactorOptions, NumericFactor, Par};
 pub use ordering::Ordering;
 pub use refine::{RefineOptions, RefinementReport};
 pub use stats::{FactorStats, Inertia, RankStats};

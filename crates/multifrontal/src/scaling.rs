@@ -17,7 +17,7 @@
 //! equilibration every DOF is measured against its own row. Sylvester's law keeps the
 //! inertia, and A⁻¹ = S (S A S)⁻¹ S.
 
-use faer::Par;
+use crate::numeric::Par;
 use femor_distmat::{Comm, DistCsr};
 use rayon::prelude::*;
 

@@ -510,7 +510,7 @@ fn equilibration_on_rows_equals_the_one_on_the_lower_pattern() {
         }
     }
     let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
-    for par in [femor_multifrontal::Par::Seq, femor_multifrontal::Par::rayon(0)] {
+    for par in [femor_multifrontal::Par::Seq, femor_multifrontal::Par::Rayon(0)] {
         let e = pool.install(|| distributed_equilibration(&comm, &d, par));
         assert_eq!(e.scale, want, "{par:?}");
         assert_eq!(e.local_max, amax, "{par:?}");

@@ -410,7 +410,7 @@ pub(super) fn master_front(
     ctx.t_assemble.fetch_add((t_dense - t_start).as_nanos() as u64, AtomicOrdering::Relaxed);
     let res = if ok {
         let params = if root { &ctx.params_root } else { &ctx.params_inner };
-        let par = if m >= PARALLEL_FRONT { ctx.opts.par } else { Par::Seq };
+        let par = if m >= PARALLEL_FRONT { ctx.opts.par.dense() } else { Par::Seq };
         Some(factor_panel(&mut panel, m, nfs, &mut perm, params, par))
     } else {
         None
@@ -509,7 +509,7 @@ pub(super) fn owner_front(ctx: &Ctx<'_>, mb: &mut Mailbox<'_>, plan: &DistPlan, 
         times_d(&l[lo..], hi, ld, &pivots, &mut wd);
         if ne > 0 {
             let wm = MatRef::from_column_major_slice(&wd, ld, ne);
-            let par = if ld * hi >= PARALLEL_FRONT * PARALLEL_FRONT { ctx.opts.par } else { Par::Seq };
+            let par = if ld * hi >= PARALLEL_FRONT * PARALLEL_FRONT { ctx.opts.par.dense() } else { Par::Seq };
             let mut bm = MatMut::from_column_major_slice_mut(&mut blk, ld, hi);
             let (left, diag) = bm.as_mut().split_at_col_mut(lo);
             if lo > 0 {

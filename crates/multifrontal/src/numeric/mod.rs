@@ -28,7 +28,6 @@ use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use faer::Par;
 use rayon::prelude::*;
 
 use crate::error::FactorError;
@@ -39,7 +38,7 @@ use femor_distmat::DistCsr;
 
 pub(crate) use assemble::{release_thread_buffers, ContributionBlock};
 pub(crate) use context::{Ctx, FrontOutcome, Values};
-pub use options::FactorOptions;
+pub use options::{FactorOptions, Par};
 pub(crate) use subtree::{factor_subtree, PARALLEL_FRONT};
 
 /// The factor of one matrix: panels in a store plus the figures.

@@ -1,6 +1,25 @@
 //! The options of the numeric phase.
 
-use faer::Par;
+/// The parallelism of a factorization, a value like faer's `Par`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Par {
+    /// one thread
+    Seq,
+    /// the caller's rayon pool: independent subtrees in parallel, and the dense kernels of
+    /// large fronts on this many threads (0: as many as the pool has, counted when the
+    /// factorization runs)
+    Rayon(usize),
+}
+
+impl Par {
+    /// The dense kernels' parallelism (resolved now, inside the caller's pool).
+    pub(crate) fn dense(self) -> faer::Par {
+        match self {
+            Par::Seq => faer::Par::Seq,
+            Par::Rayon(n) => faer::Par::rayon(n),
+        }
+    }
+}
 
 use crate::store::OocOptions;
 
@@ -26,7 +45,8 @@ pub struct FactorOptions {
     pub cb_block: usize,
     /// [`Par::Seq`]: one thread; [`Par::Rayon`]: independent subtrees in parallel on the
     /// caller's rayon pool (run the factorization inside `ThreadPool::install` to bound
-    /// it) and the dense kernels of large fronts on that many threads
+    /// it) and the dense kernels of large fronts on that many threads. The default,
+    /// `Par::Rayon(0)`, touches no thread pool until a factorization runs.
     pub par: Par,
     /// keep at most this many panel bytes in memory and write the rest to disk
     pub ooc: Option<OocOptions>,
@@ -47,7 +67,7 @@ impl Default for FactorOptions {
             root_defer_tol: 1e-5,
             block: 0,
             cb_block: 256,
-            par: Par::rayon(0),
+            par: Par::Rayon(0),
             ooc: None,
             scaling: true,
         }

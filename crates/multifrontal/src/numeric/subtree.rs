@@ -4,7 +4,7 @@
 use std::sync::atomic::Ordering as AtomicOrdering;
 use std::time::Instant;
 
-use faer::Par;
+use super::options::Par;
 use rayon::prelude::*;
 
 use super::assemble::{assemble_rows, extend_add_in_order, packed_len, run_ends, ContributionBlock};
@@ -122,7 +122,7 @@ pub(crate) fn factor_subtree(ctx: &Ctx<'_>, s: usize) -> Result<(Option<Contribu
     }
     let root = f.parent.is_none();
     let params = if root { &ctx.params_root } else { &ctx.params_inner };
-    let par = if m >= PARALLEL_FRONT { ctx.opts.par } else { Par::Seq };
+    let par = if m >= PARALLEL_FRONT { ctx.opts.par.dense() } else { faer::Par::Seq };
     let mut perm: Vec<usize> = (0..m).collect();
     let t_dense = Instant::now();
     ctx.t_assemble.fetch_add((t_dense - t_start).as_nanos() as u64, AtomicOrdering::Relaxed);
