@@ -14,7 +14,7 @@ use femor_distmat::{Comm, DistCsr, Outbox, ReduceOp};
 use super::mapping::subtree_schedule;
 use super::messages::*;
 use super::plan::*;
-use crate::error::FactorError;
+use crate::error::{agree, FactorError};
 use crate::front_ldlt::{factor_panel, times_d};
 use crate::numeric::{factor_subtree, Ctx, FactorOptions, FrontOutcome, Values, PARALLEL_FRONT};
 use crate::pages::huge_vec;
@@ -139,7 +139,11 @@ pub fn factor(
     let nf = sym.fronts.len();
     // 1. this rank's subtrees, the largest stack peaks first
     for (s, _, _) in subtree_schedule(sym, &plan.place, me) {
-        let result = if failure.is_none() { factor_subtree(&ctx, s) } else { Err(FactorError::Store("skipped".into())) };
+        let result = if failure.is_none() {
+            factor_subtree(&ctx, s)
+        } else {
+            Err(FactorError::Protocol("skipped after an earlier subtree failed".into()))
+        };
         let (cb, o) = match result {
             Ok(x) => (x.0, x.1),
             Err(e) => {
@@ -190,15 +194,8 @@ pub fn factor(
     }
     mb.finish();
     crate::numeric::release_thread_buffers();
-    // 3. agree on the outcome: the lowest failing rank's message for everyone
-    let code = if failure.is_some() { me as u64 } else { u64::MAX };
-    let first_fail = comm.allreduce(code, ReduceOp::Min);
-    if first_fail != u64::MAX {
-        let mut msg =
-            if me as u64 == first_fail { failure.map(|e| e.to_string()).unwrap_or_default().into_bytes() } else { Vec::new() };
-        comm.broadcast_vec(&mut msg, first_fail as usize);
-        return Err(FactorError::Store(format!("rank {first_fail}: {}", String::from_utf8_lossy(&msg))));
-    }
+    // 3. agree on the outcome: a failed rank's own error, the lowest failed rank's for the others
+    agree(comm, failure.map_or(Ok(()), Err))?;
     let (inertia, tiny) = (outcome.inertia, outcome.tiny);
     let mut sums = [
         inertia.positive as f64,

@@ -8,7 +8,7 @@ use femor_distmat::{Comm, DistMultiVec, Outbox};
 
 use super::factor::*;
 use super::messages::*;
-use crate::error::FactorError;
+use crate::error::{agree, FactorError};
 
 impl DistFactor {
     /// X = (S A S)⁻¹-based A⁻¹ B for right-hand sides in their row distribution. Collective.
@@ -129,9 +129,7 @@ impl DistFactor {
         mb.finish();
         drop(stash);
         drop(child_rows);
-        if !comm.all_ok(failure.is_none()) {
-            return Err(failure.unwrap_or_else(|| FactorError::Store("the solve failed on another rank".into())));
-        }
+        agree(comm, failure.map_or(Ok(()), Err))?;
         // 4. the solution back to the row distribution
         drop(xp);
         let parts = comm.alltoallv(&back);
