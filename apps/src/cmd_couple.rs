@@ -103,6 +103,13 @@ fn patch_nodes(comm: &Comm, model: &femor_io::FeModel, x: [f64; 3], p: &Patch) -
 }
 
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    let mut inputs = femor_io::paths::Inputs::new([a.model.as_path()]);
+    for s in &a.refs {
+        if let Ok((_, _, _, Patch::File(p))) = parse_ref(s) {
+            inputs.add(&p);
+        }
+    }
+    inputs.check_output(&a.out)?;
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let mut refs = vec![];
     for s in &a.refs {

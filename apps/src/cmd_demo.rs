@@ -157,9 +157,10 @@ write_v = true
         comm,
         &report,
         &path.display().to_string(),
-        back.n(),
+        &back,
         &a.out.join("crankshaft-reduced.h5"),
         Some(&a.out),
+        &femor_io::paths::Inputs::new([path.as_path()]),
     )?;
     // the Craig–Bampton body for a multibody code: SID with mass invariants at the interface nodes
     let t = Instant::now();

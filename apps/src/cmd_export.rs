@@ -82,14 +82,14 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     if a.reference.len() != 3 {
         bail!("--reference needs three coordinates x,y,z, got {}", a.reference.len());
     }
+    let inputs = femor_io::paths::Inputs::new([a.model.as_path(), a.result.as_path()]);
+    inputs.check_output(&a.out)?;
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     if model.nodes.is_none() {
         bail!("{}: the model has no node coordinates; an export with mass invariants (SID) needs them", a.model.display());
     }
     let red = femor_io::result::read_result(&a.result).with_context(|| format!("reading {}", a.result.display()))?;
-    if red.n_full as usize != model.n() {
-        bail!("{} was reduced from a model of {} DOF, {} has {}", a.result.display(), red.n_full, a.model.display(), model.n());
-    }
+    femor_io::result::check_reduced_from(comm, &red, &a.result, &model, &a.model)?;
     let n = red.kr.nrows();
     let v = femor_io::result::read_v_columns(comm, &a.result, model.k.row_map().clone(), 0, n).with_context(|| {
         format!("reading V from {} (write it with `output.write_v = true` in the run configuration)", a.result.display())
@@ -107,6 +107,10 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let t = std::time::Instant::now();
     let body = prepare_body(comm, &model, &red, &v, &ids, &opts)?;
     let time_s = util::secs(t);
+    let bundle = body.to_bundle();
+    if a.format == Format::Mtx {
+        inputs.check_outputs(femor_io::bundle::mtx_dir_files(&bundle, &a.out).iter().map(|p| p.as_path()))?;
+    }
     if comm.is_root() {
         let comment = format!(
             "femor {} export of {} ({} of {}); second-order invariants {}",
@@ -118,8 +122,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         );
         match a.format {
             Format::Sid => write_sid(&body.to_sid(&comment), &a.out, a.sid_m1_order)?,
-            Format::H5 => femor_io::bundle::write_h5(&body.to_bundle(), &a.out)?,
-            Format::Mtx => femor_io::bundle::write_mtx_dir(&body.to_bundle(), &a.out)?,
+            Format::H5 => femor_io::bundle::write_h5(&bundle, &a.out)?,
+            Format::Mtx => femor_io::bundle::write_mtx_dir(&bundle, &a.out)?,
         }
     }
     comm.barrier();

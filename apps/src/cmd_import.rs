@@ -52,13 +52,31 @@ pub struct Args {
 
 fn parse_set(s: &str) -> Result<(String, PathBuf), String> {
     let (n, f) = s.split_once('=').ok_or_else(|| format!("expected NAME=FILE, got {s:?}"))?;
-    if n.is_empty() {
-        return Err("empty set name".into());
-    }
+    femor_io::model::check_set_name(n)?;
     Ok((n.to_string(), PathBuf::from(f)))
 }
 
+/// The files named on the command line (the CalculiX job's three files included).
+fn named_inputs(a: &Args) -> femor_io::paths::Inputs {
+    let mut inputs = femor_io::paths::Inputs::default();
+    for p in [&a.k, &a.m, &a.nodes, &a.dofs, &a.inp].into_iter().flatten() {
+        inputs.add(p);
+    }
+    for (_, p) in &a.sets {
+        inputs.add(p);
+    }
+    if let Some(job) = &a.calculix {
+        for ext in ["sti", "mas", "dof", "inp"] {
+            let mut p = job.as_os_str().to_os_string();
+            p.push(format!(".{ext}"));
+            inputs.add(std::path::Path::new(&p));
+        }
+    }
+    inputs
+}
+
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    named_inputs(&a).check_output(&a.output)?;
     let opts = ImportOptions { allow_massless: a.allow_massless, ..Default::default() };
     let pb = util::spinner(comm, "importing");
     let t = Instant::now();
@@ -86,6 +104,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             tracing::warn!("{w}");
         }
     }
+    // every file the import read (a deck's *INCLUDE files too)
+    femor_io::paths::Inputs::new(model.provenance.files.iter().map(|f| std::path::Path::new(&f.path))).check_output(&a.output)?;
     pb.set_message("writing");
     let t = Instant::now();
     femor_io::h5store::write_model(comm, &model, &a.output).with_context(|| format!("writing {}", a.output.display()))?;

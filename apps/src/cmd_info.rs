@@ -48,6 +48,9 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             println!("set        {name}: {size} DOF");
         }
         println!("source     {}", header.provenance.source);
+        for note in &header.provenance.notes {
+            println!("note       {note}");
+        }
     }
     Ok(())
 }

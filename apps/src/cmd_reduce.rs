@@ -39,15 +39,19 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     // the model path is relative to the configuration file
     let base = a.config.parent().unwrap_or(Path::new("."));
     let model_path = base.join(&config.model);
+    // no output may be an input: checked before any numeric work
+    let inputs = femor_io::paths::Inputs::new([a.config.as_path(), model_path.as_path()]);
+    let file = base.join(&config.output.file);
+    let labels: Vec<String> = config.methods.iter().map(femor_mor::pipeline::label).collect();
+    reduce_out::check_result_paths(&inputs, &file, &labels)?;
     let model = femor_io::h5store::read_model(comm, &model_path).with_context(|| format!("reading {}", model_path.display()))?;
     let pb = util::spinner(comm, "reduce");
     let report = femor_mor::pipeline::run(comm, &model, &config, |s| pb.set_message(s.to_string()))
         .with_context(|| format!("reducing {} as configured in {}", model_path.display(), a.config.display()))?;
     pb.finish_and_clear();
-    let file = base.join(&config.output.file);
     let plots = (!config.output.plots_dir.is_empty()).then(|| base.join(&config.output.plots_dir));
     let written =
-        reduce_out::write_outputs(comm, &report, &model_path.display().to_string(), model.n(), &file, plots.as_deref())?;
+        reduce_out::write_outputs(comm, &report, &model_path.display().to_string(), &model, &file, plots.as_deref(), &inputs)?;
     let mut v = reduce_out::summary_json(&report);
     v["model"] = serde_json::json!(model_path.display().to_string());
     v["n"] = serde_json::json!(model.n());

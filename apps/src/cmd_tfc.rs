@@ -48,8 +48,12 @@ pub struct Args {
 
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
     util::set_threads(a.threads)?;
+    if let Some(p) = &a.csv {
+        femor_io::paths::Inputs::new([a.model.as_path(), a.result.as_path()]).check_output(p)?;
+    }
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let red = femor_io::result::read_result(&a.result).with_context(|| format!("reading {}", a.result.display()))?;
+    femor_io::result::check_reduced_from(comm, &red, &a.result, &model, &a.model)?;
     let problem = Problem::new(comm, &model, None)?;
     let set = femor_mor::problem::named_set(&model, &a.interface)?;
     if set.len() != red.br.ncols() {

@@ -71,6 +71,10 @@ fn main() {
     startup::set_mmap_threshold("femor");
     let cli = Cli::parse();
     startup::init_logging(&cli.log);
+    if !matches!(cli.command, Command::Bench(_)) {
+        // an interrupted write leaves no temporary file (bench execs femor-bench instead)
+        startup::remove_temps_on_signal();
+    }
     let rt = startup::runtime("femor");
     let comm = rt.world();
     // a panic on one rank ends every rank instead of leaving them in a collective
@@ -94,8 +98,17 @@ fn main() {
         }
     };
     if let Err(e) = result {
-        // every rank reports; the message carries the file, line or DOF
-        eprintln!("femor: error (rank {}): {e:#}", comm.rank());
+        // the rank that found the cause reports it (file, line or DOF); the ranks that
+        // stop because of it stay quiet, so that a job prints each error once
+        if !util::found_by_other_rank(&e) {
+            if comm.size() > 1 {
+                eprintln!("femor: error (rank {}): {e:#}", comm.rank());
+            } else {
+                eprintln!("femor: error: {e:#}");
+            }
+        }
+        // a rank that stops alone would wait in MPI_Finalize for the others forever
+        femor_distmat::abort::abort_unless_ended_within(&comm, std::time::Duration::from_secs(10), 1);
         drop(comm);
         drop(rt);
         std::process::exit(1);

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use femor_cli::plot::{Chart, Series};
 use femor_distmat::Comm;
+use femor_io::paths::Inputs;
 use femor_io::result::{write_result, ReducedModel};
 use femor_mor::pipeline::{error_table, RunReport};
 use serde_json::json;
@@ -34,19 +35,43 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
     crate::util::write_atomic(path, text.as_bytes())
 }
 
-/// Writes `chart` as `stem.svg` and `stem.png` in `dir`. A PNG that cannot be rendered
-/// (no system font) is a warning: the SVG, which needs none, is still written.
-pub fn write_chart(dir: &Path, stem: &str, chart: &femor_cli::plot::Chart, written: &mut Vec<PathBuf>) -> Result<()> {
-    let p = dir.join(format!("{stem}.svg"));
-    write_atomic(&p, &chart.to_svg())?;
-    written.push(p);
-    match chart.to_png() {
-        Ok(png) => {
-            let p = dir.join(format!("{stem}.png"));
-            crate::util::write_atomic(&p, &png)?;
-            written.push(p);
+/// The files a run writes: each one checked against the run's inputs, then written
+/// atomically and recorded.
+pub struct Outputs<'a> {
+    inputs: &'a Inputs,
+    pub written: Vec<PathBuf>,
+}
+
+impl<'a> Outputs<'a> {
+    pub fn new(inputs: &'a Inputs) -> Outputs<'a> {
+        Outputs { inputs, written: Vec::new() }
+    }
+
+    /// Writes `bytes` to `path` unless `path` is an input.
+    pub fn write(&mut self, path: PathBuf, bytes: &[u8]) -> Result<()> {
+        self.inputs.check_output(&path)?;
+        crate::util::write_atomic(&path, bytes)?;
+        self.written.push(path);
+        Ok(())
+    }
+
+    /// Writes `chart` as `stem.svg` and `stem.png` in `dir`. A PNG that cannot be rendered
+    /// (no system font) is a warning: the SVG, which needs none, is still written.
+    pub fn chart(&mut self, dir: &Path, stem: &str, chart: &femor_cli::plot::Chart) -> Result<()> {
+        self.write(dir.join(format!("{stem}.svg")), chart.to_svg().as_bytes())?;
+        match chart.to_png() {
+            Ok(png) => self.write(dir.join(format!("{stem}.png")), &png)?,
+            Err(e) => eprintln!("warning: {stem}.png not written: {e}"),
         }
-        Err(e) => eprintln!("warning: {stem}.png not written: {e}"),
+        Ok(())
+    }
+}
+
+/// Checks the result files a run will write for `methods` against `inputs`, before any
+/// numeric work.
+pub fn check_result_paths(inputs: &Inputs, file: &Path, labels: &[String]) -> Result<()> {
+    for (k, l) in labels.iter().enumerate() {
+        inputs.check_output(&result_path(file, k, l, labels.len()))?;
     }
     Ok(())
 }
@@ -56,11 +81,13 @@ pub fn write_outputs(
     comm: &Comm,
     report: &RunReport,
     model_path: &str,
-    n_full: usize,
+    model: &femor_io::FeModel,
     file: &Path,
     plots_dir: Option<&Path>,
+    inputs: &Inputs,
 ) -> Result<Vec<PathBuf>> {
-    let mut written = Vec::new();
+    let mut out = Outputs::new(inputs);
+    let fingerprint = model.fingerprint(comm);
     let count = report.methods.len();
     for (k, m) in report.methods.iter().enumerate() {
         let (cols, table) = match &report.full_tf {
@@ -71,8 +98,9 @@ pub fn write_outputs(
             method: kind_name(m.kind).into(),
             parameters: m.parameters.clone(),
             timings: json!({"basis": m.time_basis_s, "projection": m.time_project_s}),
-            provenance: json!({"model": model_path, "femor": env!("CARGO_PKG_VERSION"), "created": femor_io::utc_now(), "ranks": comm.size()}),
-            n_full: n_full as u64,
+            provenance: json!({"model": model_path, "model_fingerprint": fingerprint, "femor": env!("CARGO_PKG_VERSION"),
+                "created": femor_io::utc_now(), "ranks": comm.size()}),
+            n_full: model.n() as u64,
             mr: m.reduced.mr.clone(),
             kr: m.reduced.kr.clone(),
             br: m.reduced.br.clone(),
@@ -81,11 +109,12 @@ pub fn write_outputs(
             error_table: table,
         };
         let path = result_path(file, k, &m.label, count);
+        inputs.check_output(&path)?;
         write_result(comm, &r, m.v.as_ref(), &path).with_context(|| format!("writing {}", path.display()))?;
-        written.push(path);
+        out.written.push(path);
     }
     let (Some(dir), true) = (plots_dir, comm.is_root()) else {
-        return Ok(written);
+        return Ok(out.written);
     };
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     if let Some(full) = &report.full_tf {
@@ -106,9 +135,7 @@ pub fn write_outputs(
             }
             csv.push('\n');
         }
-        let p = dir.join("tf.csv");
-        write_atomic(&p, &csv)?;
-        written.push(p);
+        out.write(dir.join("tf.csv"), csv.as_bytes())?;
         let mut series = vec![Series {
             name: "full".into(),
             points: full.frequencies_hz.iter().copied().zip(gn.iter().copied()).collect(),
@@ -129,7 +156,7 @@ pub fn write_outputs(
             log_y: true,
             series,
         };
-        write_chart(dir, "tf", &chart, &mut written)?;
+        out.chart(dir, "tf", &chart)?;
         let series = report
             .methods
             .iter()
@@ -149,7 +176,7 @@ pub fn write_outputs(
             log_y: true,
             series,
         };
-        write_chart(dir, "tf-error", &chart, &mut written)?;
+        out.chart(dir, "tf-error", &chart)?;
     }
     // block PCG convergence per constraint mode (Craig–Bampton with cms.constraint_solver = "pcg-amg")
     for m in &report.methods {
@@ -176,9 +203,7 @@ pub fn write_outputs(
             }
             csv.push('\n');
         }
-        let p = dir.join(format!("{}-pcg.csv", m.label));
-        write_atomic(&p, &csv)?;
-        written.push(p);
+        out.write(dir.join(format!("{}-pcg.csv", m.label)), csv.as_bytes())?;
         let series = cols
             .iter()
             .enumerate()
@@ -196,7 +221,7 @@ pub fn write_outputs(
             log_y: true,
             series,
         };
-        write_chart(dir, &format!("{}-pcg", m.label), &chart, &mut written)?;
+        out.chart(dir, &format!("{}-pcg", m.label), &chart)?;
     }
     // eigenfrequencies: full vs each method
     let mut csv = String::from("mode,full_hz");
@@ -211,10 +236,8 @@ pub fn write_outputs(
         }
         csv.push('\n');
     }
-    let p = dir.join("frequencies.csv");
-    write_atomic(&p, &csv)?;
-    written.push(p);
-    Ok(written)
+    out.write(dir.join("frequencies.csv"), csv.as_bytes())?;
+    Ok(out.written)
 }
 
 /// The summary as JSON (one entry per method).

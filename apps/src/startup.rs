@@ -61,3 +61,48 @@ fn mpi_wanted() -> Result<bool, String> {
         Ok(v) => Err(format!("FEMOR_MPI={v:?} is not one of auto, always, never")),
     }
 }
+
+/// On SIGINT, SIGTERM or SIGHUP: removes the temporary files of the writes in progress
+/// ([`femor_io::paths::remove_pending`]), then ends the process by that signal (its exit
+/// status says which). The signals are blocked in every thread and taken by one waiting
+/// thread, so call this before any other thread starts, and not in a process that execs
+/// another program (the blocked mask would pass on to it).
+pub fn remove_temps_on_signal() {
+    const SIGNALS: [libc::c_int; 3] = [libc::SIGINT, libc::SIGTERM, libc::SIGHUP];
+    // SAFETY: plain sigset operations on a local set; the mask is set before other threads
+    // exist, so every thread started later inherits it
+    let set = unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        for s in SIGNALS {
+            libc::sigaddset(&mut set, s);
+        }
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+        set
+    };
+    let waiter = move || loop {
+        let mut sig: libc::c_int = 0;
+        // SAFETY: sigwait on the set blocked above
+        if unsafe { libc::sigwait(&set, &mut sig) } != 0 {
+            continue;
+        }
+        let removed = femor_io::paths::remove_pending();
+        if removed > 0 {
+            eprintln!("femor: interrupted; removed {removed} unfinished output file(s)");
+        }
+        // SAFETY: restore the default action and deliver the signal to this thread, which
+        // ends the process as the signal would have
+        unsafe {
+            libc::signal(sig, libc::SIG_DFL);
+            libc::pthread_sigmask(libc::SIG_UNBLOCK, &set, std::ptr::null_mut());
+            libc::raise(sig);
+        }
+    };
+    if std::thread::Builder::new().name("femor-signals".into()).spawn(waiter).is_err() {
+        // no waiting thread: unblock, so that a signal still ends the process
+        // SAFETY: as above
+        unsafe {
+            libc::pthread_sigmask(libc::SIG_UNBLOCK, &set, std::ptr::null_mut());
+        }
+    }
+}

@@ -133,11 +133,7 @@ pub fn check_fits(what: &str, bytes: u128) -> anyhow::Result<()> {
 
 /// Writes a file atomically (temp file beside it, then rename): never a half-written output.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
-    use anyhow::Context;
-    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    Ok(())
+    Ok(femor_io::paths::write_atomic(path, bytes)?)
 }
 
 /// Resident memory over time, sampled on a background thread (every 20 ms) from
@@ -197,4 +193,15 @@ impl RssTrace {
 pub fn gather_traces(comm: &Comm, trace: serde_json::Value) -> Option<Vec<serde_json::Value>> {
     let bytes = serde_json::to_vec(&trace).expect("JSON values always serialize");
     comm.gatherv(&bytes, 0).map(|parts| parts.iter().map(|b| serde_json::from_slice(b).expect("written above")).collect())
+}
+
+/// Whether `e` is another rank's error passed on to this one (that rank prints it).
+pub fn found_by_other_rank(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        matches!(c.downcast_ref::<femor_io::IoError>(), Some(femor_io::IoError::OnOtherRank { .. }))
+            || matches!(
+                c.downcast_ref::<femor_multifrontal::FactorError>(),
+                Some(femor_multifrontal::FactorError::OnOtherRank { .. })
+            )
+    })
 }

@@ -30,17 +30,38 @@ pub fn abort_on_panic(comm: &Comm) {
         // this line first: a launcher may stop forwarding output once the job aborts
         eprintln!("rank {rank} of {size} panicked: ending every rank (MPI_Abort)");
         previous(info);
-        abort_world();
+        abort_world(PANIC_EXIT_CODE);
     }));
 }
 
+/// Ends every rank of the job with exit status `code` unless this process has ended
+/// within `grace`: for a rank that stops on an error while the others may still wait in a
+/// collective (its `MPI_Finalize` would wait for them forever). Under MPI with more than
+/// one rank only; a watchdog thread does it.
+pub fn abort_unless_ended_within(comm: &Comm, grace: std::time::Duration, code: i32) {
+    if !comm.is_mpi() || comm.size() < 2 {
+        return;
+    }
+    let rank = comm.rank();
+    let watchdog = move || {
+        std::thread::sleep(grace);
+        eprintln!(
+            "rank {rank}: the other ranks did not stop within {grace:?} of this one's error; ending every rank (MPI_Abort)"
+        );
+        abort_world(code);
+    };
+    if std::thread::Builder::new().name("femor-exit-watchdog".into()).spawn(watchdog).is_err() {
+        abort_world(code);
+    }
+}
+
 /// Ends every rank of the job.
-fn abort_world() {
+fn abort_world(code: i32) {
     #[cfg(feature = "mpi")]
     // SAFETY: called only where MPI was initialized (`Comm::is_mpi`); MPI_Abort ends the
     // job's processes and does not return
     unsafe {
-        mpi::ffi::MPI_Abort(mpi::ffi::RSMPI_COMM_WORLD, PANIC_EXIT_CODE);
+        mpi::ffi::MPI_Abort(mpi::ffi::RSMPI_COMM_WORLD, code);
     }
-    std::process::exit(PANIC_EXIT_CODE);
+    std::process::exit(code);
 }

@@ -21,7 +21,6 @@
 //! holding `format`, `attrs` and, per array, its file, shape and doc. Both are written to
 //! temporary names and renamed when complete.
 
-use std::io::Write as _;
 use std::path::Path;
 use std::str::FromStr;
 
@@ -98,10 +97,11 @@ fn check(b: &Bundle) -> Result<(), IoError> {
 /// Writes the bundle as one HDF5 file.
 pub fn write_h5(b: &Bundle, path: &Path) -> Result<(), IoError> {
     check(b)?;
-    let tmp = crate::h5store::temp_path(path);
+    let tmp = crate::paths::local_temp(path);
+    let tmp = tmp.path();
     let pe = |e| h5e(path, e);
-    let r = (|| {
-        let f = hdf5::File::create(&tmp).map_err(pe)?;
+    (|| {
+        let f = hdf5::File::create(tmp).map_err(pe)?;
         str_attr(&f, "format", &b.format).map_err(pe)?;
         f.new_attr::<u64>().create("format_version").and_then(|a| a.write_scalar(&1u64)).map_err(pe)?;
         str_attr(&f, "attrs", &serde_json::Value::Object(b.attrs.clone()).to_string()).map_err(pe)?;
@@ -113,12 +113,8 @@ pub fn write_h5(b: &Bundle, path: &Path) -> Result<(), IoError> {
             str_attr(&ds, "doc", &a.doc).map_err(pe)?;
         }
         drop(f);
-        std::fs::rename(&tmp, path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })
-    })();
-    if r.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    r
+        std::fs::rename(tmp, path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })
+    })()
 }
 
 /// Reads a bundle written by [`write_h5`].
@@ -149,21 +145,17 @@ pub fn read_h5(path: &Path) -> Result<Bundle, IoError> {
     Ok(Bundle { format, attrs, arrays })
 }
 
-fn write_atomic(path: &Path, text: &[u8]) -> Result<(), IoError> {
-    let tmp = crate::h5store::temp_path(path);
-    let ioe = |e| IoError::Io { path: path.display().to_string(), source: e };
-    let r = std::fs::File::create(&tmp).and_then(|mut f| f.write_all(text).and_then(|_| f.sync_all()));
-    if let Err(e) = r.and_then(|_| std::fs::rename(&tmp, path)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(ioe(e));
-    }
-    Ok(())
+use crate::paths::write_atomic;
+
+/// The files [`write_mtx_dir`] writes into `dir`.
+pub fn mtx_dir_files(b: &Bundle, dir: &Path) -> Vec<std::path::PathBuf> {
+    b.arrays.iter().map(|a| dir.join(format!("{}.mtx", a.name))).chain([dir.join("body.json")]).collect()
 }
 
 /// Writes the bundle as `dir/<name>.mtx` files plus `dir/body.json` (the index, written last).
 pub fn write_mtx_dir(b: &Bundle, dir: &Path) -> Result<(), IoError> {
     check(b)?;
-    std::fs::create_dir_all(dir).map_err(|e| IoError::Io { path: dir.display().to_string(), source: e })?;
+    std::fs::create_dir_all(dir).map_err(|e| IoError::Io { path: dir.display().to_string(), cause: e })?;
     let mut index = serde_json::Map::new();
     for a in &b.arrays {
         let (rows, cols) = match a.shape.len() {

@@ -40,7 +40,7 @@ pub(crate) fn path_with_ext(job: &Path, ext: &str) -> PathBuf {
 
 /// Reads `JOB.dof` (small: one line per equation; read on every rank).
 pub fn read_dof_file(path: &Path) -> Result<CalculixDofs, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })?;
     let mut eq: Vec<(u64, u8)> = Vec::new();
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -83,7 +83,10 @@ pub fn read_dof_file(path: &Path) -> Result<CalculixDofs, IoError> {
 fn read_storage_matrix(comm: &Comm, path: &Path, dofs: &CalculixDofs) -> Result<DistCsr, IoError> {
     let n = dofs.dof_of_equation.len();
     if !path.exists() {
-        return Err(IoError::Io { path: path.display().to_string(), source: std::io::Error::from(std::io::ErrorKind::NotFound) });
+        return Err(IoError::Io {
+            path: path.display().to_string(),
+            cause: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        });
     }
     let header = MtxHeader {
         field: Field::Real,
@@ -149,6 +152,9 @@ fn keyword_param(line: &str, key: &str) -> Option<String> {
     })
 }
 
+/// The most nodes one `*NSET, GENERATE` line may name (a bound against a typo's range).
+const MAX_GENERATED: u64 = 100_000_000;
+
 fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoError> {
     if depth > 16 {
         return Err(IoError::Format {
@@ -156,7 +162,7 @@ fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoEr
             msg: "*INCLUDE nested more than 16 deep (a cycle?)".into(),
         });
     }
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })?;
     enum Block {
         None,
         Node(Option<String>),
@@ -206,7 +212,14 @@ fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoEr
                         return Err(perr(ln, format!("coordinate {:?} is not finite", f[d + 1])));
                     }
                 }
-                deck.nodes.insert(id, x);
+                if let Some(old) = deck.nodes.insert(id, x) {
+                    if old != x {
+                        return Err(perr(
+                            ln,
+                            format!("node {id} is defined again with other coordinates ({old:?} before, {x:?} here)"),
+                        ));
+                    }
+                }
                 if let Some(s) = set {
                     deck.nsets.entry(s.clone()).or_default().push(id);
                 }
@@ -225,6 +238,12 @@ fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoEr
                         [a, b, s] if *s > 0 => (*a, *b, *s),
                         _ => return Err(perr(ln, format!("GENERATE needs `first, last[, step]`, got {line:?}"))),
                     };
+                    if b < a || (b - a) / s >= MAX_GENERATED {
+                        return Err(perr(
+                            ln,
+                            format!("GENERATE {a} … {b} step {s}: the range must ascend and name at most {MAX_GENERATED} nodes"),
+                        ));
+                    }
                     ids.extend((a..=b).step_by(s as usize));
                 } else {
                     for t in f {
@@ -271,6 +290,12 @@ mod tests {
         std::fs::write(d.join("bad.inp"), "*NSET, NSET=X\nNOPE\n").unwrap();
         let e = read_deck(&d.join("bad.inp")).unwrap_err().to_string();
         assert!(e.contains("bad.inp:2:") && e.contains("NOPE"), "{e}");
+        std::fs::write(d.join("twice.inp"), "*NODE\n1, 0, 0, 0\n1, 0, 0, 0\n2, 1, 0, 0\n2, 1, 0.5, 0\n").unwrap();
+        let e = read_deck(&d.join("twice.inp")).unwrap_err().to_string();
+        assert!(e.contains("twice.inp:5:") && e.contains("node 2 is defined again"), "{e}");
+        std::fs::write(d.join("huge.inp"), "*NSET, NSET=H, GENERATE\n1, 18446744073709551615\n").unwrap();
+        let e = read_deck(&d.join("huge.inp")).unwrap_err().to_string();
+        assert!(e.contains("huge.inp:2:") && e.contains("at most"), "{e}");
         std::fs::write(d.join("job.dof"), "1.1\n1.2\n2.1\n").unwrap();
         let dofs = read_dof_file(&d.join("job.dof")).unwrap();
         assert_eq!(dofs.dof_of_equation, vec![0, 1, 2]);

@@ -262,7 +262,7 @@ impl RunConfig {
 
     /// Reads a `.toml` or `.xml` file.
     pub fn from_path(path: &Path) -> Result<RunConfig, IoError> {
-        let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+        let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })?;
         let name = path.display().to_string();
         match path.extension().and_then(|e| e.to_str()) {
             Some("xml") => RunConfig::from_xml_str(&text, &name),
@@ -284,6 +284,28 @@ impl RunConfig {
         }
         if !(self.eigen.tol > 0.0 && self.eigen.tol < 1.0) || self.eigen.block_size == 0 {
             return bad("eigen.tol must lie in (0, 1) and eigen.block_size be at least 1".into());
+        }
+        if let Some(s) = self.eigen.shift.filter(|s| !s.is_finite()) {
+            return bad(format!("eigen.shift = {s} must be a finite number (λ = ω², in rad²/s²)"));
+        }
+        if !(self.solver.null_pivot_tol >= 0.0 && self.solver.null_pivot_tol < 1.0) {
+            return bad(format!("solver.null_pivot_tol = {} must lie in [0, 1)", self.solver.null_pivot_tol));
+        }
+        if !(self.cms.strength_threshold >= 0.0 && self.cms.strength_threshold < 1.0) {
+            return bad(format!("cms.strength_threshold = {} must lie in [0, 1)", self.cms.strength_threshold));
+        }
+        let t = &self.tfc;
+        if let Some(f) = t.f_max_hz.filter(|f| !(f.is_finite() && *f > 0.0)) {
+            return bad(format!("tfc.f_max_hz = {f} must be a positive finite frequency"));
+        }
+        if t.enabled && t.points == 0 {
+            return bad("tfc.points must be at least 1".into());
+        }
+        if t.enabled && t.interface.is_empty() {
+            return bad("tfc.interface must name a DOF set (or set tfc.enabled = false)".into());
+        }
+        if self.output.file.is_empty() {
+            return bad("output.file must name the result file".into());
         }
         let c = &self.cms;
         let in_unit = |t: f64| t > 0.0 && t < 1.0;
@@ -308,6 +330,12 @@ impl RunConfig {
                     if m.n.is_none() == m.f_max_hz.is_none() {
                         return bad(key("give exactly one of `n` and `f_max_hz`"));
                     }
+                    if m.n == Some(0) {
+                        return bad(key("n must be at least 1"));
+                    }
+                    if let Some(f) = m.f_max_hz.filter(|f| !(f.is_finite() && *f > 0.0)) {
+                        return bad(key(&format!("f_max_hz = {f} must be a positive finite frequency")));
+                    }
                     if (m.interface.is_some() && !m.static_correction)
                         || !m.frequencies_hz.is_empty()
                         || !m.moments.is_empty()
@@ -331,6 +359,12 @@ impl RunConfig {
                         || (m.moments.len() != 1 && m.moments.len() != m.frequencies_hz.len())
                     {
                         return bad(key("needs `frequencies_hz` and `moments` (one value, or one per frequency)"));
+                    }
+                    if let Some(f) = m.frequencies_hz.iter().find(|f| !(f.is_finite() && **f >= 0.0)) {
+                        return bad(key(&format!("expansion frequency {f} Hz must be a non-negative finite number")));
+                    }
+                    if m.moments.contains(&0) {
+                        return bad(key("every expansion point needs at least one moment"));
                     }
                     if m.n.is_some()
                         || m.f_max_hz.is_some()
@@ -439,6 +473,26 @@ write_v = true
             .unwrap_err()
             .to_string();
         assert!(e.contains("order") && e.contains("ordering"), "{e}");
+        for (body, what) in [
+            ("[[methods]]\nkind = \"modal\"\nn = 0\n", "n must be at least 1"),
+            ("[[methods]]\nkind = \"modal\"\nf_max_hz = nan\n", "f_max_hz = NaN"),
+            ("[eigen]\nshift = nan\n", "eigen.shift = NaN"),
+            ("[eigen]\nshift = inf\n", "eigen.shift = inf"),
+            ("[tfc]\nf_max_hz = nan\n", "tfc.f_max_hz = NaN"),
+            ("[tfc]\nf_max_hz = -1.0\n", "tfc.f_max_hz = -1"),
+            ("[tfc]\npoints = 0\n", "tfc.points"),
+            (
+                "[[methods]]\nkind = \"moment-matching\"\ninterface = \"i\"\nfrequencies_hz = [nan]\nmoments = [1]\n",
+                "expansion frequency NaN",
+            ),
+            (
+                "[[methods]]\nkind = \"moment-matching\"\ninterface = \"i\"\nfrequencies_hz = [10.0]\nmoments = [0]\n",
+                "at least one moment",
+            ),
+        ] {
+            let e = RunConfig::from_toml_str(&format!("model = \"m\"\n{body}"), "v.toml").unwrap_err().to_string();
+            assert!(e.contains("v.toml") && e.contains(what), "{body}: {e}");
+        }
         let e = RunConfig::from_toml_str("model = \"m\"\n[[methods]]\nkind = \"modal\"\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("exactly one of `n` and `f_max_hz`"), "{e}");
         let e = RunConfig::from_toml_str("model = \"m\"\n[[methods]]\nkind = \"guyan\"\n", "c.toml").unwrap_err().to_string();

@@ -18,7 +18,7 @@
 //! everything is written, so an interrupted write leaves no file that looks valid.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::str::FromStr;
 
 use femor_distmat::{Comm, DistCsr, RowMap};
@@ -38,7 +38,7 @@ fn h5err(path: &Path, e: hdf5::Error) -> IoError {
 
 impl IoError {
     /// The error with the dataset or group it concerns named in front of its message.
-    fn in_dataset(self, name: &str) -> IoError {
+    pub(crate) fn in_dataset(self, name: &str) -> IoError {
         match self {
             IoError::Format { path, msg } => IoError::Format { path, msg: format!("{}: {msg}", name.trim_end_matches('/')) },
             e => e,
@@ -46,23 +46,7 @@ impl IoError {
     }
 }
 
-/// A temporary sibling of `path` that is renamed onto it when complete.
-pub fn temp_path(path: &Path) -> PathBuf {
-    temp_path_with(path, std::process::id())
-}
-
-fn temp_path_with(path: &Path, tag: u32) -> PathBuf {
-    let mut name = path.file_name().map(|s| s.to_os_string()).unwrap_or_default();
-    name.push(format!(".tmp.{tag}"));
-    path.with_file_name(name)
-}
-
-/// The temporary name all ranks agree on (rank 0's process id). Collective.
-pub fn shared_temp_path(comm: &Comm, path: &Path) -> PathBuf {
-    let mut pid = [std::process::id()];
-    comm.broadcast(&mut pid, 0);
-    temp_path_with(path, pid[0])
-}
+pub use crate::paths::{shared_temp_path, temp_path};
 
 fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str) -> hdf5::Result<()> {
     let v = VarLenUnicode::from_str(value).map_err(|e| hdf5::Error::from(e.to_string().as_str()))?;
@@ -111,12 +95,12 @@ fn in_turn(comm: &Comm, mut f: impl FnMut() -> Result<(), IoError>) -> Result<()
 
 /// Writes `model` to `path` (collective): temporary file, then rename.
 pub fn write_model(comm: &Comm, model: &FeModel, path: &Path) -> Result<(), IoError> {
-    let tmp = shared_temp_path(comm, path);
-    let res = write_model_to(comm, model, path, &tmp);
-    if res.is_err() && comm.is_root() {
-        let _ = std::fs::remove_file(&tmp);
+    for name in model.sets.keys() {
+        crate::model::check_set_name(name).map_err(|e| IoError::Invalid(format!("{}: {e}", path.display())))?;
     }
-    res
+    // removed on failure or on a signal; renamed onto `path` on success
+    let tmp = crate::paths::shared_temp(comm, path);
+    write_model_to(comm, model, path, tmp.path())
 }
 
 fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Result<(), IoError> {
@@ -206,7 +190,7 @@ fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Resu
         }
         let nl = model.dofs.node.len();
         if nl > 0 {
-            let dg = f.group("dofs").map_err(pe)?;
+            let dg = f.group("dofs").map_err(|e| pe(e).in_dataset("dofs"))?;
             dg.dataset("node").and_then(|d| d.write_slice(&model.dofs.node[..], row0..row0 + nl)).map_err(pe)?;
             dg.dataset("direction").and_then(|d| d.write_slice(&model.dofs.dir[..], row0..row0 + nl)).map_err(pe)?;
         }
@@ -219,7 +203,7 @@ fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Resu
                 let f = hdf5::File::open_rw(tmp).map_err(pe)?;
                 f.new_attr::<u8>().create("complete").and_then(|a| a.write_scalar(&1u8)).map_err(pe)?;
             }
-            std::fs::rename(tmp, path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })
+            std::fs::rename(tmp, path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })
         })();
     }
     if !comm.all_ok(fin.is_ok()) {
@@ -248,7 +232,7 @@ fn open_model(path: &Path) -> Result<hdf5::File, IoError> {
         return Err(IoError::Format { path: ps, msg: "is a directory, not a model file".into() });
     }
     if !path.exists() {
-        return Err(IoError::Io { path: ps, source: std::io::Error::from(std::io::ErrorKind::NotFound) });
+        return Err(IoError::Io { path: ps, cause: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file") });
     }
     let f = hdf5::File::open(path).map_err(|e| IoError::Format { path: ps.clone(), msg: format!("not an HDF5 file ({e})") })?;
     let format = read_str_attr(&f, "format").unwrap_or_default();
@@ -272,12 +256,13 @@ fn open_model(path: &Path) -> Result<hdf5::File, IoError> {
 pub fn read_header(path: &Path) -> Result<ModelHeader, IoError> {
     let f = open_model(path)?;
     let pe = |e| h5err(path, e);
-    let n = f.attr("n").and_then(|a| a.read_scalar::<u64>()).map_err(pe)?;
-    let nnz = |g: &str| f.dataset(&format!("{g}/data")).map(|d| d.size() as u64).map_err(pe);
+    let n = f.attr("n").and_then(|a| a.read_scalar::<u64>()).map_err(|e| pe(e).in_dataset("attribute n"))?;
+    let nnz =
+        |g: &str| f.dataset(&format!("{g}/data")).map(|d| d.size() as u64).map_err(|e| pe(e).in_dataset(&format!("{g}/data")));
     let mut sets = BTreeMap::new();
-    let sg = f.group("sets").map_err(pe)?;
+    let sg = f.group("sets").map_err(|e| pe(e).in_dataset("sets"))?;
     for name in sg.member_names().map_err(pe)? {
-        sets.insert(name.clone(), sg.dataset(&name).map_err(pe)?.size() as u64);
+        sets.insert(name.clone(), sg.dataset(&name).map_err(|e| pe(e).in_dataset(&format!("sets/{name}")))?.size() as u64);
     }
     let provenance = serde_json::from_str(&read_str_attr(&f, "provenance").map_err(pe)?).unwrap_or_default();
     Ok(ModelHeader {
@@ -365,7 +350,7 @@ fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowM
             });
         }
     }
-    Ok(DistCsr::from_lower_rows(comm, map.clone(), &indptr, &cols, &vals)?)
+    DistCsr::from_lower_rows(comm, map.clone(), &indptr, &cols, &vals).map_err(|e| bad(format!("{g}: {e}")))
 }
 
 /// Refuses a model whose DOF count is 0 or disagrees with its DOF tables (every rank
@@ -389,33 +374,53 @@ fn check_dof_tables(f: &hdf5::File, path: &Path, n: usize) -> Result<(), IoError
 fn agree<T>(comm: &Comm, r: Result<T, IoError>) -> Result<T, IoError> {
     let mine = r.as_ref().err().map(|e| e.to_string());
     match comm.first_failure(mine.as_deref()) {
-        Some((rank, message)) if r.is_ok() => Err(IoError::Invalid(format!("{message} (found by rank {rank})"))),
+        Some((rank, message)) if r.is_ok() => Err(IoError::OnOtherRank { rank, message }),
         _ => r,
     }
 }
 
-/// Reads a model (collective): each rank reads its block of rows of a uniform row map.
-pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
-    let opened = open_model(path);
-    if !comm.all_ok(opened.is_ok()) {
-        opened?;
-        return Err(IoError::Invalid(format!("{}: another rank could not open the file", path.display())));
-    }
-    let f = opened?;
-    let header = read_header(path)?;
+type Tables = (DofTable, Option<NodeTable>, BTreeMap<String, Vec<usize>>);
+
+/// This rank's rows of the DOF table, the nodes they name and every DOF set, each checked:
+/// directions 1–6, node ids ascending and unique with finite coordinates, set DOF in
+/// range, ascending and unique.
+fn read_tables(f: &hdf5::File, path: &Path, map: &RowMap, rank: usize, has_nodes: bool) -> Result<Tables, IoError> {
     let pe = |e| h5err(path, e);
-    let n = header.n as usize;
-    check_dof_tables(&f, path, n)?;
-    let map = RowMap::uniform(n, comm.size());
-    let km = read_sym_matrix(comm, &f, path, "K", &map).and_then(|k| Ok((k, read_sym_matrix(comm, &f, path, "M", &map)?)));
-    let (k, m) = agree(comm, km)?;
-    let rows = map.range(comm.rank());
-    let node: Vec<u64> = f.dataset("dofs/node").and_then(|d| d.read_slice_1d::<u64, _>(rows.clone())).map_err(pe)?.to_vec();
-    let dir: Vec<u8> = f.dataset("dofs/direction").and_then(|d| d.read_slice_1d::<u8, _>(rows.clone())).map_err(pe)?.to_vec();
-    let nodes = if header.has_nodes {
+    let bad = |msg: String| IoError::Format { path: path.display().to_string(), msg };
+    let rows = map.range(rank);
+    let read_u64 = |name: &str| f.dataset(name).and_then(|d| d.read_raw::<u64>()).map_err(|e| pe(e).in_dataset(name));
+    let node: Vec<u64> = f
+        .dataset("dofs/node")
+        .and_then(|d| d.read_slice_1d::<u64, _>(rows.clone()))
+        .map_err(|e| pe(e).in_dataset("dofs/node"))?
+        .to_vec();
+    let dir: Vec<u8> = f
+        .dataset("dofs/direction")
+        .and_then(|d| d.read_slice_1d::<u8, _>(rows.clone()))
+        .map_err(|e| pe(e).in_dataset("dofs/direction"))?
+        .to_vec();
+    if let Some(i) = dir.iter().position(|d| !(1..=6).contains(d)) {
+        return Err(bad(format!("dofs/direction[{}] = {} (directions are 1–6)", rows.start + i, dir[i])));
+    }
+    let nodes = if has_nodes {
         // the whole node table is read, then reduced to this rank's nodes
-        let ids: Vec<u64> = f.dataset("nodes/id").and_then(|d| d.read_raw::<u64>()).map_err(pe)?;
-        let xyz: Vec<f64> = f.dataset("nodes/coords").and_then(|d| d.read_raw::<f64>()).map_err(pe)?;
+        let ids = read_u64("nodes/id")?;
+        let xyz: Vec<f64> =
+            f.dataset("nodes/coords").and_then(|d| d.read_raw::<f64>()).map_err(|e| pe(e).in_dataset("nodes/coords"))?;
+        if xyz.len() != 3 * ids.len() {
+            return Err(bad(format!("nodes/coords has {} values for {} node ids (3 each)", xyz.len(), ids.len())));
+        }
+        if let Some(w) = ids.windows(2).position(|w| w[0] >= w[1]) {
+            return Err(bad(format!(
+                "nodes/id[{}] = {} is not above nodes/id[{w}] = {}: ids must ascend",
+                w + 1,
+                ids[w + 1],
+                ids[w]
+            )));
+        }
+        if let Some(i) = xyz.iter().position(|x| !x.is_finite()) {
+            return Err(bad(format!("nodes/coords: coordinate {} of node {} is {}", i % 3, ids[i / 3], xyz[i])));
+        }
         let mut mine: Vec<u64> = node.clone();
         mine.sort_unstable();
         mine.dedup();
@@ -431,21 +436,37 @@ pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
         None
     };
     let mut sets = BTreeMap::new();
-    let sg = f.group("sets").map_err(pe)?;
-    for name in sg.member_names().map_err(pe)? {
-        let d: Vec<u64> = sg.dataset(&name).and_then(|d| d.read_raw::<u64>()).map_err(pe)?;
+    let sg = f.group("sets").map_err(|e| pe(e).in_dataset("sets"))?;
+    for name in sg.member_names().map_err(|e| pe(e).in_dataset("sets"))? {
+        let d = read_u64(&format!("sets/{name}"))?;
+        if let Some(&x) = d.iter().find(|&&x| x >= map.n() as u64) {
+            return Err(bad(format!("sets/{name}: DOF {x} is out of range (the model has {} DOF)", map.n())));
+        }
+        if let Some(w) = d.windows(2).find(|w| w[0] >= w[1]) {
+            return Err(bad(format!("sets/{name}: DOF {} follows DOF {}: a set's DOF ascend, each once", w[1], w[0])));
+        }
         sets.insert(name, d.into_iter().map(|x| x as usize).collect());
     }
-    Ok(FeModel {
-        name: header.name,
-        k,
-        m,
-        dofs: DofTable { node, dir },
-        nodes,
-        sets,
-        units: header.units,
-        provenance: header.provenance,
-    })
+    Ok((DofTable { node, dir }, nodes, sets))
+}
+
+/// Reads a model (collective): each rank reads its block of rows of a uniform row map.
+pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
+    let opened = open_model(path);
+    if !comm.all_ok(opened.is_ok()) {
+        opened?;
+        return Err(IoError::Invalid(format!("{}: another rank could not open the file", path.display())));
+    }
+    let f = opened?;
+    let header = read_header(path)?;
+    let n = header.n as usize;
+    check_dof_tables(&f, path, n)?;
+    let map = RowMap::uniform(n, comm.size());
+    let km = read_sym_matrix(comm, &f, path, "K", &map).and_then(|k| Ok((k, read_sym_matrix(comm, &f, path, "M", &map)?)));
+    let (k, m) = agree(comm, km)?;
+    let tables = read_tables(&f, path, &map, comm.rank(), header.has_nodes);
+    let (dofs, nodes, sets) = agree(comm, tables)?;
+    Ok(FeModel { name: header.name, k, m, dofs, nodes, sets, units: header.units, provenance: header.provenance })
 }
 
 #[cfg(test)]

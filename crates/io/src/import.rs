@@ -69,12 +69,12 @@ pub struct ImportReport {
 }
 
 fn sha256_file(path: &Path) -> Result<SourceFile, IoError> {
-    let mut f = std::fs::File::open(path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+    let mut f = std::fs::File::open(path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })?;
     let mut h = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut bytes = 0u64;
     loop {
-        let n = f.read(&mut buf).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+        let n = f.read(&mut buf).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })?;
         if n == 0 {
             break;
         }
@@ -93,12 +93,18 @@ fn provenance(comm: &Comm, source: String, files: &[&Path]) -> Result<Provenance
             list.push(sha256_file(f)?);
         }
     }
-    Ok(Provenance { source, files: list, femor_version: env!("CARGO_PKG_VERSION").into(), created: crate::utc_now() })
+    Ok(Provenance {
+        source,
+        files: list,
+        femor_version: env!("CARGO_PKG_VERSION").into(),
+        created: crate::utc_now(),
+        notes: vec![],
+    })
 }
 
 /// Reads a DOF set file: one 0-based index per line, `#` comments, blank lines allowed.
 pub fn read_set_file(path: &Path, n: usize) -> Result<Vec<usize>, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })?;
     let mut v = Vec::new();
     for (ln, line) in text.lines().enumerate() {
         let t = line.split('#').next().unwrap_or("").trim();
@@ -119,35 +125,112 @@ pub fn read_set_file(path: &Path, n: usize) -> Result<Vec<usize>, IoError> {
     Ok(v)
 }
 
-/// A CSV with a header line and numeric fields.
-fn read_csv(path: &Path, cols: usize) -> Result<Vec<Vec<f64>>, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })?;
+/// One data line of a CSV table: its line number, its integer fields, then its real ones.
+struct CsvRow {
+    line: u64,
+    ints: Vec<u64>,
+    reals: Vec<f64>,
+}
+
+/// A CSV with a header line: `n_int` non-negative integer fields (ids, indices), then
+/// `n_real` finite numbers on every non-empty line.
+fn read_csv(path: &Path, n_int: usize, n_real: usize) -> Result<Vec<CsvRow>, IoError> {
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })?;
     let mut out = Vec::new();
     for (ln, line) in text.lines().enumerate().skip(1) {
         if line.trim().is_empty() {
             continue;
         }
-        let f: Result<Vec<f64>, _> = line.split(',').map(|s| s.trim().parse::<f64>()).collect();
-        let f = f.map_err(|_| IoError::Parse {
-            path: path.display().to_string(),
-            line: ln as u64 + 1,
-            msg: format!("expected {cols} numbers, got {line:?}"),
-        })?;
-        if f.len() != cols || f.iter().any(|x| !x.is_finite()) {
-            return Err(IoError::Parse {
-                path: path.display().to_string(),
-                line: ln as u64 + 1,
-                msg: format!("expected {cols} finite numbers, got {line:?}"),
-            });
+        let perr = |msg: String| IoError::Parse { path: path.display().to_string(), line: ln as u64 + 1, msg };
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() != n_int + n_real {
+            return Err(perr(format!("expected {} fields, got {} in {line:?}", n_int + n_real, f.len())));
         }
-        out.push(f);
+        let ints = f[..n_int]
+            .iter()
+            .enumerate()
+            .map(|(c, t)| {
+                t.parse::<u64>().map_err(|_| perr(format!("field {}: expected a non-negative integer, got {t:?}", c + 1)))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let reals = f[n_int..]
+            .iter()
+            .enumerate()
+            .map(|(c, t)| match t.parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(x),
+                _ => Err(perr(format!("field {}: expected a finite number, got {t:?}", n_int + c + 1))),
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        out.push(CsvRow { line: ln as u64 + 1, ints, reals });
     }
     Ok(out)
+}
+
+/// The node table `id,x,y,z`: a node listed twice must have the same coordinates.
+fn read_node_csv(path: &Path) -> Result<BTreeMap<u64, [f64; 3]>, IoError> {
+    let mut coords = BTreeMap::new();
+    for r in read_csv(path, 1, 3)? {
+        let x = [r.reals[0], r.reals[1], r.reals[2]];
+        if let Some(old) = coords.insert(r.ints[0], x) {
+            if old != x {
+                return Err(IoError::Parse {
+                    path: path.display().to_string(),
+                    line: r.line,
+                    msg: format!("node {} is listed again with other coordinates ({old:?} before, {x:?} here)", r.ints[0]),
+                });
+            }
+        }
+    }
+    Ok(coords)
+}
+
+/// The DOF table `dof,node,direction` of an `n`-DOF model: every DOF once, every
+/// (node, direction) once, directions 1–6.
+fn read_dof_csv(path: &Path, n: usize) -> Result<Vec<(u64, u8)>, IoError> {
+    let rows = read_csv(path, 3, 0)?;
+    if rows.len() != n {
+        return Err(IoError::Format {
+            path: path.display().to_string(),
+            msg: format!("{} DOF rows for a {n}-DOF model", rows.len()),
+        });
+    }
+    let mut all = vec![(0u64, 0u8); n];
+    let mut line_of = vec![0u64; n];
+    let mut owner: BTreeMap<(u64, u8), (u64, u64)> = BTreeMap::new();
+    for r in &rows {
+        let (g, node, dir) = (r.ints[0], r.ints[1], r.ints[2]);
+        let perr = |msg: String| IoError::Parse { path: path.display().to_string(), line: r.line, msg };
+        if g >= n as u64 {
+            return Err(perr(format!("DOF {g} is out of range (the model has {n} DOF, numbered from 0)")));
+        }
+        if !(1..=6).contains(&dir) {
+            return Err(perr(format!("DOF {g}: direction {dir} is not 1–6")));
+        }
+        let g = g as usize;
+        if all[g].1 != 0 {
+            return Err(perr(format!("DOF {g} is listed again (first on line {})", line_of[g])));
+        }
+        if let Some((other, line)) = owner.insert((node, dir as u8), (g as u64, r.line)) {
+            return Err(perr(format!("DOF {g} and DOF {other} (line {line}) are both node {node} direction {dir}")));
+        }
+        all[g] = (node, dir as u8);
+        line_of[g] = r.line;
+    }
+    Ok(all)
 }
 
 /// Rows of `a` that are entirely zero (this rank's, as global indices).
 fn zero_rows(a: &DistCsr, start: usize) -> Vec<usize> {
     (0..a.local_nrows()).filter(|&i| a.row(i).all(|(_, v)| v == 0.0)).map(|i| start + i).collect()
+}
+
+/// The error of the lowest rank that has an example (`msg`); the others name it. Collective.
+fn first_report(comm: &Comm, msg: Option<String>, what: &str) -> IoError {
+    match comm.first_failure(msg.as_deref()) {
+        Some((rank, message)) if rank != comm.rank() => IoError::OnOtherRank { rank, message },
+        Some((_, m)) => IoError::Invalid(m),
+        None => IoError::Invalid(format!("{what} (no rank kept an example)")),
+    }
 }
 
 /// The checks of every import: dimensions, symmetry, orphan and massless DOF.
@@ -204,6 +287,18 @@ fn check_and_build(
             .collect::<Vec<_>>()
             .join(", ")
     };
+    let negative: Vec<usize> = m.diagonal().iter().enumerate().filter(|e| *e.1 < 0.0).map(|e| start + e.0).collect();
+    let n_negative = comm.allreduce(negative.len() as u64, ReduceOp::Sum);
+    if n_negative > 0 {
+        let msg = (!negative.is_empty()).then(|| {
+            format!(
+                "{}: M has {n_negative} negative diagonal entries, so it is not a mass matrix (positive semidefinite), e.g. {}",
+                names.1.display(),
+                describe(&negative)
+            )
+        });
+        return Err(first_report(comm, msg, "negative diagonal entries of M"));
+    }
     let zk = zero_rows(&k, start);
     let zm = zero_rows(&m, start);
     let orphans: Vec<usize> = zk.iter().copied().filter(|g| zm.binary_search(g).is_ok()).collect();
@@ -220,13 +315,7 @@ fn check_and_build(
     };
     let bad = n_orphan > 0 || (n_massless > 0 && !opts.allow_massless) || n_nostiff > 0;
     if bad {
-        // the first rank with an example reports it
-        let has = comm.allreduce(if local_msg.is_some() { comm.rank() as u64 } else { u64::MAX }, ReduceOp::Min);
-        let msg = match local_msg {
-            Some(m) if has == comm.rank() as u64 => m,
-            _ => format!("bad rows in K or M (details on rank {has})"),
-        };
-        return Err(IoError::Invalid(msg));
+        return Err(first_report(comm, local_msg, "bad rows in K or M"));
     }
     if n_massless > 0 {
         report.warnings.push(format!("{n_massless} massless DOF accepted"));
@@ -271,40 +360,23 @@ fn node_set_dofs(name: &str, nodes: &[u64], all: &[(u64, u8)]) -> Result<Vec<usi
 /// Imports a Matrix Market pair (collective).
 pub fn import_mtx(comm: &Comm, spec: &MtxImport, opts: &ImportOptions) -> Result<(FeModel, ImportReport), IoError> {
     let mut report = ImportReport::default();
-    let k = mtx::read_matrix(comm, &spec.k, Triangle::Both)?;
-    let m = mtx::read_matrix(comm, &spec.m, Triangle::Both)?;
+    let (k, dk) = mtx::read_matrix_counted(comm, &spec.k, Triangle::Both)?;
+    let (m, dm) = mtx::read_matrix_counted(comm, &spec.m, Triangle::Both)?;
+    for (d, p) in [(dk, &spec.k), (dm, &spec.m)] {
+        if d > 0 {
+            report.warnings.push(format!("{}: {d} entries repeat an earlier (row, column) and were summed into it", p.display()));
+        }
+    }
     let n = k.nrows();
     let all: Vec<(u64, u8)> = match &spec.dofs {
-        Some(p) => {
-            let rows = read_csv(p, 3)?;
-            if rows.len() != n {
-                return Err(IoError::Format {
-                    path: p.display().to_string(),
-                    msg: format!("{} DOF rows for a {n}-DOF model", rows.len()),
-                });
-            }
-            let mut all = vec![(0u64, 0u8); n];
-            for (ln, r) in rows.iter().enumerate() {
-                let g = r[0] as usize;
-                if r[0] < 0.0 || g >= n || all[g].1 != 0 || !(1.0..=6.0).contains(&r[2]) {
-                    return Err(IoError::Parse {
-                        path: p.display().to_string(),
-                        line: ln as u64 + 2,
-                        msg: format!("bad or repeated DOF entry {r:?}"),
-                    });
-                }
-                all[g] = (r[1] as u64, r[2] as u8);
-            }
-            all
-        }
+        Some(p) => read_dof_csv(p, n)?,
         None => (0..n).map(|g| ((g / 3) as u64 + 1, (g % 3) as u8 + 1)).collect(),
     };
     let dofs = local_dof_table(comm, &k, &all);
     let (k, m, dofs) = check_and_build(comm, k, m, (&spec.k, &spec.m), dofs, opts, &mut report)?;
     let nodes = match &spec.nodes {
         Some(p) => {
-            let rows = read_csv(p, 4)?;
-            let coords: BTreeMap<u64, [f64; 3]> = rows.iter().map(|r| (r[0] as u64, [r[1], r[2], r[3]])).collect();
+            let coords = read_node_csv(p)?;
             let mut missing: Vec<u64> = all.iter().map(|e| e.0).filter(|id| !coords.contains_key(id)).collect();
             missing.dedup();
             if !missing.is_empty() {
@@ -319,15 +391,25 @@ pub fn import_mtx(comm: &Comm, spec: &MtxImport, opts: &ImportOptions) -> Result
     };
     let mut sets = BTreeMap::new();
     for (name, p) in &spec.sets {
-        sets.insert(name.clone(), read_set_file(p, n)?);
+        add_set(&mut sets, name, read_set_file(p, n)?)?;
     }
     let mut files: Vec<&Path> = vec![&spec.k, &spec.m];
     files.extend(spec.nodes.iter().map(|p| p.as_path()));
     files.extend(spec.dofs.iter().map(|p| p.as_path()));
     files.extend(spec.sets.iter().map(|s| s.1.as_path()));
-    let prov = provenance(comm, format!("femor import --k {} --m {}", spec.k.display(), spec.m.display()), &files)?;
+    let mut prov = provenance(comm, format!("femor import --k {} --m {}", spec.k.display(), spec.m.display()), &files)?;
+    prov.notes = report.warnings.clone();
     let name = spec.k.file_stem().map(|s| s.to_string_lossy().trim_end_matches(".mtx").to_string()).unwrap_or_default();
     Ok((FeModel { name, k, m, dofs, nodes, sets, units: Units::default(), provenance: prov }, report))
+}
+
+/// Adds the DOF set `name`: an error when the name cannot be stored or is given twice.
+fn add_set(sets: &mut BTreeMap<String, Vec<usize>>, name: &str, dofs: Vec<usize>) -> Result<(), IoError> {
+    crate::model::check_set_name(name).map_err(IoError::Invalid)?;
+    if sets.insert(name.to_string(), dofs).is_some() {
+        return Err(IoError::Invalid(format!("the DOF set {name:?} is given twice (--set and --nset names must differ)")));
+    }
+    Ok(())
 }
 
 /// Imports a CalculiX job (collective).
@@ -354,7 +436,7 @@ pub fn import_calculix(comm: &Comm, spec: &CalculixImport, opts: &ImportOptions)
     };
     let mut sets = BTreeMap::new();
     for (name, p) in &spec.sets {
-        sets.insert(name.clone(), read_set_file(p, n)?);
+        add_set(&mut sets, name, read_set_file(p, n)?)?;
     }
     for name in &spec.nsets {
         let d = deck.as_ref().ok_or_else(|| IoError::Invalid(format!("node set {name} needs the input deck (--inp)")))?;
@@ -364,13 +446,14 @@ pub fn import_calculix(comm: &Comm, spec: &CalculixImport, opts: &ImportOptions)
                 d.nsets.keys().cloned().collect::<Vec<_>>().join(", ")
             ))
         })?;
-        sets.insert(name.clone(), node_set_dofs(name, ids, &cdofs.node_dir)?);
+        add_set(&mut sets, name, node_set_dofs(name, ids, &cdofs.node_dir)?)?;
     }
     let dof = calculix::path_with_ext(&spec.job, "dof");
     let mut files: Vec<&Path> = vec![&sti, &mas, &dof];
     files.extend(spec.inp.iter().map(|p| p.as_path()));
     files.extend(spec.sets.iter().map(|s| s.1.as_path()));
-    let prov = provenance(comm, format!("femor import --calculix {}", spec.job.display()), &files)?;
+    let mut prov = provenance(comm, format!("femor import --calculix {}", spec.job.display()), &files)?;
+    prov.notes = report.warnings.clone();
     let name = spec.job.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
     Ok((FeModel { name, k, m, dofs, nodes, sets, units: Units::default(), provenance: prov }, report))
 }

@@ -18,6 +18,7 @@ pub mod h5store;
 pub mod import;
 pub mod model;
 pub mod mtx;
+pub mod paths;
 pub mod result;
 pub mod sid;
 
@@ -28,14 +29,20 @@ use thiserror::Error;
 /// Errors of femor's input and output. Messages name the file and line or DOF.
 #[derive(Debug, Error)]
 pub enum IoError {
-    #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    /// A file that cannot be read or written (the cause is in the message, not repeated
+    /// as a source).
+    #[error("{path}: {cause}")]
+    Io { path: String, cause: std::io::Error },
     #[error("{path}:{line}: {msg}")]
     Parse { path: String, line: u64, msg: String },
     #[error("{path}: {msg}")]
     Format { path: String, msg: String },
     #[error("{0}")]
     Invalid(String),
+    /// Another rank found the cause (its message); this rank stops with it. The command
+    /// line prints it once, on the rank that found it.
+    #[error("{message} (found by rank {rank})")]
+    OnOtherRank { rank: usize, message: String },
     #[error(transparent)]
     Dist(#[from] femor_distmat::DistError),
 }

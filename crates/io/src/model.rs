@@ -58,6 +58,28 @@ pub struct SourceFile {
     pub sha256: String,
 }
 
+/// Whether `name` can name a DOF set in a model file (an HDF5 dataset of the `sets`
+/// group): 1–255 bytes of printable characters without `/`, not `.` or `..`.
+pub fn check_set_name(name: &str) -> Result<(), String> {
+    let bad = |why: &str| Err(format!("DOF set name {name:?}: {why} (use letters, digits, '_', '-' or '.')"));
+    if name.is_empty() {
+        return bad("empty");
+    }
+    if name.len() > 255 {
+        return bad("longer than 255 bytes");
+    }
+    if name.contains('/') {
+        return bad("contains '/', which HDF5 reads as a group path");
+    }
+    if name == "." || name == ".." {
+        return bad("a path component");
+    }
+    if name.chars().any(|c| c.is_control()) {
+        return bad("contains a control character");
+    }
+    Ok(())
+}
+
 /// Where a model came from.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Provenance {
@@ -67,6 +89,10 @@ pub struct Provenance {
     pub femor_version: String,
     /// UTC, ISO 8601
     pub created: String,
+    /// What the import changed or accepted (duplicate entries summed, a matrix made
+    /// exactly symmetric, massless DOF): `femor info` lists these.
+    #[serde(default)]
+    pub notes: Vec<String>,
 }
 
 /// A finite-element model distributed by DOF rows.
@@ -85,7 +111,45 @@ pub struct FeModel {
     pub provenance: Provenance,
 }
 
+/// One 64-bit word of a fingerprint from `words` (a splitmix64-style mixing chain).
+fn mix(words: &[u64]) -> u64 {
+    let mut h: u64 = 0x243F_6A88_85A3_08D3;
+    for &w in words {
+        h = (h ^ w).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        h ^= h >> 29;
+        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h ^= h >> 32;
+    }
+    h
+}
+
 impl FeModel {
+    /// A content fingerprint of the model (K, M and the DOF table), the same on any number
+    /// of ranks: the sum over all entries of a hash of (matrix, row, column, value bits),
+    /// summed in two 32-bit lanes. Result files record it, so that a result is never
+    /// compared with another model. Collective.
+    pub fn fingerprint(&self, comm: &Comm) -> String {
+        let (mut lo, mut hi) = (0u64, 0u64);
+        let mut add = |h: u64| {
+            lo += h & 0xFFFF_FFFF;
+            hi += h >> 32;
+        };
+        let start = self.k.row_map().start(comm.rank()) as u64;
+        for (tag, a) in [(1u64, &self.k), (2, &self.m)] {
+            for i in 0..a.local_nrows() {
+                for (j, v) in a.row(i) {
+                    add(mix(&[tag, start + i as u64, j as u64, v.to_bits()]));
+                }
+            }
+        }
+        for (i, (&node, &dir)) in self.dofs.node.iter().zip(&self.dofs.dir).enumerate() {
+            add(mix(&[3, start + i as u64, node, dir as u64]));
+        }
+        let lo = comm.allreduce(lo, ReduceOp::Sum);
+        let hi = comm.allreduce(hi, ReduceOp::Sum);
+        format!("{:016x}{:016x}", mix(&[lo, self.n() as u64]), mix(&[hi, lo]))
+    }
+
     /// Number of DOF.
     pub fn n(&self) -> usize {
         self.k.nrows()

@@ -23,7 +23,6 @@ use faer::Mat;
 use femor_distmat::{Comm, DistMultiVec};
 use hdf5::types::VarLenUnicode;
 
-use crate::h5store::shared_temp_path;
 use crate::IoError;
 
 /// `format` attribute of a femor result file.
@@ -96,12 +95,14 @@ fn read_mat(f: &hdf5::File, name: &str) -> hdf5::Result<Mat<f64>> {
 /// Writes `r` (and `v` when given) to `path`. Collective: rank 0 writes the small data,
 /// every rank writes its rows of V in turn.
 pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, path: &Path) -> Result<(), IoError> {
-    let tmp = shared_temp_path(comm, path);
+    // removed on failure or on a signal; renamed onto `path` on success
+    let tmp = crate::paths::shared_temp(comm, path);
+    let tmp = tmp.path();
     let pe = |e| h5e(path, e);
     let mut res: Result<(), IoError> = Ok(());
     if comm.is_root() {
         res = (|| {
-            let f = hdf5::File::create(&tmp).map_err(pe)?;
+            let f = hdf5::File::create(tmp).map_err(pe)?;
             str_attr(&f, "format", RESULT_FORMAT).map_err(pe)?;
             f.new_attr::<u64>().create("format_version").and_then(|a| a.write_scalar(&1u64)).map_err(pe)?;
             f.new_attr::<u64>().create("n_full").and_then(|a| a.write_scalar(&r.n_full)).map_err(pe)?;
@@ -114,7 +115,7 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
             write_mat(&f, "Br", &r.br).map_err(pe)?;
             f.new_dataset_builder().with_data(&r.frequencies_hz[..]).create("frequencies_hz").map_err(pe)?;
             write_mat(&f, "error_table", &r.error_table).map_err(pe)?;
-            let ds = f.dataset("error_table").map_err(pe)?;
+            let ds = f.dataset("error_table").map_err(|e| pe(e).in_dataset("error_table"))?;
             str_attr(&ds, "columns", &r.error_columns.join(",")).map_err(pe)?;
             if let Some(v) = v {
                 f.new_dataset::<f64>().shape((v.ncols(), v.nrows())).create("V").map_err(pe)?;
@@ -123,9 +124,6 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
         })();
     }
     if !comm.all_ok(res.is_ok()) {
-        if comm.is_root() {
-            let _ = std::fs::remove_file(&tmp);
-        }
         res?;
         return Err(IoError::Invalid("rank 0 could not create the result file".into()));
     }
@@ -133,8 +131,8 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
         for rank in 0..comm.size() {
             if rank == comm.rank() && v.local_len() > 0 {
                 res = (|| {
-                    let f = hdf5::File::open_rw(&tmp).map_err(pe)?;
-                    let ds = f.dataset("V").map_err(pe)?;
+                    let f = hdf5::File::open_rw(tmp).map_err(pe)?;
+                    let ds = f.dataset("V").map_err(|e| pe(e).in_dataset("V"))?;
                     let s = v.local_start();
                     for c in 0..v.ncols() {
                         ds.write_slice(v.col(c), (c, s..s + v.local_len())).map_err(pe)?;
@@ -145,19 +143,16 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
             comm.barrier();
         }
         if !comm.all_ok(res.is_ok()) {
-            if comm.is_root() {
-                let _ = std::fs::remove_file(&tmp);
-            }
             res?;
             return Err(IoError::Invalid("another rank failed to write V".into()));
         }
     }
     if comm.is_root() {
         res = (|| {
-            let f = hdf5::File::open_rw(&tmp).map_err(pe)?;
+            let f = hdf5::File::open_rw(tmp).map_err(pe)?;
             f.new_attr::<u8>().create("complete").and_then(|a| a.write_scalar(&1u8)).map_err(pe)?;
             drop(f);
-            std::fs::rename(&tmp, path).map_err(|e| IoError::Io { path: path.display().to_string(), source: e })
+            std::fs::rename(tmp, path).map_err(|e| IoError::Io { path: path.display().to_string(), cause: e })
         })();
     }
     if !comm.all_ok(res.is_ok()) {
@@ -167,12 +162,53 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
     Ok(())
 }
 
+/// An error unless `red` (read from `result`) was reduced from `model` (read from
+/// `model_path`): the DOF count and, where the result records one, the model's content
+/// fingerprint ([`crate::FeModel::fingerprint`]) must agree. Collective.
+pub fn check_reduced_from(
+    comm: &Comm,
+    red: &ReducedModel,
+    result: &Path,
+    model: &crate::FeModel,
+    model_path: &Path,
+) -> Result<(), IoError> {
+    if red.n_full as usize != model.n() {
+        return Err(IoError::Invalid(format!(
+            "{} was reduced from a model of {} DOF; {} has {}",
+            result.display(),
+            red.n_full,
+            model_path.display(),
+            model.n()
+        )));
+    }
+    let Some(recorded) = red.provenance.get("model_fingerprint").and_then(|v| v.as_str()) else {
+        tracing::warn!(
+            "{} records no model fingerprint (written before femor recorded one); only its DOF count was checked",
+            result.display()
+        );
+        return Ok(());
+    };
+    let actual = model.fingerprint(comm);
+    if recorded != actual {
+        return Err(IoError::Invalid(format!(
+            "{} was reduced from another model than {} (model fingerprint {recorded} in the result, {actual} of the model): K, M or the DOF table differ",
+            result.display(),
+            model_path.display()
+        )));
+    }
+    Ok(())
+}
+
 /// Reads a result file's small data (V is left in the file).
 pub fn read_result(path: &Path) -> Result<ReducedModel, IoError> {
     let pe = |e| h5e(path, e);
     let f = hdf5::File::open(path).map_err(pe)?;
     let s = |n: &str| -> Result<String, IoError> {
-        Ok(f.attr(n).and_then(|a| a.read_scalar::<VarLenUnicode>()).map_err(pe)?.as_str().to_string())
+        Ok(f.attr(n)
+            .and_then(|a| a.read_scalar::<VarLenUnicode>())
+            .map_err(|e| pe(e).in_dataset(&format!("attribute {n}")))?
+            .as_str()
+            .to_string())
     };
     if s("format")? != RESULT_FORMAT || f.attr("complete").and_then(|a| a.read_scalar::<u8>()).unwrap_or(0) != 1 {
         return Err(IoError::Format { path: path.display().to_string(), msg: "not a complete femor result file".into() });
@@ -180,18 +216,26 @@ pub fn read_result(path: &Path) -> Result<ReducedModel, IoError> {
     let json = |n: &str| -> Result<serde_json::Value, IoError> {
         serde_json::from_str(&s(n)?).map_err(|e| IoError::Format { path: path.display().to_string(), msg: e.to_string() })
     };
-    let table = f.dataset("error_table").map_err(pe)?;
-    let cols = table.attr("columns").and_then(|a| a.read_scalar::<VarLenUnicode>()).map_err(pe)?.as_str().to_string();
+    let table = f.dataset("error_table").map_err(|e| pe(e).in_dataset("error_table"))?;
+    let cols = table
+        .attr("columns")
+        .and_then(|a| a.read_scalar::<VarLenUnicode>())
+        .map_err(|e| pe(e).in_dataset("attribute columns"))?
+        .as_str()
+        .to_string();
     Ok(ReducedModel {
         method: s("method")?,
         parameters: json("parameters")?,
         timings: json("timings")?,
         provenance: json("provenance")?,
-        n_full: f.attr("n_full").and_then(|a| a.read_scalar::<u64>()).map_err(pe)?,
+        n_full: f.attr("n_full").and_then(|a| a.read_scalar::<u64>()).map_err(|e| pe(e).in_dataset("attribute n_full"))?,
         mr: read_mat(&f, "Mr").map_err(pe)?,
         kr: read_mat(&f, "Kr").map_err(pe)?,
         br: read_mat(&f, "Br").map_err(pe)?,
-        frequencies_hz: f.dataset("frequencies_hz").and_then(|d| d.read_raw::<f64>()).map_err(pe)?,
+        frequencies_hz: f
+            .dataset("frequencies_hz")
+            .and_then(|d| d.read_raw::<f64>())
+            .map_err(|e| pe(e).in_dataset("frequencies_hz"))?,
         error_columns: if cols.is_empty() { vec![] } else { cols.split(',').map(String::from).collect() },
         error_table: read_mat(&f, "error_table").map_err(pe)?,
     })
@@ -207,7 +251,7 @@ pub fn read_v_columns(
 ) -> Result<DistMultiVec, IoError> {
     let pe = |e| h5e(path, e);
     let f = hdf5::File::open(path).map_err(pe)?;
-    let ds = f.dataset("V").map_err(pe)?;
+    let ds = f.dataset("V").map_err(|e| pe(e).in_dataset("V"))?;
     let r = map.range(comm.rank());
     let mut data = Vec::with_capacity((c1 - c0) * r.len());
     for c in c0..c1 {

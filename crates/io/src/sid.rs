@@ -32,7 +32,6 @@
 //! The reader also accepts the names `mdCM` for `md` and `J` for `I`.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::Path;
 
 use faer::Mat;
@@ -307,16 +306,7 @@ pub fn sid_text(sid: &Sid, m1: M1Order) -> Result<String, IoError> {
 /// Writes `sid` to `path` (a temporary name renamed when complete).
 pub fn write_sid(sid: &Sid, path: &Path, m1: M1Order) -> Result<(), IoError> {
     let text = sid_text(sid, m1)?;
-    let tmp = crate::h5store::temp_path(path);
-    let ioe = |e| IoError::Io { path: path.display().to_string(), source: e };
-    let mut f = std::fs::File::create(&tmp).map_err(ioe)?;
-    let r = f.write_all(text.as_bytes()).and_then(|_| f.sync_all());
-    drop(f);
-    if let Err(e) = r.and_then(|_| std::fs::rename(&tmp, path)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(ioe(e));
-    }
-    Ok(())
+    crate::paths::write_atomic(path, text.as_bytes())
 }
 
 /// A line-numbered reader over the file.
@@ -465,7 +455,7 @@ fn read_node(r: &mut Lines<'_>, id: u64, nq: usize, m1: M1Order) -> Result<SidNo
 /// Reads a SID file written by [`write_sid`] or by another tool of the same dialect.
 pub fn read_sid(path: &Path, m1: M1Order) -> Result<Sid, IoError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: p.clone(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: p.clone(), cause: e })?;
     let mut r = Lines { path: &p, it: text.lines().enumerate(), line: 0 };
     let first = r.next()?;
     let mut words = first.split_whitespace();

@@ -55,7 +55,8 @@ pub struct RunReport {
     pub time_total_s: f64,
 }
 
-fn label(m: &MethodConfig) -> String {
+/// The label of a configured method (`modal-20`, `cb-10`, …): its result file's suffix.
+pub fn label(m: &MethodConfig) -> String {
     match m.kind {
         MethodKind::Modal => {
             let base = match (m.n, m.f_max_hz) {

@@ -550,6 +550,7 @@ pub fn generate(comm: &Comm, spec: &GeneratorSpec) -> Result<FeModel, IoError> {
             files: vec![],
             femor_version: env!("CARGO_PKG_VERSION").into(),
             created: crate::utc_now(),
+            notes: vec![],
         },
     })
 }

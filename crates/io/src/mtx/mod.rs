@@ -87,7 +87,7 @@ fn ioe(path: &Path, e: std::io::Error) -> IoError {
             msg: format!("the gzip stream is truncated or corrupt ({e})"),
         };
     }
-    IoError::Io { path: path.display().to_string(), source: e }
+    IoError::Io { path: path.display().to_string(), cause: e }
 }
 
 fn perr(path: &Path, line: u64, msg: impl Into<String>) -> IoError {
@@ -384,9 +384,10 @@ pub(crate) fn read_shares(
         // the ranks' byte ranges are in file order, so the lowest failed rank holds the
         // first bad line: every rank reports its line and reason
         let mine = err.as_ref().map(|(l, m)| format!("{}\n{m}", header.header_lines + base + l + 1));
-        let (_, first) = comm.first_failure(mine.as_deref()).unwrap_or_default();
+        let (rank, first) = comm.first_failure(mine.as_deref()).unwrap_or_default();
         let (line, msg) = first.split_once('\n').unwrap_or(("0", first.as_str()));
-        return Err(perr(path, line.parse().unwrap_or(0), msg));
+        let e = perr(path, line.parse().unwrap_or(0), msg);
+        return Err(if rank == comm.rank() { e } else { IoError::OnOtherRank { rank, message: e.to_string() } });
     }
     let count = comm.allreduce(trip.rows.len() as u64, ReduceOp::Sum);
     // u64::MAX: a format without an entry count (CalculiX matrix storage)
@@ -416,10 +417,16 @@ pub fn read_triplets(comm: &Comm, path: &Path) -> Result<(MtxHeader, Triplets), 
 /// Reads a matrix into a row-distributed CSR on a uniform row map (collective). For a
 /// symmetric file, `Triangle::Both` mirrors the stored lower triangle.
 pub fn read_matrix(comm: &Comm, path: &Path, tri: Triangle) -> Result<DistCsr, IoError> {
+    Ok(read_matrix_counted(comm, path, tri)?.0)
+}
+
+/// [`read_matrix`], with the number of entries that repeated an earlier (row, column) and
+/// were summed into it (as every Matrix Market reader does). Collective.
+pub fn read_matrix_counted(comm: &Comm, path: &Path, tri: Triangle) -> Result<(DistCsr, u64), IoError> {
     let header = read_header(path)?;
     let rows = RowMap::uniform(header.nrows, comm.size());
     let cols = RowMap::uniform(header.ncols, comm.size());
-    read_matrix_with(comm, path, &header, tri, rows, cols)
+    read_matrix_with_counted(comm, path, &header, tri, rows, cols)
 }
 
 /// [`read_matrix`] with a parsed header and given row and column maps.
@@ -431,14 +438,28 @@ pub fn read_matrix_with(
     rows: RowMap,
     cols: RowMap,
 ) -> Result<DistCsr, IoError> {
+    Ok(read_matrix_with_counted(comm, path, header, tri, rows, cols)?.0)
+}
+
+/// [`read_matrix_with`] and the count of summed duplicate entries.
+fn read_matrix_with_counted(
+    comm: &Comm,
+    path: &Path,
+    header: &MtxHeader,
+    tri: Triangle,
+    rows: RowMap,
+    cols: RowMap,
+) -> Result<(DistCsr, u64), IoError> {
     let sym = header.symmetry == Symmetry::Symmetric;
     let t = read_shares(comm, path, header, sym, false)?;
     let stored = DistCsr::from_triplets(comm, rows, cols, &t.rows, &t.cols, &t.vals)?;
+    let entries = comm.allreduce(t.rows.len() as u64, ReduceOp::Sum);
     drop(t);
+    let duplicates = entries.saturating_sub(stored.global_nnz(comm));
     if sym && tri == Triangle::Both {
-        return Ok(expand_lower(comm, &stored)?);
+        return Ok((expand_lower(comm, &stored)?, duplicates));
     }
-    Ok(stored)
+    Ok((stored, duplicates))
 }
 
 /// Both triangles of a symmetric matrix from its stored lower triangle (collective).
@@ -475,36 +496,35 @@ pub fn write_matrix(comm: &Comm, a: &DistCsr, path: &Path, comment: &str) -> Res
         }
     }
     let total = comm.allreduce(count, ReduceOp::Sum);
-    let tmp = crate::h5store::shared_temp_path(comm, path);
+    // removed on failure or on a signal; renamed onto `path` on success
+    let tmp = crate::paths::shared_temp(comm, path);
+    let tmp = tmp.path();
     let mut result: Result<(), IoError> = Ok(());
     for r in 0..comm.size() {
         if r == rank {
             result = (|| {
-                let f = if r == 0 { File::create(&tmp) } else { std::fs::OpenOptions::new().append(true).open(&tmp) }
-                    .map_err(|e| ioe(&tmp, e))?;
+                let f = if r == 0 { File::create(tmp) } else { std::fs::OpenOptions::new().append(true).open(tmp) }
+                    .map_err(|e| ioe(tmp, e))?;
                 let mut w = BufWriter::new(f);
                 if r == 0 {
                     writeln!(w, "%%MatrixMarket matrix coordinate real {}", if sym { "symmetric" } else { "general" })
-                        .map_err(|e| ioe(&tmp, e))?;
+                        .map_err(|e| ioe(tmp, e))?;
                     for c in comment.lines() {
-                        writeln!(w, "% {c}").map_err(|e| ioe(&tmp, e))?;
+                        writeln!(w, "% {c}").map_err(|e| ioe(tmp, e))?;
                     }
-                    writeln!(w, "{} {} {}", a.nrows(), a.ncols(), total).map_err(|e| ioe(&tmp, e))?;
+                    writeln!(w, "{} {} {}", a.nrows(), a.ncols(), total).map_err(|e| ioe(tmp, e))?;
                 }
-                w.write_all(&body).map_err(|e| ioe(&tmp, e))?;
-                w.flush().map_err(|e| ioe(&tmp, e))
+                w.write_all(&body).map_err(|e| ioe(tmp, e))?;
+                w.flush().map_err(|e| ioe(tmp, e))
             })();
         }
         if !comm.all_ok(result.is_ok()) {
-            if comm.is_root() {
-                let _ = std::fs::remove_file(&tmp);
-            }
             result?;
             return Err(IoError::Invalid(format!("{}: another rank failed to write", path.display())));
         }
     }
     if comm.is_root() {
-        result = std::fs::rename(&tmp, path).map_err(|e| ioe(path, e));
+        result = std::fs::rename(tmp, path).map_err(|e| ioe(path, e));
     }
     if !comm.all_ok(result.is_ok()) {
         result?;
