@@ -109,7 +109,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             inputs.add(&p);
         }
     }
-    inputs.check_output(&a.out)?;
+    inputs.check_output_all(comm, &a.out)?;
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let mut refs = vec![];
     for s in &a.refs {

@@ -83,7 +83,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         bail!("--reference needs three coordinates x,y,z, got {}", a.reference.len());
     }
     let inputs = femor_io::paths::Inputs::new([a.model.as_path(), a.result.as_path()]);
-    inputs.check_output(&a.out)?;
+    inputs.check_output_all(comm, &a.out)?;
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     if model.nodes.is_none() {
         bail!("{}: the model has no node coordinates; an export with mass invariants (SID) needs them", a.model.display());
@@ -109,7 +109,9 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let time_s = util::secs(t);
     let bundle = body.to_bundle();
     if a.format == Format::Mtx {
-        inputs.check_outputs(femor_io::bundle::mtx_dir_files(&bundle, &a.out).iter().map(|p| p.as_path()))?;
+        for p in femor_io::bundle::mtx_dir_files(&bundle, &a.out) {
+            inputs.check_output_all(comm, &p)?;
+        }
     }
     if comm.is_root() {
         let comment = format!(

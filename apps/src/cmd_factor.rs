@@ -86,7 +86,7 @@ pub fn shifted(comm: &Comm, k: &DistCsr, m: &DistCsr, lambda: f64) -> Result<Dis
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
     util::set_threads(a.threads)?;
     if let Some(p) = &a.rss_trace {
-        femor_io::paths::Inputs::new([a.model.as_path()]).check_output(p)?;
+        femor_io::paths::Inputs::new([a.model.as_path()]).check_output_all(comm, p)?;
     }
     let lambda = match (a.shift, a.shift_hz) {
         (Some(l), None) => l,

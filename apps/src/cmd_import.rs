@@ -76,7 +76,7 @@ fn named_inputs(a: &Args) -> femor_io::paths::Inputs {
 }
 
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
-    named_inputs(&a).check_output(&a.output)?;
+    named_inputs(&a).check_output_all(comm, &a.output)?;
     let opts = ImportOptions { allow_massless: a.allow_massless, ..Default::default() };
     let pb = util::spinner(comm, "importing");
     let t = Instant::now();
@@ -105,7 +105,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         }
     }
     // every file the import read (a deck's *INCLUDE files too)
-    femor_io::paths::Inputs::new(model.provenance.files.iter().map(|f| std::path::Path::new(&f.path))).check_output(&a.output)?;
+    femor_io::paths::Inputs::new(model.provenance.files.iter().map(|f| std::path::Path::new(&f.path)))
+        .check_output_all(comm, &a.output)?;
     pb.set_message("writing");
     let t = Instant::now();
     femor_io::h5store::write_model(comm, &model, &a.output).with_context(|| format!("writing {}", a.output.display()))?;

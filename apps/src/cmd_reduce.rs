@@ -43,7 +43,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let inputs = femor_io::paths::Inputs::new([a.config.as_path(), model_path.as_path()]);
     let file = base.join(&config.output.file);
     let labels: Vec<String> = config.methods.iter().map(femor_mor::pipeline::label).collect();
-    reduce_out::check_result_paths(&inputs, &file, &labels)?;
+    reduce_out::check_result_paths(comm, &inputs, &file, &labels)?;
     let model = femor_io::h5store::read_model(comm, &model_path).with_context(|| format!("reading {}", model_path.display()))?;
     let pb = util::spinner(comm, "reduce");
     let report = femor_mor::pipeline::run(comm, &model, &config, |s| pb.set_message(s.to_string()))

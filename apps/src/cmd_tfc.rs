@@ -49,7 +49,7 @@ pub struct Args {
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
     util::set_threads(a.threads)?;
     if let Some(p) = &a.csv {
-        femor_io::paths::Inputs::new([a.model.as_path(), a.result.as_path()]).check_output(p)?;
+        femor_io::paths::Inputs::new([a.model.as_path(), a.result.as_path()]).check_output_all(comm, p)?;
     }
     let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let red = femor_io::result::read_result(&a.result).with_context(|| format!("reading {}", a.result.display()))?;

@@ -69,9 +69,9 @@ impl<'a> Outputs<'a> {
 
 /// Checks the result files a run will write for `methods` against `inputs`, before any
 /// numeric work.
-pub fn check_result_paths(inputs: &Inputs, file: &Path, labels: &[String]) -> Result<()> {
+pub fn check_result_paths(comm: &Comm, inputs: &Inputs, file: &Path, labels: &[String]) -> Result<()> {
     for (k, l) in labels.iter().enumerate() {
-        inputs.check_output(&result_path(file, k, l, labels.len()))?;
+        inputs.check_output_all(comm, &result_path(file, k, l, labels.len()))?;
     }
     Ok(())
 }
@@ -109,7 +109,7 @@ pub fn write_outputs(
             error_table: table,
         };
         let path = result_path(file, k, &m.label, count);
-        inputs.check_output(&path)?;
+        inputs.check_output_all(comm, &path)?;
         write_result(comm, &r, m.v.as_ref(), &path).with_context(|| format!("writing {}", path.display()))?;
         out.written.push(path);
     }

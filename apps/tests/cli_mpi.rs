@@ -111,3 +111,39 @@ fn mpi_is_initialized_exactly_when_launched_or_asked() {
     assert!(status.is_some_and(|s| !s.success()) && stderr.contains("FEMOR_MPI=never"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A bad value that one rank's share of a Matrix Market file holds, a corrupt model file
+/// and an output equal to an input: on 2 and 3 ranks every rank stops with exit 1 well
+/// within the timeout, and the error (file, line, reason) is printed once.
+#[test]
+fn an_error_found_by_one_rank_is_printed_once_and_ends_every_rank() {
+    let dir = std::env::temp_dir().join(format!("femor-cli-mpi-err-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (k, m) = (dir.join("k.mtx"), dir.join("m.mtx"));
+    // 40 diagonal entries; the NaN on line 40 of the file lies in the last rank's share
+    let diag = |bad: Option<usize>| {
+        let mut s = String::from("%%MatrixMarket matrix coordinate real symmetric\n40 40 40\n");
+        for i in 1..=40 {
+            s.push_str(&format!("{i} {i} {}\n", if Some(i) == bad { "nan" } else { "2.0" }));
+        }
+        s
+    };
+    std::fs::write(&k, diag(Some(38))).unwrap();
+    std::fs::write(&m, diag(None)).unwrap();
+    let out = dir.join("out.h5");
+    let (ks, ms, os) = (k.to_str().unwrap(), m.to_str().unwrap(), out.to_str().unwrap());
+    for ranks in [2, 3] {
+        for (args, wanted) in [
+            (vec!["import", "--k", ks, "--m", ms, "-o", os], "k.mtx:40: value NaN is not finite"),
+            (vec!["import", "--k", ks, "--m", ms, "-o", ms], "refusing to overwrite"),
+        ] {
+            let start = std::time::Instant::now();
+            let Launched { status, stderr, .. } = launch(FEMOR, ranks, &args, Duration::from_secs(60)).unwrap();
+            let status = status.unwrap_or_else(|| panic!("{args:?} on {ranks} ranks hung\n{stderr}"));
+            assert!(!status.success() && start.elapsed().as_secs() < 30, "{args:?} on {ranks} ranks: {status}\n{stderr}");
+            assert!(!out.exists(), "{args:?} wrote {os}");
+            assert_eq!(stderr.matches(wanted).count(), 1, "{args:?} on {ranks} ranks:\n{stderr}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -369,16 +369,6 @@ fn check_dof_tables(f: &hdf5::File, path: &Path, n: usize) -> Result<(), IoError
     Ok(())
 }
 
-/// `r` on every rank that has it, unless another rank failed: then that rank's error (the
-/// lowest failed rank's message), so that every rank stops with the cause. Collective.
-fn agree<T>(comm: &Comm, r: Result<T, IoError>) -> Result<T, IoError> {
-    let mine = r.as_ref().err().map(|e| e.to_string());
-    match comm.first_failure(mine.as_deref()) {
-        Some((rank, message)) if r.is_ok() => Err(IoError::OnOtherRank { rank, message }),
-        _ => r,
-    }
-}
-
 type Tables = (DofTable, Option<NodeTable>, BTreeMap<String, Vec<usize>>);
 
 /// This rank's rows of the DOF table, the nodes they name and every DOF set, each checked:
@@ -463,9 +453,9 @@ pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
     check_dof_tables(&f, path, n)?;
     let map = RowMap::uniform(n, comm.size());
     let km = read_sym_matrix(comm, &f, path, "K", &map).and_then(|k| Ok((k, read_sym_matrix(comm, &f, path, "M", &map)?)));
-    let (k, m) = agree(comm, km)?;
+    let (k, m) = crate::agree(comm, km)?;
     let tables = read_tables(&f, path, &map, comm.rank(), header.has_nodes);
-    let (dofs, nodes, sets) = agree(comm, tables)?;
+    let (dofs, nodes, sets) = crate::agree(comm, tables)?;
     Ok(FeModel { name: header.name, k, m, dofs, nodes, sets, units: header.units, provenance: header.provenance })
 }
 

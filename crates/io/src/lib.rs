@@ -47,6 +47,17 @@ pub enum IoError {
     Dist(#[from] femor_distmat::DistError),
 }
 
+/// `r` on every rank that has it, unless another rank failed: then that rank's error (the
+/// lowest failed rank's message) as [`IoError::OnOtherRank`], so that every rank stops
+/// with the cause and only the rank that found it prints it. Collective.
+pub(crate) fn agree<T>(comm: &femor_distmat::Comm, r: Result<T, IoError>) -> Result<T, IoError> {
+    let mine = r.as_ref().err().map(|e| e.to_string());
+    match comm.first_failure(mine.as_deref()) {
+        Some((rank, message)) if r.is_ok() || rank != comm.rank() => Err(IoError::OnOtherRank { rank, message }),
+        _ => r,
+    }
+}
+
 /// The current UTC time as ISO 8601 (`YYYY-MM-DDTHH:MM:SSZ`).
 pub fn utc_now() -> String {
     let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;

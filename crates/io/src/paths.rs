@@ -83,9 +83,10 @@ impl Inputs {
         }
     }
 
-    /// [`Inputs::check_output`] for every path of `outputs`.
-    pub fn check_outputs<'a>(&self, outputs: impl IntoIterator<Item = &'a Path>) -> Result<(), IoError> {
-        outputs.into_iter().try_for_each(|p| self.check_output(p))
+    /// [`Inputs::check_output`] on every rank, agreed: when any rank refuses, every rank
+    /// stops, and only the lowest refusing rank reports it. Collective.
+    pub fn check_output_all(&self, comm: &Comm, output: &Path) -> Result<(), IoError> {
+        crate::agree(comm, self.check_output(output))
     }
 }
 

@@ -349,7 +349,11 @@ fn parse_indices(k: &str) -> Option<Vec<usize>> {
     inner.split(',').map(|x| x.trim().parse().ok()).collect()
 }
 
-fn read_taylor(r: &mut Lines<'_>, name: &str, m1: M1Order) -> Result<Taylor, IoError> {
+/// The most elastic coordinates a SID file may declare (a bound on what its count line
+/// makes the reader allocate: a body of n_q modes holds objects of n_q × 3 n_q entries).
+pub const MAX_SID_MODES: usize = 2000;
+
+fn read_taylor(r: &mut Lines<'_>, name: &str, m1: M1Order, nq: usize) -> Result<Taylor, IoError> {
     let mut head = [None::<usize>; 6];
     const KEYS: [&str; 6] = ["order", "nrow", "ncol", "nq", "nqn", "structure"];
     let mut t: Option<Taylor> = None;
@@ -374,6 +378,12 @@ fn read_taylor(r: &mut Lines<'_>, name: &str, m1: M1Order) -> Result<Taylor, IoE
                 }
                 if h[5] > 4 {
                     return Err(r.err(format!("{name}: unknown structure {}", h[5])));
+                }
+                if h[3] > nq || h[1] > 3 * nq + 6 || h[2] > 3 * nq + 6 {
+                    return Err(r.err(format!(
+                        "{name}: nrow {} × ncol {} with nq {} does not fit a body of {nq} modes (nq at most {nq}, at most 3 nq + 6 rows and columns)",
+                        h[1], h[2], h[3]
+                    )));
                 }
                 let mut tt = Taylor::zeros(name, h[0] as u8, h[1], h[2], h[3], h[5] == 2);
                 tt.structure = h[5] as u8;
@@ -440,7 +450,7 @@ fn read_node(r: &mut Lines<'_>, id: u64, nq: usize, m1: M1Order) -> Result<SidNo
             }
             return Err(r.err(format!("node {id}: unknown field {k:?}")));
         }
-        let t = read_taylor(r, l, m1)?;
+        let t = read_taylor(r, l, m1, nq)?;
         match l {
             "origin" => n.origin = t,
             "phi" => n.phi = t,
@@ -462,6 +472,9 @@ pub fn read_sid(path: &Path, m1: M1Order) -> Result<Sid, IoError> {
     let n_nodes: usize =
         words.next().and_then(|w| w.parse().ok()).ok_or_else(|| r.err("expected `n_nodes n_q` on the first line"))?;
     let nq: usize = words.next().and_then(|w| w.parse().ok()).ok_or_else(|| r.err("expected `n_nodes n_q` on the first line"))?;
+    if nq > MAX_SID_MODES {
+        return Err(r.err(format!("the count line declares {nq} modes; femor reads at most {MAX_SID_MODES}")));
+    }
     let comment = first.split_once(":No. nodes, No. modes:").map(|x| x.1.to_string()).unwrap_or_default();
     let mut sid = Sid::new(nq, &comment);
     if r.next()? != "part" {
@@ -516,7 +529,7 @@ pub fn read_sid(path: &Path, m1: M1Order) -> Result<Sid, IoError> {
                     "J" => "I",
                     x => x,
                 };
-                let mut t = read_taylor(&mut r, name, m1)?;
+                let mut t = read_taylor(&mut r, name, m1, nq)?;
                 t.name = canonical.into();
                 let slot = match canonical {
                     "md" => &mut sid.md,
@@ -678,6 +691,15 @@ mod tests {
         assert!(matches!(e, IoError::Parse { line, .. } if line > 5), "{e}");
         std::fs::write(&p, "2 3 :x\npart\n").unwrap();
         assert!(read_sid(&p, M1Order::RowModeCol).unwrap_err().to_string().contains("end of file"));
+        // sizes a reader would allocate without bound: refused before any allocation
+        std::fs::write(&p, "2 99999999 :x\npart\n").unwrap();
+        assert!(read_sid(&p, M1Order::RowModeCol).unwrap_err().to_string().contains("at most 2000"));
+        let text = sid_text(&sample(), M1Order::RowModeCol).unwrap();
+        let big = text.replacen(&format!("{:<18}= {:>4}", "nrow", 3), &format!("{:<18}= {}", "nrow", 4_000_000), 1);
+        assert_ne!(big, text);
+        std::fs::write(&p, &big).unwrap();
+        let e = read_sid(&p, M1Order::RowModeCol).unwrap_err().to_string();
+        assert!(e.contains("x.SID_FEM:") && e.contains("does not fit a body of 3 modes"), "{e}");
         let mut s = sample();
         s.me.m0[(1, 1)] = f64::NAN;
         assert!(write_sid(&s, &p, M1Order::RowModeCol).unwrap_err().to_string().contains("Me"));
