@@ -5,7 +5,7 @@ CARGO ?= cargo
 export MPI_PKG_CONFIG ?= mpich
 FEMOR := target/release/femor
 
-.PHONY: demo test bench bootstrap build lint unit clean
+.PHONY: demo test bench fuzz bootstrap build lint unit clean
 
 bootstrap:
 	@bash scripts/bootstrap
@@ -33,6 +33,10 @@ test: lint
 
 bench: build
 	$(FEMOR) bench --full
+
+# 100 000 mutants per parser (suite `fuzz`, recorded in bench/RESULTS.md).
+fuzz: build
+	$(FEMOR) bench fuzz
 
 clean:
 	$(CARGO) clean

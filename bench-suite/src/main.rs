@@ -11,6 +11,7 @@
 mod eigen;
 mod export;
 mod factor;
+mod fuzz;
 mod import;
 mod ooc;
 mod pcg;
@@ -70,7 +71,8 @@ fn main() {
     }
 }
 
-pub const SUITES: &[&str] = &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability", "pcg", "scaling"];
+pub const SUITES: &[&str] =
+    &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability", "pcg", "scaling", "fuzz"];
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -258,6 +260,7 @@ fn run(comm: &Comm, a: Args) -> Result<()> {
             "stability" => stability::drive(a.quick, reps)?,
             "pcg" => pcg::drive(a.quick, reps)?,
             "scaling" => scaling::drive(a.quick, reps)?,
+            "fuzz" => fuzz::drive(a.quick, reps)?,
             _ => unreachable!(),
         };
         if let (Some(svg), false) = (figures["pareto_svg"].as_str(), a.quick || a.discard) {

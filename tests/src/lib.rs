@@ -11,6 +11,7 @@
 //! see `.cargo/config.toml`), else `mpiexec`. Open MPI launchers get
 //! `--allow-run-as-root --oversubscribe`.
 
+pub mod fuzz;
 pub mod stability;
 
 use std::io::Read;
