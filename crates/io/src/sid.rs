@@ -379,6 +379,9 @@ fn read_taylor(r: &mut Lines<'_>, name: &str, m1: M1Order, nq: usize) -> Result<
                 if h[5] > 4 {
                     return Err(r.err(format!("{name}: unknown structure {}", h[5])));
                 }
+                if h[5] == 2 && h[1] != h[2] {
+                    return Err(r.err(format!("{name}: structure 2 (symmetric) needs a square object, not {} × {}", h[1], h[2])));
+                }
                 if h[3] > nq || h[1] > 3 * nq + 6 || h[2] > 3 * nq + 6 {
                     return Err(r.err(format!(
                         "{name}: nrow {} × ncol {} with nq {} does not fit a body of {nq} modes (nq at most {nq}, at most 3 nq + 6 rows and columns)",
@@ -700,6 +703,15 @@ mod tests {
         std::fs::write(&p, &big).unwrap();
         let e = read_sid(&p, M1Order::RowModeCol).unwrap_err().to_string();
         assert!(e.contains("x.SID_FEM:") && e.contains("does not fit a body of 3 modes"), "{e}");
+        // a symmetric structure on a non-square object (a node's 3 × 1 origin)
+        let at = text.find(" origin\n").expect("the sample has an origin object");
+        let s_at = at + text[at..].find("structure").unwrap();
+        let eq = s_at + text[s_at..].find('=').unwrap();
+        let eol = s_at + text[s_at..].find('\n').unwrap();
+        let tail = format!("={:>5}{}", 2, &text[eol..]);
+        std::fs::write(&p, format!("{}{tail}", &text[..eq])).unwrap();
+        let e = read_sid(&p, M1Order::RowModeCol).unwrap_err().to_string();
+        assert!(e.contains("needs a square object"), "{e}");
         let mut s = sample();
         s.me.m0[(1, 1)] = f64::NAN;
         assert!(write_sid(&s, &p, M1Order::RowModeCol).unwrap_err().to_string().contains("Me"));
