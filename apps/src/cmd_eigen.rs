@@ -16,8 +16,11 @@ use crate::util;
 #[command(
     after_help = "Examples:\n  femor eigen crank.h5 --nev 40 --json\n  femor eigen crank.h5 --nev 40 --fix clamped --block-size 4\n  femor eigen crank.h5 --window 5000,8000\n\n\
 The default shift is σ = −1e-6·‖K‖₁/‖M‖₁ (below the spectrum, so K − σM is positive definite\n\
-also for a free-free body). The completeness check factors K − bM at a bound b above the last\n\
-eigenvalue and compares the inertia count with the number found."
+also for a free-free body). With --shift σ the n_EV eigenvalues nearest σ on both sides are\n\
+returned (SLEPc's target magnitude); a cluster that n_EV would cut is returned whole. The\n\
+completeness check counts the eigenvalues in (σ − r, σ + r), r between the farthest returned\n\
+and the next, by the inertia of K − (σ ± r)M, and compares with the number found; a failed\n\
+check ends with exit status 1 after the results are printed."
 )]
 pub struct Args {
     /// Model file
@@ -29,7 +32,8 @@ pub struct Args {
     /// complete by the inertia counts at both ends (shift-invert at the window's middle)
     #[arg(long, value_delimiter = ',', value_name = "LO_HZ,HI_HZ", conflicts_with = "shift")]
     window: Option<Vec<f64>>,
-    /// Shift σ in rad²/s² (eigenvalues above and nearest σ; default: below the spectrum)
+    /// Target σ in rad²/s²: the n_EV eigenvalues nearest σ on both sides, |λ − σ| smallest
+    /// (default: below the spectrum, i.e. the lowest)
     #[arg(long, allow_hyphen_values = true)]
     shift: Option<f64>,
     /// Block size n_BS
@@ -72,10 +76,25 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         bail!("--rigid-exact is for free bodies; the model is clamped with --fix");
     }
     let (k, m) = (&problem.k, &problem.m);
-    let sigma = a.shift.unwrap_or_else(|| femor_eigen::default_shift(comm, k, m));
+    let ks = KrylovSchurOptions {
+        nev: a.nev,
+        block_size: a.block_size,
+        basis_size: a.num_blocks.map(|nb| nb * a.block_size),
+        tol: a.tol,
+        max_restarts: a.max_restarts,
+        seed: 1,
+    };
+    // every request is checked before the first factorization
+    if a.window.is_none() {
+        ks.validate_request(k.nrows()).map_err(|e| anyhow::anyhow!("--nev/--block-size/--num-blocks/--tol: {e}"))?;
+    }
+    if let Some(s) = a.shift.filter(|s| !s.is_finite()) {
+        bail!("--shift {s}: the shift must be a finite number (rad²/s²)");
+    }
+    let target = a.shift.unwrap_or_else(|| femor_eigen::default_shift(comm, k, m));
     let pb = util::spinner(comm, "analysis");
     let t = Instant::now();
-    let mut shifted = ShiftedMatrix::new(comm, k, m, sigma)?;
+    let mut shifted = ShiftedMatrix::new(comm, k, m, target)?;
     let analysis = Analysis::new(comm, &shifted.a, &AnalysisOptions::default())?;
     let t_an = util::secs(t);
     let fopts = FactorOptions::default();
@@ -87,7 +106,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     };
     pb.set_message("factorization");
     let t = Instant::now();
-    let factor = shifted.factor(comm, &analysis, &fopts)?;
+    let (factor, sigma) = shifted.factor_near(comm, k, m, &analysis, &fopts, target)?;
     let t_fac = util::secs(t);
     let deflate = if a.rigid_exact {
         let rb = problem.rigid_body_modes(comm, &model)?;
@@ -97,15 +116,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         None
     };
     pb.set_message("Krylov–Schur");
-    let ks = KrylovSchurOptions {
-        nev: a.nev,
-        block_size: a.block_size,
-        basis_size: a.num_blocks.map(|nb| nb * a.block_size),
-        tol: a.tol,
-        max_restarts: a.max_restarts,
-        seed: 1,
-    };
-    let dopts = DriverOptions { ks, check: !a.no_check, factor: fopts.clone(), ..Default::default() };
+    let dopts = DriverOptions { ks, check: !a.no_check, factor: fopts.clone(), target: Some(target), ..Default::default() };
     let r = if let Some(w) = &a.window {
         let &[lo, hi] = w.as_slice() else { bail!("--window takes two frequencies, LO_HZ,HI_HZ") };
         if !(lo >= 0.0 && lo < hi) {
@@ -136,11 +147,11 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let st = &sol.stats;
     let freqs: Vec<f64> = sol.eigenvalues.iter().map(|&l| femor_mor::reduced::hz(l)).collect();
     let v = json!({
-        "model": a.model.display().to_string(), "n": k.nrows(), "fixed_set": a.fix, "shift": sigma,
+        "model": a.model.display().to_string(), "n": k.nrows(), "fixed_set": a.fix, "shift": target, "factor_shift": sigma,
         "nev": a.nev, "block_size": st.block_size, "basis_size": st.basis_size, "num_blocks": st.num_blocks, "tol": a.tol,
         "eigenvalues": sol.eigenvalues, "frequencies_hz": freqs, "residuals": sol.residuals,
         "n_solves": st.n_solves, "n_restarts": st.n_restarts, "rounds": r.rounds,
-        "complete": r.completeness.as_ref().map(|c| c.complete), "completeness": r.completeness,
+        "complete": r.completeness.as_ref().map(|c| c.complete), "completeness": r.completeness, "notes": r.notes,
         "mass_null_dimension": mass.as_ref().map(|c| c.null_dimension), "mass_check": mass,
         "times_s": {"analysis": t_an, "factor": t_fac, "solve": st.time_solve_s, "orthogonalization": st.time_orthogonalization_s,
                     "dense": st.time_dense_s, "residuals": st.time_residual_s, "check": r.time_check_s,
@@ -151,7 +162,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         util::print_json(comm, &v);
     } else if comm.is_root() {
         println!(
-            "{} eigenpairs of {} (n = {}{}), σ = {sigma:.4e}",
+            "{} eigenpairs of {} (n = {}{}), σ = {target:.4e}",
             sol.eigenvalues.len(),
             a.model.display(),
             k.nrows(),
@@ -168,6 +179,9 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         if let Some(c) = &r.completeness {
             println!("completeness: {}", c.message);
         }
+        for note in &r.notes {
+            println!("note: {note}");
+        }
         if let Some(mc) = &mass {
             if mc.null_dimension > 0 {
                 println!("note: M is singular (null space of dimension {}): (K, M) has as many infinite eigenvalues; the vectors are purified", mc.null_dimension);
@@ -176,6 +190,9 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
                 println!("warning: M has {} negative eigenvalue(s): not a mass matrix", mc.negative_eigenvalues);
             }
         }
+    }
+    if let Some(c) = r.completeness.as_ref().filter(|c| !c.complete) {
+        bail!("the completeness check failed: {}", c.message);
     }
     Ok(())
 }

@@ -10,6 +10,7 @@ use femor_multifrontal::{Analysis, Factor, FactorOptions};
 use crate::check::{check_completeness, Completeness};
 use crate::krylov_schur::{krylov_schur, EigenSolution, KrylovSchurOptions};
 use crate::st::{ShiftInvert, ShiftedMatrix};
+use crate::target::select_nearest;
 use crate::EigenError;
 
 /// Options of [`nearest_eigenpairs`].
@@ -21,11 +22,21 @@ pub struct DriverOptions {
     /// Krylov–Schur runs at most (the first included)
     pub max_rounds: usize,
     pub factor: FactorOptions,
+    /// the target the pairs are nearest to; `None`: the factor's shift (they differ where
+    /// the target is an eigenvalue and the factor was made beside it,
+    /// [`ShiftedMatrix::factor_near`])
+    pub target: Option<f64>,
 }
 
 impl Default for DriverOptions {
     fn default() -> Self {
-        DriverOptions { ks: KrylovSchurOptions::default(), check: true, max_rounds: 4, factor: FactorOptions::default() }
+        DriverOptions {
+            ks: KrylovSchurOptions::default(),
+            check: true,
+            max_rounds: 4,
+            factor: FactorOptions::default(),
+            target: None,
+        }
     }
 }
 
@@ -39,13 +50,16 @@ pub struct DriverResult {
     pub slices: usize,
     /// seconds in the completeness factorizations
     pub time_check_s: f64,
+    /// what the user should know about the result (e.g. a cut cluster returned whole)
+    pub notes: Vec<String>,
 }
 
-/// The n_EV eigenvalues of (K, M) above σ (σ below the wanted part of the spectrum, e.g.
-/// the default negative shift), from the factor of K − σM. The window checked is (σ, b)
-/// with b between the n_EV-th eigenvalue and the next; when a cluster straddles b its
-/// members below b are returned too, so the result may hold more than n_EV pairs.
-/// `shifted` is refilled for the checks (the caller's `factor` stays valid). Collective.
+/// The n_EV eigenvalues of (K, M) nearest σ on both sides (|λ − σ| smallest; below the
+/// spectrum, e.g. the default negative shift, the n_EV lowest), from the factor of K − σM
+/// (σ here is the factor's shift). The window proven by the inertia counts is (σ − r, σ + r)
+/// with r between the n_EV-th distance and the next ([`crate::target`]); a cluster cut by
+/// n_EV is returned whole (more than n_EV pairs, said in `notes`). `shifted` is refilled
+/// for the checks (the caller's `factor` stays valid). Collective.
 #[allow(clippy::too_many_arguments)]
 pub fn nearest_eigenpairs(
     comm: &Comm,
@@ -58,7 +72,8 @@ pub fn nearest_eigenpairs(
     deflate: Option<(&DistMultiVec, &[f64])>,
     opts: &DriverOptions,
 ) -> Result<DriverResult, EigenError> {
-    if opts.check && opts.ks.nev > PLAN_SLICES_ABOVE {
+    let below_spectrum = factor.stats().static_pivots == 0 && factor.inertia().negative == 0;
+    if opts.check && opts.ks.nev > PLAN_SLICES_ABOVE && below_spectrum {
         return lowest_by_windows(comm, k, m, analysis, shifted, factor, sigma, deflate, opts);
     }
     nearest_direct(comm, k, m, analysis, shifted, factor, sigma, deflate, opts)
@@ -162,9 +177,9 @@ fn lowest_by_windows(
         }
     }
     // the n_EV lowest, with a cluster cut by n_EV kept whole
+    let scale = norm_ratio(comm, k, m);
     let mut keep = nev.min(sol.eigenvalues.len());
-    while keep < sol.eigenvalues.len() && sol.eigenvalues[keep] - sol.eigenvalues[keep - 1] <= 1e-8 * sol.eigenvalues[keep].abs()
-    {
+    while keep < sol.eigenvalues.len() && crate::target::same_cluster(sol.eigenvalues[keep], sol.eigenvalues[keep - 1], scale) {
         keep += 1;
     }
     let hi = match sol.eigenvalues.get(keep) {
@@ -185,7 +200,8 @@ fn lowest_by_windows(
     }
     let completeness =
         Completeness { lo: c0.lo, hi, expected: if complete { keep } else { nev }, found: keep, complete, message };
-    Ok(DriverResult { solution: sol, completeness: Some(completeness), rounds, slices, time_check_s: time_check })
+    let notes = crate::target::widened_note(&sol.eigenvalues, nev, keep - nev.min(keep), scale).into_iter().collect();
+    Ok(DriverResult { solution: sol, completeness: Some(completeness), rounds, slices, time_check_s: time_check, notes })
 }
 
 /// Planned windows at most (beyond: reported incomplete).
@@ -208,25 +224,25 @@ fn nearest_direct(
     let nev = opts.ks.nev;
     // a factor made with static pivoting has a perturbed inertia: count again instead
     let nu_sigma = (factor.stats().static_pivots == 0).then(|| factor.inertia().negative);
+    let scale = norm_ratio(comm, k, m);
+    let target = opts.target.unwrap_or(sigma);
     let mut op = ShiftInvert::new(m, factor, sigma);
     let mut sol = krylov_schur(comm, &mut op, k, m, &opts.ks, deflate)?;
     let mut slices = 0;
-    sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, nev, opts, &mut slices)?;
+    sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, target, nev, opts, &mut slices)?;
     let mut rounds = 1;
     let mut time_check = 0.0;
     let mut completeness = None;
+    let mut notes = vec![];
     if opts.check {
         loop {
-            let lam = &sol.eigenvalues;
-            let cut = lam[nev.min(lam.len()) - 1];
-            let next = lam.get(nev).copied().or(sol.next_estimate).filter(|&x| x > cut);
-            let scale = cut.abs().max(1e-300);
-            let hi = match next {
-                Some(nx) if nx - cut > 1e-6 * scale => cut + 0.25 * (nx - cut),
-                _ => cut + 1e-6 * scale,
-            };
+            // the window (σ − r, σ + r) around the n_EV nearest, a cut cluster whole
+            let sel = select_nearest(&sol.eigenvalues, sol.next_estimate, target, nev, scale);
+            let (lo, hi) = (target - sel.radius, target + sel.radius);
+            // nothing lies below σ − r when nothing lies below the factor's shift
+            let count_lo = nu_sigma.filter(|&nu| nu == 0 && lo <= sigma);
             let t = Instant::now();
-            let c = check_completeness(comm, shifted, k, m, analysis, &opts.factor, lam, sigma, nu_sigma, hi)?;
+            let c = check_completeness(comm, shifted, k, m, analysis, &opts.factor, &sol.eigenvalues, lo, count_lo, hi)?;
             time_check += t.elapsed().as_secs_f64();
             let missing = c.expected.saturating_sub(c.found);
             let done = c.complete || missing == 0 || rounds >= opts.max_rounds;
@@ -235,30 +251,36 @@ fn nearest_direct(
                 break;
             }
             tracing::info!(
-                "the inertia count says {missing} eigenvalue(s) below {hi:e} were missed; searching with the found ones deflated"
+                "the inertia counts say {missing} eigenvalue(s) in ({lo:e}, {hi:e}) were missed; searching with the found ones deflated"
             );
             rounds += 1;
             let (known, known_l) = (sol.vectors.clone(), sol.eigenvalues.clone());
             let stats_before = sol.stats.clone();
             sol = search_deflated(comm, k, m, factor, sigma, &known, &known_l, missing, rounds, opts)?;
             let nev_round = known.ncols() + missing;
-            sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, nev_round, opts, &mut slices)?;
+            sol = complete_by_slicing(comm, k, m, analysis, shifted, sol, target, nev_round, opts, &mut slices)?;
             sol.stats.absorb(&stats_before);
         }
-        // keep what lies in the proven window (at least n_EV when complete)
+        // keep what lies in the proven window (the n_EV nearest, clusters whole)
         if let Some(c) = &completeness {
             if c.complete {
-                let keep = sol.eigenvalues.iter().filter(|&&l| l < c.hi).count().max(nev.min(sol.eigenvalues.len()));
-                truncate(&mut sol, keep)?;
+                let keep: Vec<usize> =
+                    (0..sol.eigenvalues.len()).filter(|&j| sol.eigenvalues[j] > c.lo && sol.eigenvalues[j] < c.hi).collect();
+                select(&mut sol, &keep)?;
+                let base = nev.min(keep.len());
+                notes.extend(crate::target::widened_note(&sol.eigenvalues, nev, keep.len() - base, scale));
             }
         }
     } else {
-        truncate(&mut sol, nev)?;
+        let sel = select_nearest(&sol.eigenvalues, sol.next_estimate, target, nev, scale);
+        let mut keep: Vec<usize> = sel.keep;
+        keep.truncate(nev);
+        select(&mut sol, &keep)?;
     }
     if slices > 0 || rounds > 1 {
         polish(comm, k, m, &mut sol, opts.ks.tol)?;
     }
-    Ok(DriverResult { solution: sol, completeness, rounds, slices, time_check_s: time_check })
+    Ok(DriverResult { solution: sol, completeness, rounds, slices, time_check_s: time_check, notes })
 }
 
 /// A new Krylov–Schur run for the `known` pairs plus `missing` more, with the known ones
@@ -301,16 +323,17 @@ fn complete_by_slicing(
     analysis: &Analysis,
     shifted: &mut ShiftedMatrix,
     mut sol: EigenSolution,
+    sigma: f64,
     nev: usize,
     opts: &DriverOptions,
     slices: &mut usize,
 ) -> Result<EigenSolution, EigenError> {
     loop {
-        // only estimates among the n_EV lowest of everything known are wanted
-        let mut all: Vec<f64> = sol.eigenvalues.iter().chain(&sol.unconverged).copied().collect();
+        // only estimates among the n_EV nearest σ of everything known are wanted
+        let mut all: Vec<f64> = sol.eigenvalues.iter().chain(&sol.unconverged).map(|&l| (l - sigma).abs()).collect();
         all.sort_by(f64::total_cmp);
         if let Some(&cut) = all.get(nev.saturating_sub(1)) {
-            sol.unconverged.retain(|&u| u <= cut + 1e-9 * cut.abs());
+            sol.unconverged.retain(|&u| (u - sigma).abs() <= cut + 1e-9 * cut.abs());
         }
         if sol.unconverged.is_empty() {
             break;
@@ -431,6 +454,28 @@ fn polish(comm: &Comm, k: &DistCsr, m: &DistCsr, sol: &mut EigenSolution, tol: f
     Ok(())
 }
 
+/// Keeps the pairs `keep` (ascending λ); the nearest one dropped becomes the next estimate.
+fn select(sol: &mut EigenSolution, keep: &[usize]) -> Result<(), EigenError> {
+    if keep.len() < sol.eigenvalues.len() {
+        let dropped = (0..sol.eigenvalues.len()).find(|j| !keep.contains(j));
+        sol.next_estimate = dropped.map(|j| sol.eigenvalues[j]).or(sol.next_estimate);
+        sol.vectors = sol.vectors.select_columns(keep);
+        sol.eigenvalues = keep.iter().map(|&j| sol.eigenvalues[j]).collect();
+        sol.residuals = keep.iter().map(|&j| sol.residuals[j]).collect();
+    }
+    Ok(())
+}
+
+/// ‖K‖₁/‖M‖₁, the scale of the spectrum (1 where M is zero). Collective.
+fn norm_ratio(comm: &Comm, k: &DistCsr, m: &DistCsr) -> f64 {
+    let mn = m.norm_one(comm);
+    if mn > 0.0 {
+        k.norm_one(comm) / mn
+    } else {
+        1.0
+    }
+}
+
 fn truncate(sol: &mut EigenSolution, keep: usize) -> Result<(), EigenError> {
     if keep < sol.eigenvalues.len() {
         sol.next_estimate = Some(sol.eigenvalues[keep]);
@@ -494,7 +539,14 @@ fn window_counted(
             unconverged: vec![],
             stats: Default::default(),
         };
-        return Ok(DriverResult { solution, completeness: Some(c), rounds: 0, slices: 0, time_check_s: time_check });
+        return Ok(DriverResult {
+            solution,
+            completeness: Some(c),
+            rounds: 0,
+            slices: 0,
+            time_check_s: time_check,
+            notes: vec![],
+        });
     }
     let sigma = 0.5 * (lo + hi);
     shifted.set_shift(k, m, sigma)?;
@@ -541,5 +593,12 @@ fn window_counted(
     };
     time_check += t.elapsed().as_secs_f64();
     let completeness = Completeness { lo, hi, expected, found, complete, message };
-    Ok(DriverResult { solution: sol, completeness: Some(completeness), rounds, slices: 0, time_check_s: time_check })
+    Ok(DriverResult {
+        solution: sol,
+        completeness: Some(completeness),
+        rounds,
+        slices: 0,
+        time_check_s: time_check,
+        notes: vec![],
+    })
 }

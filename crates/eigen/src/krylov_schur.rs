@@ -44,6 +44,49 @@ impl Default for KrylovSchurOptions {
 }
 
 impl KrylovSchurOptions {
+    /// Checks the options against a problem of n DOF (`n_deflated` known vectors) before
+    /// any work: n_BS ≥ 1, 1 ≤ n_EV ≤ n, τ in (0, 1), a basis that holds n_EV plus a block.
+    /// (A user request is held to more: [`KrylovSchurOptions::validate_request`].)
+    pub fn validate(&self, n: usize, n_deflated: usize) -> Result<(), EigenError> {
+        let (b, nev) = (self.block_size, self.nev);
+        if b == 0 {
+            return Err(EigenError::Invalid("the block size must be at least 1".into()));
+        }
+        if nev == 0 {
+            return Err(EigenError::Invalid("at least one eigenpair must be asked for (n_EV = 0)".into()));
+        }
+        if !(self.tol > 0.0 && self.tol < 1.0) {
+            return Err(EigenError::Invalid(format!("the tolerance must lie in (0, 1), got {}", self.tol)));
+        }
+        if nev > n {
+            return Err(EigenError::Invalid(format!("{nev} eigenpairs asked for, the problem has {n} DOF")));
+        }
+        let nk = self.effective_basis_size(n, n_deflated);
+        if nk < nev + b && nev < n {
+            return Err(EigenError::Invalid(format!("the basis size {nk} must be at least n_EV + n_BS = {} (n = {n})", nev + b)));
+        }
+        Ok(())
+    }
+
+    /// [`KrylovSchurOptions::validate`] plus what a user's request must meet: n_EV < n
+    /// (all eigenpairs are a dense problem) and n_BS ≤ n_EV.
+    pub fn validate_request(&self, n: usize) -> Result<(), EigenError> {
+        self.validate(n, 0)?;
+        if self.nev >= n {
+            return Err(EigenError::Invalid(format!(
+                "{} eigenpairs asked for, the problem has {n} DOF: n_EV must be below n (all of them are a dense eigenproblem)",
+                self.nev
+            )));
+        }
+        if self.block_size > self.nev {
+            return Err(EigenError::Invalid(format!(
+                "the block size {} exceeds n_EV = {}: give a block size of at most n_EV",
+                self.block_size, self.nev
+            )));
+        }
+        Ok(())
+    }
+
     /// The basis size used: given, or 3·n_EV (at least n_EV + 2 blocks), whole blocks.
     pub fn effective_basis_size(&self, n: usize, n_deflated: usize) -> usize {
         let b = self.block_size.max(1);
@@ -120,22 +163,8 @@ pub fn krylov_schur(
     let b = opts.block_size;
     let nev = opts.nev;
     let ndefl = deflate.map(|d| d.0.ncols()).unwrap_or(0);
-    if b == 0 {
-        return Err(EigenError::Invalid("the block size must be at least 1".into()));
-    }
-    if nev == 0 {
-        return Err(EigenError::Invalid("at least one eigenpair must be asked for".into()));
-    }
-    if !(opts.tol > 0.0 && opts.tol < 1.0) {
-        return Err(EigenError::Invalid(format!("the tolerance must lie in (0, 1), got {}", opts.tol)));
-    }
-    if nev > n {
-        return Err(EigenError::Invalid(format!("{nev} eigenpairs asked for, the problem has {n} DOF")));
-    }
+    opts.validate(n, ndefl)?;
     let nk = opts.effective_basis_size(n, ndefl);
-    if nk < nev + b && nev < n {
-        return Err(EigenError::Invalid(format!("the basis size {nk} must be at least n_EV + n_BS = {} (n = {n})", nev + b)));
-    }
     let sigma = op.sigma();
     let k_norm1 = k.norm_one(comm);
     let mut orth = Orthogonalizer::new(InnerProduct::Matrix(m));

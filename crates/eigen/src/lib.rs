@@ -46,6 +46,7 @@ pub mod krylov_schur;
 pub mod projected;
 pub mod rigid;
 pub mod st;
+pub mod target;
 
 pub use arnoldi::{block_arnoldi, ArnoldiStats, ExpansionPoint};
 pub use basis::{InnerProduct, Orthogonalizer};

@@ -64,6 +64,47 @@ impl ShiftedMatrix {
         self.factorizations.set(self.factorizations.get() + 1);
         Factor::new(comm, analysis, &self.a, opts).map_err(|e| EigenError::factor(self.sigma, e))
     }
+
+    /// Factors K − σM at the target σ or, where σ is an eigenvalue (the factor is singular),
+    /// just below it: at σ − δ with δ = 10⁻⁶, 10⁻⁵, … 10⁻² of max(|σ|, 10⁻⁶·‖K‖₁/‖M‖₁), the
+    /// first that factors; the eigenvalue at σ is then the one nearest the factor's shift.
+    /// Returns the factor and its shift (`self` is left filled at it). Collective.
+    #[allow(clippy::too_many_arguments)]
+    pub fn factor_near(
+        &mut self,
+        comm: &Comm,
+        k: &DistCsr,
+        m: &DistCsr,
+        analysis: &Analysis,
+        opts: &FactorOptions,
+        target: f64,
+    ) -> Result<(Factor, f64), EigenError> {
+        if !target.is_finite() {
+            return Err(EigenError::Invalid(format!("the shift must be a finite number, got {target}")));
+        }
+        self.set_shift(k, m, target)?;
+        let first = match self.factor(comm, analysis, opts) {
+            Ok(f) => return Ok((f, target)),
+            Err(e @ EigenError::Factor { source: femor_multifrontal::FactorError::Singular { .. }, .. }) => e,
+            Err(e) => return Err(e),
+        };
+        let mn = m.norm_one(comm);
+        let scale = if mn > 0.0 { k.norm_one(comm) / mn } else { 1.0 };
+        let base = target.abs().max(1e-6 * scale);
+        for p in 0..5 {
+            let s = target - 1e-6 * 10f64.powi(p) * base;
+            self.set_shift(k, m, s)?;
+            match self.factor(comm, analysis, opts) {
+                Ok(f) => {
+                    tracing::info!("K − σM is singular at σ = {target:e} (an eigenvalue): factored at {s:e} instead");
+                    return Ok((f, s));
+                }
+                Err(EigenError::Factor { source: femor_multifrontal::FactorError::Singular { .. }, .. }) => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Err(first)
+    }
 }
 
 /// X = (K − σM)⁻¹ B by some means other than a factorization (e.g. preconditioned CG).

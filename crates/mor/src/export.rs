@@ -398,12 +398,15 @@ mod tests {
         let opts = ExportOptions { damping_ratio: 0.02, ..Default::default() };
         let body = prepare_body(&comm, &model, &red, &v, &ids, &opts).unwrap();
         assert_eq!(body.dropped_rigid, 6);
-        assert_eq!(body.nq(), 10);
+        // n = 16 cuts the square bar's pair of equal bending modes: kept whole, 17 modes
+        let nq = v.ncols() - 6;
+        assert_eq!(body.nq(), nq);
+        assert!(nq >= 10);
         // elastic modes are M-orthogonal to rigid motion: no coupling with the rigid coordinates
         let inv = &body.invariants;
         let sm = inv.mass.sqrt();
         let jm = inv.inertia[1][1].sqrt();
-        for k in 0..10 {
+        for k in 0..nq {
             for a in 0..3 {
                 assert!(inv.ct[(k, a)].abs() <= 1e-8 * sm, "Ct[{k}][{a}] = {}", inv.ct[(k, a)]);
                 assert!(inv.cr[(k, a)].abs() <= 1e-8 * jm, "Cr[{k}][{a}] = {}", inv.cr[(k, a)]);
@@ -419,7 +422,7 @@ mod tests {
         let named: Vec<f64> = back.mode_frequencies_hz().into_iter().map(|f| f.unwrap()).collect();
         let from_matrices: Vec<f64> =
             crate::reduced::reduced_eigenvalues(back.ke.m0.as_ref(), back.me.m0.as_ref()).unwrap().into_iter().map(hz).collect();
-        for k in 0..10 {
+        for k in 0..nq {
             let f = freqs[6 + k];
             assert!((named[k] - f).abs() <= 1e-3, "named {} vs {f}", named[k]);
             assert!((from_matrices[k] - f).abs() <= 1e-9 * f, "Ke/Me {} vs {f}", from_matrices[k]);
@@ -430,7 +433,7 @@ mod tests {
         assert!((back.mass - inv.mass).abs() <= 1e-11 * inv.mass);
         // node data: origin's first-order terms are phi
         let n0 = &back.nodes[0];
-        for k in 0..10 {
+        for k in 0..nq {
             for a in 0..3 {
                 assert_eq!(n0.origin.m1[k][(a, 0)], n0.phi.m0[(a, k)]);
             }

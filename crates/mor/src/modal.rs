@@ -83,9 +83,25 @@ pub fn modal_basis(
         return Err(MorError::Invalid(format!("modal: n = {n} is not smaller than the number of DOF ({})", p.n())));
     }
     let modes = session.lowest_modes(n)?;
-    let eigenvalues: Vec<f64> = modes.solution.eigenvalues[..n].to_vec();
-    let mut v = modes.solution.vectors.columns(0, n);
     let scale = p.k.norm_one(comm) / p.m.norm_one(comm).max(f64::MIN_POSITIVE);
+    let all = &modes.solution.eigenvalues;
+    let mut n = n;
+    if n < all.len() && femor_eigen::target::same_cluster(all[n - 1], all[n], scale) {
+        let whole = (n..all.len()).find(|&j| !femor_eigen::target::same_cluster(all[j], all[n - 1], scale)).unwrap_or(all.len());
+        let rigid = all.iter().filter(|&&l| l.abs() < RIGID_FRACTION * scale).count();
+        if all[n - 1].abs() < RIGID_FRACTION * scale {
+            return Err(MorError::Invalid(format!(
+                "modal: n = {n} cuts the {rigid} rigid-body modes at 0 Hz: any {n} of them are an arbitrary choice of rigid motions; ask for n ≥ {rigid} (the rigid-body modes and n − {rigid} elastic ones) or clamp a set to remove the rigid-body motion"
+            )));
+        }
+        tracing::warn!(
+            "modal: n = {n} cuts a cluster of equal eigenvalues at {:.6} Hz (a subset would be an arbitrary choice of vectors): n = {whole} modes are kept",
+            crate::reduced::hz(all[n - 1])
+        );
+        n = whole;
+    }
+    let eigenvalues: Vec<f64> = all[..n].to_vec();
+    let mut v = modes.solution.vectors.columns(0, n);
     let rigid = eigenvalues.iter().filter(|&&l| l.abs() < RIGID_FRACTION * scale).count();
     let mut exact_rigid = false;
     if rigid == 6 && p.fixed.is_none() {
