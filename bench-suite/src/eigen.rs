@@ -44,7 +44,7 @@ fn ks_run(
 }
 
 /// Runs a peer script, returns its JSON line (or why not).
-pub(super) fn peer(cmd: &str, args: &[&str]) -> Value {
+pub(crate) fn peer(cmd: &str, args: &[&str]) -> Value {
     let out = Command::new(cmd)
         .args(args)
         .env("OMP_NUM_THREADS", "2")

@@ -19,6 +19,7 @@ mod reduce;
 mod scaling;
 mod spmm;
 mod stability;
+mod stability_peers;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

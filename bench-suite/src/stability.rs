@@ -117,6 +117,13 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
             md.push_str(&format!("- **{}**: {}\n", r.name, said.join(" — ").replace('|', "\\|")));
         }
     }
-    let figures = json!({"settings": settings.iter().map(|s| s.0).collect::<Vec<_>>(), "results": all});
+    md.push('\n');
+    // the peers on what the default setting refused or diagnosed (python with pypardiso:
+    // FEMOR_PEER_PYTHON, default python3)
+    let python = std::env::var("FEMOR_PEER_PYTHON").unwrap_or_else(|_| "python3".into());
+    eprintln!("femor bench stability: the peers on the refused and diagnosed cases");
+    let (peers, peers_md) = crate::stability_peers::compare(&comm, &cases, &all[0], &python);
+    md.push_str(&peers_md);
+    let figures = json!({"settings": settings.iter().map(|s| s.0).collect::<Vec<_>>(), "results": all, "peers": peers});
     Ok((figures, md))
 }

@@ -3,7 +3,7 @@
 //! (femor's METIS permutation handed to faer), and against faer's dense GEMM rate.
 
 mod bound;
-mod peers;
+pub(crate) mod peers;
 mod tables;
 
 use std::path::{Path, PathBuf};

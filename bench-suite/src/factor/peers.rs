@@ -12,7 +12,7 @@ use crate::Layout;
 
 /// The peers' input format (`../shared/peers/prep.py`): magic, n, nnz, colptr (i64),
 /// row indices (i32), values (f64) of the lower triangle by columns, little endian.
-pub(super) fn write_lcsc(path: &Path, a: &DistCsr) -> Result<()> {
+pub(crate) fn write_lcsc(path: &Path, a: &DistCsr) -> Result<()> {
     let (colptr, rows, vals) = lower_csc(a);
     let mut buf: Vec<u8> = Vec::with_capacity(24 + 8 * colptr.len() + 12 * rows.len());
     buf.extend_from_slice(b"LCSC0001");
@@ -31,7 +31,7 @@ pub(super) fn rhs24(i: usize, c: usize) -> f64 {
 
 /// A_pd, A_ind, the right-hand sides (n × 24 column-major) and the shifts in `dir/bench/`,
 /// as the peer scripts read them.
-pub(super) fn write_peer_inputs(dir: &Path, apd: &DistCsr, aind: &DistCsr, sigma_pd: f64, sigma_ind: f64) -> Result<()> {
+pub(crate) fn write_peer_inputs(dir: &Path, apd: &DistCsr, aind: &DistCsr, sigma_pd: f64, sigma_ind: f64) -> Result<()> {
     let b = dir.join("bench");
     std::fs::create_dir_all(&b).with_context(|| format!("creating {}", b.display()))?;
     write_lcsc(&b.join("A_pd.csc"), apd)?;
@@ -49,7 +49,7 @@ pub(super) fn write_peer_inputs(dir: &Path, apd: &DistCsr, aind: &DistCsr, sigma
 
 /// Builds the MUMPS driver of `../shared/peers/` (sequential Debian MUMPS 5.5.1, METIS)
 /// once into `dir`.
-pub(super) fn mumps_driver(dir: &Path) -> Result<PathBuf> {
+pub(crate) fn mumps_driver(dir: &Path) -> Result<PathBuf> {
     let exe = dir.join("mumps_bench");
     if exe.is_file() {
         return Ok(exe);

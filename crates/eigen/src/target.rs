@@ -15,9 +15,10 @@
 /// Eigenvalues closer than [`CLUSTER_RELATIVE`]·|λ| plus [`CLUSTER_FLOOR`]·‖K‖₁/‖M‖₁ are
 /// one cluster (a subset of it is an arbitrary choice of vectors).
 pub const CLUSTER_RELATIVE: f64 = 1e-8;
-/// The absolute part of the cluster test relative to ‖K‖₁/‖M‖₁: the round-off level of
-/// the rigid-body modes' λ ≈ 0 (the same fraction `mor` calls a mode rigid by).
-pub const CLUSTER_FLOOR: f64 = 1e-10;
+/// The absolute part of the cluster test relative to ‖K‖₁/‖M‖₁: above the round-off level
+/// of the rigid-body modes' λ ≈ 0 (≈ 3e-17 of it on a generated crankshaft), below the
+/// softest genuine modes of a body whose parts differ in stiffness by 1e9.
+pub const CLUSTER_FLOOR: f64 = 1e-14;
 
 /// Whether a and b are one cluster; `scale` = ‖K‖₁/‖M‖₁.
 pub fn same_cluster(a: f64, b: f64, scale: f64) -> bool {
@@ -115,7 +116,7 @@ mod tests {
 
     #[test]
     fn a_rigid_cluster_is_kept_whole() {
-        // six rigid-body modes at round-off around 0 (scale 1e12: floor 100), elastic at 1e6
+        // six rigid-body modes at round-off around 0 (scale 1e12: floor 0.01), elastic at 1e6
         let l = [-7e-5, -6e-5, -5e-5, 1e-5, 4e-5, 5e-5, 1e6, 2e6];
         let s = select_nearest(&l, None, -1e6, 3, 1e12);
         assert_eq!(s.keep.len(), 6);

@@ -290,6 +290,11 @@ fn direct_modes(
         }
         Err(e) => return Err(e.into()),
     };
+    // static pivoting replaces null pivots instead of stopping: a replaced one whose column
+    // was at round-off is a floating part all the same
+    if factor.stats().static_null_pivots > 0 {
+        return Err(MorError::FloatingInner { name: opts.interface.clone(), null_pivots: factor.stats().static_null_pivots });
+    }
     let time_factor_s = t.elapsed().as_secs_f64();
     session.timings.factor_s += time_factor_s;
     session.timings.factorizations += 1;

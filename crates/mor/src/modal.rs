@@ -88,8 +88,8 @@ pub fn modal_basis(
     let mut n = n;
     if n < all.len() && femor_eigen::target::same_cluster(all[n - 1], all[n], scale) {
         let whole = (n..all.len()).find(|&j| !femor_eigen::target::same_cluster(all[j], all[n - 1], scale)).unwrap_or(all.len());
-        let rigid = all.iter().filter(|&&l| l.abs() < RIGID_FRACTION * scale).count();
-        if all[n - 1].abs() < RIGID_FRACTION * scale {
+        if all[n - 1].abs() <= femor_eigen::target::CLUSTER_FLOOR * scale {
+            let rigid = all.iter().filter(|&&l| l.abs() <= femor_eigen::target::CLUSTER_FLOOR * scale).count();
             return Err(MorError::Invalid(format!(
                 "modal: n = {n} cuts the {rigid} rigid-body modes at 0 Hz: any {n} of them are an arbitrary choice of rigid motions; ask for n ≥ {rigid} (the rigid-body modes and n − {rigid} elastic ones) or clamp a set to remove the rigid-body motion"
             )));

@@ -102,7 +102,12 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
         let (a, _) = DistCsr::linear_combination(comm, 1.0, &problem.k, -sigma, &problem.m).map_err(|e| e.to_string())?;
         let a = a.with_symmetric(true);
         let analysis = Analysis::new(comm, &a, &AnalysisOptions::default()).map_err(|e| e.to_string())?;
-        let fopts = FactorOptions { static_pivoting: opts.static_pivoting, scaling: opts.scaling, ..Default::default() };
+        let fopts = FactorOptions {
+            static_pivoting: opts.static_pivoting,
+            scaling: opts.scaling,
+            null_pivot_tol: opts.null_pivot_tol,
+            ..Default::default()
+        };
         let f = Factor::new(comm, &analysis, &a, &fopts).map_err(|e| e.to_string())?;
         let st = f.stats();
         r.delayed_pivots = st.delayed_pivots;
@@ -161,6 +166,7 @@ pub fn run_case(comm: &Comm, case: &HardCase, opts: &SuiteOptions) -> CaseResult
             session.ks.tol = opts.tol;
             session.factor_opts.static_pivoting = opts.static_pivoting;
             session.factor_opts.scaling = opts.scaling;
+            session.factor_opts.null_pivot_tol = opts.null_pivot_tol;
             // singular M: femor's mass check against the independent null-space basis Z
             let null_basis = if case.singular_mass {
                 let (z, zres) = mass_null_basis(comm, &problem.m, case.reference == CaseReference::Dense)?;

@@ -87,11 +87,19 @@ pub struct SuiteOptions {
     pub tol: f64,
     /// symmetric equilibration in the factorization (the default; off to measure what it buys)
     pub scaling: bool,
+    /// the factorization's null-pivot test, relative to max|aᵢⱼ| of the (equilibrated) matrix
+    pub null_pivot_tol: f64,
 }
 
 impl Default for SuiteOptions {
     fn default() -> Self {
-        SuiteOptions { static_pivoting: false, eigen: true, tol: 1e-8, scaling: true }
+        SuiteOptions {
+            static_pivoting: false,
+            eigen: true,
+            tol: 1e-8,
+            scaling: true,
+            null_pivot_tol: femor_multifrontal::FactorOptions::default().null_pivot_tol,
+        }
     }
 }
 
