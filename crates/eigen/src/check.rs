@@ -181,8 +181,8 @@ pub struct Completeness {
 
 /// Compares the computed eigenvalues in (lo, hi) with ν(K − hi·M) − ν(K − lo·M).
 /// `count_lo` is ν(K − lo·M) when already known (e.g. from the factorization at the shift).
-/// A bound that lands on an eigenvalue (singular factor) is moved outward by 1e-6 relative,
-/// then by ten times more, up to 1e-2. Collective.
+/// A bound that lands on an eigenvalue (singular factor) is moved outward by 1e-6 of
+/// max(|bound|, hi − lo), then by ten times more, up to 1e-1. Collective.
 #[allow(clippy::too_many_arguments)]
 pub fn check_completeness(
     comm: &Comm,
@@ -196,6 +196,8 @@ pub fn check_completeness(
     count_lo: Option<usize>,
     hi: f64,
 ) -> Result<Completeness, EigenError> {
+    // steps relative to the bound or, near 0, to the window's width
+    let width = (hi - lo).abs();
     let mut count = |mut s: f64, up: bool| -> Result<(f64, usize), EigenError> {
         // a bound within round-off of an eigenvalue (normwise: the pivot test cannot tell a
         // gap of 1e-17·‖A‖ from zero, which happens near the low eigenvalues of a soft part
@@ -205,7 +207,7 @@ pub fn check_completeness(
             match count_below(comm, shifted, k, m, analysis, s, opts) {
                 Ok(c) => return Ok((s, c)),
                 Err(EigenError::Factor { source: FactorError::Singular { .. }, .. }) => {
-                    let step = 1e-6 * 10f64.powi(attempt) * s0.abs().max(1e-300);
+                    let step = 1e-6 * 10f64.powi(attempt) * s0.abs().max(width).max(1e-300);
                     s = if up { s0 + step } else { s0 - step };
                 }
                 Err(e) => return Err(e),

@@ -20,6 +20,10 @@ pub const CLUSTER_RELATIVE: f64 = 1e-8;
 /// softest genuine modes of a body whose parts differ in stiffness by 1e9.
 pub const CLUSTER_FLOOR: f64 = 1e-14;
 
+/// How far (relative to ‖K‖₁/‖M‖₁) a window bound stays beyond a value when nothing is
+/// known past it: well above the null-pivot test of the count's factorization.
+pub const BOUND_FLOOR: f64 = 1e-9;
+
 /// Whether a and b are one cluster; `scale` = ‖K‖₁/‖M‖₁.
 pub fn same_cluster(a: f64, b: f64, scale: f64) -> bool {
     (a - b).abs() <= CLUSTER_RELATIVE * a.abs().max(b.abs()) + CLUSTER_FLOOR * scale
@@ -63,10 +67,13 @@ pub fn select_nearest(lambda: &[f64], next: Option<f64>, sigma: f64, nev: usize,
     let r0 = order[..take].iter().map(|&j| dist(lambda[j])).fold(0.0, f64::max);
     let d_next = order.get(take).map(|&j| dist(lambda[j])).into_iter().chain(next.map(dist)).filter(|&d| d > r0).reduce(f64::min);
     let gap = CLUSTER_RELATIVE * (sigma.abs() + r0) + CLUSTER_FLOOR * scale;
+    // a bound placed beyond a value (no known value past it) keeps the distance at which
+    // K − bM still factors without null pivots (the count needs a regular factor)
+    let beyond = CLUSTER_RELATIVE * (sigma.abs() + r0) + BOUND_FLOOR * scale;
     let radius = match d_next {
         Some(d) if d - r0 > gap => r0 + 0.25 * (d - r0),
-        Some(d) => d + gap,
-        None => r0 + gap,
+        Some(d) => d + beyond,
+        None => r0 + beyond,
     };
     let mut keep: Vec<usize> = order[..take].to_vec();
     keep.sort_by(|&a, &b| lambda[a].total_cmp(&lambda[b]));
