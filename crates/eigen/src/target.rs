@@ -4,12 +4,14 @@
 //!
 //! ```
 //! use femor_eigen::target::select_nearest;
-//! // σ = 5 inside the spectrum: the 2 nearest are 4 and 7 — 4 sits in a cluster with 4.0
+//! // σ = 5.6 inside the spectrum: the 2 nearest are 7 and one copy of 4, which sits in a
+//! // cluster with 4 + 1e-12: all three come back, the window reaching a quarter of the way
+//! // to the next (0, at distance 5.6)
 //! let lambda = [0.0, 4.0, 4.0 + 1e-12, 7.0, 20.0];
-//! let s = select_nearest(&lambda, None, 5.0, 2, 1.0);
+//! let s = select_nearest(&lambda, None, 5.6, 2, 1.0);
 //! assert_eq!(s.keep, vec![1, 2, 3]);
 //! assert_eq!(s.widened, 1);
-//! assert!(s.radius > 2.0 && s.radius < 5.0);
+//! assert!((s.radius - 2.6).abs() < 1e-9);
 //! ```
 
 /// Eigenvalues closer than [`CLUSTER_RELATIVE`]·|λ| plus [`CLUSTER_FLOOR`]·‖K‖₁/‖M‖₁ are
@@ -87,7 +89,7 @@ pub fn widened_note(lambda_kept: &[f64], nev: usize, widened: usize, scale: f64)
     }
     let rigid = lambda_kept.iter().filter(|&&l| l.abs() <= CLUSTER_FLOOR * scale).count();
     let total = lambda_kept.len();
-    let which = if rigid > 1 && nev < total {
+    let which = if rigid > 1 && rigid <= 6 && nev < total {
         format!("the {rigid} rigid-body modes at λ ≈ 0")
     } else {
         "eigenvalues equal to round-off".to_string()

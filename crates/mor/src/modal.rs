@@ -86,7 +86,10 @@ pub fn modal_basis(
     let scale = p.k.norm_one(comm) / p.m.norm_one(comm).max(f64::MIN_POSITIVE);
     let all = &modes.solution.eigenvalues;
     let mut n = n;
-    if n < all.len() && femor_eigen::target::same_cluster(all[n - 1], all[n], scale) {
+    // more than 6 values "at 0" means a stiff part (a penalty) dominates ‖K‖₁/‖M‖₁ and the
+    // cluster floor says nothing about them: no cluster rule then
+    let near_zero = all.iter().filter(|&&l| l.abs() <= femor_eigen::target::CLUSTER_FLOOR * scale).count();
+    if n < all.len() && near_zero <= 6 && femor_eigen::target::same_cluster(all[n - 1], all[n], scale) {
         let whole = (n..all.len()).find(|&j| !femor_eigen::target::same_cluster(all[j], all[n - 1], scale)).unwrap_or(all.len());
         if all[n - 1].abs() <= femor_eigen::target::CLUSTER_FLOOR * scale {
             let rigid = all.iter().filter(|&&l| l.abs() <= femor_eigen::target::CLUSTER_FLOOR * scale).count();
