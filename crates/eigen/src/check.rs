@@ -182,7 +182,8 @@ pub struct Completeness {
 /// Compares the computed eigenvalues in (lo, hi) with ν(K − hi·M) − ν(K − lo·M).
 /// `count_lo` is ν(K − lo·M) when already known (e.g. from the factorization at the shift).
 /// A bound that lands on an eigenvalue (singular factor) is moved outward by 1e-6 of
-/// max(|bound|, hi − lo), then by ten times more, up to 1e-1. Collective.
+/// max(|bound|, hi − lo), then by ten times more, up to 1e-2; then (a bound near 0) by
+/// 1e-10 … 1e-6 of ‖K‖₁/‖M‖₁. Collective.
 #[allow(clippy::too_many_arguments)]
 pub fn check_completeness(
     comm: &Comm,
@@ -196,18 +197,22 @@ pub fn check_completeness(
     count_lo: Option<usize>,
     hi: f64,
 ) -> Result<Completeness, EigenError> {
-    // steps relative to the bound or, near 0, to the window's width
+    // steps relative to the bound or the window's width, then (a bound near 0, within the
+    // null-pivot test of a cluster there) to 1e-4·‖K‖₁/‖M‖₁
     let width = (hi - lo).abs();
-    let mut count = |mut s: f64, up: bool| -> Result<(f64, usize), EigenError> {
-        // a bound within round-off of an eigenvalue (normwise: the pivot test cannot tell a
-        // gap of 1e-17·‖A‖ from zero, which happens near the low eigenvalues of a soft part
-        // in a stiff body) moves outward by 1e-6, 1e-5, … 1e-2 relative
-        let s0 = s;
-        for attempt in 0..6 {
+    let mut count = |s0: f64, up: bool| -> Result<(f64, usize), EigenError> {
+        let mut bases = vec![s0.abs().max(width).max(1e-300)];
+        let mut s = s0;
+        for attempt in 0..10 {
             match count_below(comm, shifted, k, m, analysis, s, opts) {
                 Ok(c) => return Ok((s, c)),
                 Err(EigenError::Factor { source: FactorError::Singular { .. }, .. }) => {
-                    let step = 1e-6 * 10f64.powi(attempt) * s0.abs().max(width).max(1e-300);
+                    if attempt == 5 {
+                        let mn = m.norm_one(comm);
+                        bases.push(if mn > 0.0 { 1e-4 * k.norm_one(comm) / mn } else { bases[0] });
+                    }
+                    let (base, p) = if attempt < 5 { (bases[0], attempt) } else { (bases[1], attempt - 5) };
+                    let step = 1e-6 * 10f64.powi(p as i32) * base;
                     s = if up { s0 + step } else { s0 - step };
                 }
                 Err(e) => return Err(e),

@@ -177,7 +177,7 @@ fn lowest_by_windows(
         }
     }
     // the n_EV lowest, with a cluster cut by n_EV kept whole
-    let scale = norm_ratio(comm, k, m);
+    let scale = crate::target::effective_scale(&sol.eigenvalues, None, norm_ratio(comm, k, m));
     let mut keep = nev.min(sol.eigenvalues.len());
     while keep < sol.eigenvalues.len() && crate::target::same_cluster(sol.eigenvalues[keep], sol.eigenvalues[keep - 1], scale) {
         keep += 1;

@@ -22,10 +22,6 @@ pub const CLUSTER_RELATIVE: f64 = 1e-8;
 /// softest genuine modes of a body whose parts differ in stiffness by 1e9.
 pub const CLUSTER_FLOOR: f64 = 1e-14;
 
-/// How far (relative to ‖K‖₁/‖M‖₁) a window bound stays beyond a value when nothing is
-/// known past it: well above the null-pivot test of the count's factorization.
-pub const BOUND_FLOOR: f64 = 1e-9;
-
 /// Whether a and b are one cluster; `scale` = ‖K‖₁/‖M‖₁.
 pub fn same_cluster(a: f64, b: f64, scale: f64) -> bool {
     (a - b).abs() <= CLUSTER_RELATIVE * a.abs().max(b.abs()) + CLUSTER_FLOOR * scale
@@ -48,6 +44,7 @@ pub struct Nearest {
 /// `lambda`); where that gap is within the cluster test, the window reaches past the
 /// estimate so that the inertia count asks for the missing member.
 pub fn select_nearest(lambda: &[f64], next: Option<f64>, sigma: f64, nev: usize, scale: f64) -> Nearest {
+    let scale = effective_scale(lambda, next, scale);
     let dist = |l: f64| (l - sigma).abs();
     let mut order: Vec<usize> = (0..lambda.len()).collect();
     order.sort_by(|&a, &b| dist(lambda[a]).total_cmp(&dist(lambda[b])));
@@ -69,17 +66,33 @@ pub fn select_nearest(lambda: &[f64], next: Option<f64>, sigma: f64, nev: usize,
     let r0 = order[..take].iter().map(|&j| dist(lambda[j])).fold(0.0, f64::max);
     let d_next = order.get(take).map(|&j| dist(lambda[j])).into_iter().chain(next.map(dist)).filter(|&d| d > r0).reduce(f64::min);
     let gap = CLUSTER_RELATIVE * (sigma.abs() + r0) + CLUSTER_FLOOR * scale;
-    // a bound placed beyond a value (no known value past it) keeps the distance at which
-    // K − bM still factors without null pivots (the count needs a regular factor)
-    let beyond = CLUSTER_RELATIVE * (sigma.abs() + r0) + BOUND_FLOOR * scale;
     let radius = match d_next {
         Some(d) if d - r0 > gap => r0 + 0.25 * (d - r0),
-        Some(d) => d + beyond,
-        None => r0 + beyond,
+        Some(d) => d + gap,
+        None => r0 + gap,
     };
     let mut keep: Vec<usize> = order[..take].to_vec();
     keep.sort_by(|&a, &b| lambda[a].total_cmp(&lambda[b]));
     Nearest { keep, radius, widened: take - base }
+}
+
+/// More rigid-body modes than a body has.
+pub const MAX_RIGID: usize = 6;
+
+/// ‖K‖₁/‖M‖₁, unless more than [`MAX_RIGID`] known values lie within the cluster floor of
+/// 0: then a stiff part (a penalty) dominates the norms and the largest known |λ| is the
+/// scale the floors are taken from.
+pub fn effective_scale(lambda: &[f64], next: Option<f64>, scale: f64) -> f64 {
+    let near_zero = lambda.iter().filter(|&&l| l.abs() <= CLUSTER_FLOOR * scale).count();
+    if near_zero <= MAX_RIGID {
+        return scale;
+    }
+    let seen = lambda.iter().chain(next.as_ref()).map(|l| l.abs()).fold(0.0, f64::max);
+    if seen > 0.0 {
+        seen.min(scale)
+    } else {
+        scale
+    }
 }
 
 /// Why n_EV cut a cluster, for the user: where it lies and what to ask for instead.
@@ -89,7 +102,7 @@ pub fn widened_note(lambda_kept: &[f64], nev: usize, widened: usize, scale: f64)
     }
     let rigid = lambda_kept.iter().filter(|&&l| l.abs() <= CLUSTER_FLOOR * scale).count();
     let total = lambda_kept.len();
-    let which = if rigid > 1 && rigid <= 6 && nev < total {
+    let which = if rigid > 1 && rigid <= MAX_RIGID && nev < total {
         format!("the {rigid} rigid-body modes at λ ≈ 0")
     } else {
         "eigenvalues equal to round-off".to_string()
@@ -142,6 +155,15 @@ mod tests {
         assert!(s.radius > 2.0 + 1e-12);
         let far = select_nearest(&l, Some(4.0), 0.0, 2, 1.0);
         assert!((far.radius - 2.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_penalty_that_swamps_the_norms_does_not_make_one_cluster() {
+        // ‖K‖/‖M‖ = 1e24 (penalty ties): 10 genuine low eigenvalues all below 1e-14 of it
+        let l: Vec<f64> = (1..=10).map(|j| j as f64 * 1e7).collect();
+        let s = select_nearest(&l, Some(1.1e8), -1.0, 4, 1e24);
+        assert_eq!(s.keep, vec![0, 1, 2, 3]);
+        assert!(s.radius < 5e7 + 1.0);
     }
 
     #[test]

@@ -89,7 +89,8 @@ pub fn modal_basis(
     // more than 6 values "at 0" means a stiff part (a penalty) dominates ‖K‖₁/‖M‖₁ and the
     // cluster floor says nothing about them: no cluster rule then
     let near_zero = all.iter().filter(|&&l| l.abs() <= femor_eigen::target::CLUSTER_FLOOR * scale).count();
-    if n < all.len() && near_zero <= 6 && femor_eigen::target::same_cluster(all[n - 1], all[n], scale) {
+    let rigid_cluster = near_zero <= femor_eigen::target::MAX_RIGID;
+    if n < all.len() && rigid_cluster && femor_eigen::target::same_cluster(all[n - 1], all[n], scale) {
         let whole = (n..all.len()).find(|&j| !femor_eigen::target::same_cluster(all[j], all[n - 1], scale)).unwrap_or(all.len());
         if all[n - 1].abs() <= femor_eigen::target::CLUSTER_FLOOR * scale {
             let rigid = all.iter().filter(|&&l| l.abs() <= femor_eigen::target::CLUSTER_FLOOR * scale).count();
