@@ -212,7 +212,7 @@ pub fn check_completeness(
                         bases.push(if mn > 0.0 { 1e-4 * k.norm_one(comm) / mn } else { bases[0] });
                     }
                     let (base, p) = if attempt < 5 { (bases[0], attempt) } else { (bases[1], attempt - 5) };
-                    let step = 1e-6 * 10f64.powi(p as i32) * base;
+                    let step = 1e-6 * 10f64.powi(p) * base;
                     s = if up { s0 + step } else { s0 - step };
                 }
                 Err(e) => return Err(e),
