@@ -120,7 +120,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         }
         refs.push(ReferenceNode { id, position, patch_nodes, kind });
     }
-    let (coupled, reports) = couple(comm, &model, &refs, &a.set)?;
+    let (mut coupled, reports) = couple(comm, &model, &refs, &a.set)?;
+    util::add_mass_facts(comm, &mut coupled)?;
     femor_io::h5store::write_model(comm, &coupled, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
     let v =
         json!({"out": a.out.display().to_string(), "n": coupled.n(), "n_before": model.n(), "set": a.set, "references": reports});

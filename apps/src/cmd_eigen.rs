@@ -6,7 +6,9 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
-use femor_eigen::{eigenpairs_in_window, mass_check, nearest_eigenpairs, DriverOptions, KrylovSchurOptions, ShiftedMatrix};
+use femor_eigen::{
+    eigenpairs_in_window, mass_check, nearest_eigenpairs, DriverOptions, KrylovSchurOptions, MassCheck, ShiftedMatrix,
+};
 use femor_multifrontal::{Analysis, AnalysisOptions, FactorOptions};
 use serde_json::json;
 
@@ -36,9 +38,10 @@ pub struct Args {
     /// (default: below the spectrum, i.e. the lowest)
     #[arg(long, allow_hyphen_values = true)]
     shift: Option<f64>,
-    /// Block size n_BS
-    #[arg(long, default_value_t = 1)]
-    block_size: usize,
+    /// Block size n_BS (default: 8 where the factor exceeds 512 MiB a rank, else 1; 1 with
+    /// --num-blocks)
+    #[arg(long)]
+    block_size: Option<usize>,
     /// Number of blocks n_B (basis size n_K = n_BS·n_B; default 3·n_EV)
     #[arg(long)]
     num_blocks: Option<usize>,
@@ -76,10 +79,11 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         bail!("--rigid-exact is for free bodies; the model is clamped with --fix");
     }
     let (k, m) = (&problem.k, &problem.m);
-    let ks = KrylovSchurOptions {
+    let block = a.block_size.unwrap_or(1);
+    let mut ks = KrylovSchurOptions {
         nev: a.nev,
-        block_size: a.block_size,
-        basis_size: a.num_blocks.map(|nb| nb * a.block_size),
+        block_size: block,
+        basis_size: a.num_blocks.map(|nb| nb * block),
         tol: a.tol,
         max_restarts: a.max_restarts,
         seed: 1,
@@ -97,12 +101,25 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let mut shifted = ShiftedMatrix::new(comm, k, m, target)?;
     let analysis = Analysis::new(comm, &shifted.a, &AnalysisOptions::default())?;
     let t_an = util::secs(t);
+    if a.block_size.is_none() && a.num_blocks.is_none() && a.window.is_none() {
+        ks.block_size = femor_eigen::auto_block_size(analysis.prediction().factor_bytes / comm.size() as u64, a.nev);
+    }
     let fopts = FactorOptions::default();
-    let mass = if a.no_mass_check {
-        None
+    // M's facts from the model file where they hold for this problem: a clamped part of a
+    // positive definite M is positive definite; otherwise M is factored here
+    let stored = model.mass_facts.as_ref().filter(|f| a.fix.is_none() || (f.null_dimension == 0 && f.negative_eigenvalues == 0));
+    let (mass, mass_source) = if a.no_mass_check {
+        (None, "skipped")
+    } else if let Some(f) = stored {
+        let mc = MassCheck {
+            null_dimension: f.null_dimension,
+            negative_eigenvalues: f.negative_eigenvalues,
+            null_pivot_dofs: if a.fix.is_none() { f.null_pivot_dofs.clone() } else { vec![] },
+        };
+        (Some(mc), "model file")
     } else {
         pb.set_message("mass check");
-        Some(mass_check(comm, &mut shifted, k, m, &analysis, &fopts)?)
+        (Some(mass_check(comm, &mut shifted, k, m, &analysis, &fopts)?), "factored")
     };
     pb.set_message("factorization");
     let t = Instant::now();
@@ -152,7 +169,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "eigenvalues": sol.eigenvalues, "frequencies_hz": freqs, "residuals": sol.residuals,
         "n_solves": st.n_solves, "n_restarts": st.n_restarts, "rounds": r.rounds,
         "complete": r.completeness.as_ref().map(|c| c.complete), "completeness": r.completeness, "notes": r.notes,
-        "mass_null_dimension": mass.as_ref().map(|c| c.null_dimension), "mass_check": mass,
+        "mass_null_dimension": mass.as_ref().map(|c| c.null_dimension), "mass_check": mass, "mass_check_source": mass_source,
         "times_s": {"analysis": t_an, "factor": t_fac, "solve": st.time_solve_s, "orthogonalization": st.time_orthogonalization_s,
                     "dense": st.time_dense_s, "residuals": st.time_residual_s, "check": r.time_check_s,
                     "total": util::secs(t_total)},

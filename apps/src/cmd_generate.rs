@@ -43,8 +43,10 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     spec.material = Material { e: a.young, nu: a.poisson, rho: a.density };
     let pb = util::spinner(comm, "generating");
     let t = Instant::now();
-    let model = generate(comm, &spec).context("generating the model")?;
+    let mut model = generate(comm, &spec).context("generating the model")?;
     let t_gen = util::secs(t);
+    pb.set_message("mass check");
+    let t_mass = util::add_mass_facts(comm, &mut model)?;
     pb.set_message("writing");
     let t = Instant::now();
     femor_io::h5store::write_model(comm, &model, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
@@ -53,7 +55,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let nnz = model.k.global_nnz(comm);
     let v = json!({
         "n": model.n(), "nnz_full_k": nnz, "name": model.name, "output": a.output,
-        "times_s": {"generate": t_gen, "write": t_write},
+        "times_s": {"generate": t_gen, "mass_check": t_mass, "write": t_write},
         "dofs_per_minute": model.n() as f64 / t_gen * 60.0,
         "peak_rss_bytes": util::peak_rss_per_rank(comm),
     });

@@ -80,7 +80,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let opts = ImportOptions { allow_massless: a.allow_massless, ..Default::default() };
     let pb = util::spinner(comm, "importing");
     let t = Instant::now();
-    let (model, report) = match (&a.k, &a.m, &a.calculix) {
+    let (mut model, report) = match (&a.k, &a.m, &a.calculix) {
         (Some(k), Some(m), None) => {
             let spec =
                 MtxImport { k: k.clone(), m: m.clone(), nodes: a.nodes.clone(), dofs: a.dofs.clone(), sets: a.sets.clone() };
@@ -107,6 +107,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     // every file the import read (a deck's *INCLUDE files too)
     femor_io::paths::Inputs::new(model.provenance.files.iter().map(|f| std::path::Path::new(&f.path)))
         .check_output_all(comm, &a.output)?;
+    pb.set_message("mass check");
+    let t_mass = util::add_mass_facts(comm, &mut model)?;
     pb.set_message("writing");
     let t = Instant::now();
     femor_io::h5store::write_model(comm, &model, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
@@ -115,12 +117,29 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let v = json!({
         "n": model.n(), "nnz_full_k": model.k.global_nnz(comm), "output": a.output, "warnings": report.warnings,
         "symmetry_error_k": report.symmetry_error_k, "sets": model.sets.iter().map(|(k, v)| (k.clone(), v.len())).collect::<std::collections::BTreeMap<_, _>>(),
-        "times_s": {"read": t_read, "write": t_write}, "peak_rss_bytes": util::peak_rss_per_rank(comm),
+        "mass_check": model.mass_facts,
+        "times_s": {"read": t_read, "mass_check": t_mass, "write": t_write}, "peak_rss_bytes": util::peak_rss_per_rank(comm),
     });
     if a.json {
         util::print_json(comm, &v);
     } else if comm.is_root() {
         eprintln!("imported {} DOF in {t_read:.2} s, written in {t_write:.2} s → {}", model.n(), a.output.display());
+        mass_notes(model.mass_facts.as_ref());
     }
     Ok(())
+}
+
+/// What the mass check found, where a user must know it.
+pub(crate) fn mass_notes(facts: Option<&femor_io::MassFacts>) {
+    let Some(f) = facts else { return };
+    if f.null_dimension > 0 {
+        eprintln!(
+            "note: M is singular (null space of dimension {}, first null pivots at DOF {:?}): (K, M) has as many infinite eigenvalues",
+            f.null_dimension,
+            &f.null_pivot_dofs[..f.null_pivot_dofs.len().min(10)]
+        );
+    }
+    if f.negative_eigenvalues > 0 {
+        eprintln!("warning: M has {} negative eigenvalue(s): not a mass matrix", f.negative_eigenvalues);
+    }
 }

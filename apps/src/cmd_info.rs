@@ -27,7 +27,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "name": header.name, "n": header.n, "nnz_k": header.nnz_k, "nnz_m": header.nnz_m,
         "sets": header.sets, "mass_kg": mass, "symmetry_error": sym,
         "bounding_box": bbox.map(|(lo, hi)| json!({"min": lo, "max": hi})),
-        "units": header.units, "provenance": header.provenance,
+        "units": header.units, "provenance": header.provenance, "mass_check": header.mass_facts,
         "peak_rss_bytes": util::peak_rss_per_rank(comm),
     });
     if a.json {
@@ -43,6 +43,13 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
                 "bbox       [{:.4}, {:.4}] × [{:.4}, {:.4}] × [{:.4}, {:.4}] {}",
                 lo[0], hi[0], lo[1], hi[1], lo[2], hi[2], header.units.length
             );
+        }
+        match &header.mass_facts {
+            Some(f) => println!(
+                "M          null space of dimension {}, {} negative eigenvalue(s) (factored at import)",
+                f.null_dimension, f.negative_eigenvalues
+            ),
+            None => println!("M          not checked (the file predates the check at import; femor eigen checks it)"),
         }
         for (name, size) in &header.sets {
             println!("set        {name}: {size} DOF");

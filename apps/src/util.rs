@@ -205,3 +205,17 @@ pub fn found_by_other_rank(e: &anyhow::Error) -> bool {
             )
     })
 }
+
+/// Factors M once (inertia only) and keeps what it says in the model, so that the model
+/// file carries it and no eigensolve factors M again; returns the seconds it took.
+/// Collective.
+pub fn add_mass_facts(comm: &Comm, model: &mut femor_io::FeModel) -> anyhow::Result<f64> {
+    let t = Instant::now();
+    let mc = femor_eigen::mass_check_alone(comm, &model.k, &model.m, &Default::default())?;
+    model.mass_facts = Some(femor_io::model::MassFacts {
+        null_dimension: mc.null_dimension,
+        negative_eigenvalues: mc.negative_eigenvalues,
+        null_pivot_dofs: mc.null_pivot_dofs,
+    });
+    Ok(secs(t))
+}

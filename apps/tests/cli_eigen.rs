@@ -52,7 +52,15 @@ fn a_shift_inside_the_spectrum_returns_the_nearest_on_both_sides_with_clusters_w
     let (ok, _, err) = femor(&d, &["generate", "--dofs", "5000", "-o", "g.h5"]);
     assert!(ok, "{err}");
     // the reference: the 30 lowest (6 rigid-body modes at ≈ 0, then elastic ones)
-    let reference = floats(&eigen_json(&d, &["--nev", "30"]), "eigenvalues");
+    let v = eigen_json(&d, &["--nev", "30"]);
+    let reference = floats(&v, "eigenvalues");
+    // M was factored once, by `generate`: the eigensolve reads what it found from the
+    // file, and factors M itself where the file's facts do not cover the problem
+    assert_eq!((v["mass_check_source"].as_str(), v["mass_null_dimension"].as_u64()), (Some("model file"), Some(0)), "{v}");
+    let (ok, out, _) = femor(&d, &["info", "g.h5"]);
+    assert!(ok && out.contains("null space of dimension 0, 0 negative"), "{out}");
+    let v = eigen_json(&d, &["--nev", "4", "--fix", "clamped"]);
+    assert_eq!(v["mass_check_source"], "model file", "{v}");
     assert!(reference[5].abs() < 1.0 && reference[6] > 1e5, "{reference:?}");
     let l7 = reference[6];
     // inside the spectrum: the 4 nearest of 5e6 are λ₇ and 3 of the rigid-body modes,

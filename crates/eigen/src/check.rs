@@ -149,7 +149,8 @@ pub fn residuals_from_products(
 }
 
 /// The number of eigenvalues of (K, M) below σ: the negative inertia of K − σM
-/// (Sylvester; M positive semi-definite). Refills `shifted` and factors it. Collective.
+/// (Sylvester; M positive semi-definite). Refills `shifted` and factors it for the
+/// inertia alone (no factor is kept: the memory is the active fronts'). Collective.
 pub fn count_below(
     comm: &Comm,
     shifted: &mut ShiftedMatrix,
@@ -162,8 +163,7 @@ pub fn count_below(
     shifted.set_shift(k, m, sigma)?;
     // a count needs the exact inertia: static pivoting (a solve strategy) perturbs it
     let opts = FactorOptions { static_pivoting: false, ..opts.clone() };
-    let f = shifted.factor(comm, analysis, &opts)?;
-    Ok(f.inertia().negative)
+    Ok(shifted.inertia(comm, analysis, &opts)?.inertia.negative)
 }
 
 /// Outcome of the completeness check over the window (lo, hi).
@@ -262,13 +262,23 @@ pub fn mass_check(
     // the null space is counted by null pivots, which static pivoting would replace
     let o = FactorOptions { allow_singular: true, static_pivoting: false, ..opts.clone() };
     shifted.factorizations.set(shifted.factorizations.get() + 1);
-    let f = femor_multifrontal::Factor::new(comm, analysis, &shifted.a, &o).map_err(|e| EigenError::factor(f64::INFINITY, e));
+    let s = femor_multifrontal::Factor::inertia_only(comm, analysis, &shifted.a, &o)
+        .map_err(|e| EigenError::factor(f64::INFINITY, e));
     shifted.set_shift(k, m, sigma)?;
-    let f = f?;
-    let s = f.stats();
+    let s = s?;
     Ok(MassCheck {
         null_dimension: s.inertia.zero,
         negative_eigenvalues: s.inertia.negative,
         null_pivot_dofs: s.null_pivot_dofs.clone(),
     })
+}
+
+/// [`mass_check`] for a model on its own, e.g. at import, where no analysis exists yet:
+/// M is factored on the pattern of K + M (every DOF keeps its diagonal, also a massless
+/// one), with an analysis made here and dropped after. Collective.
+pub fn mass_check_alone(comm: &Comm, k: &DistCsr, m: &DistCsr, opts: &FactorOptions) -> Result<MassCheck, EigenError> {
+    let mut shifted = ShiftedMatrix::new(comm, k, m, 0.0)?;
+    let analysis = Analysis::new(comm, &shifted.a, &femor_multifrontal::AnalysisOptions::default())
+        .map_err(|e| EigenError::factor(f64::INFINITY, e))?;
+    mass_check(comm, &mut shifted, k, m, &analysis, opts)
 }

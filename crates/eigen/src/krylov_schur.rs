@@ -96,6 +96,25 @@ impl KrylovSchurOptions {
     }
 }
 
+/// Factor bytes (per rank) from which [`auto_block_size`] blocks the solves.
+pub const BLOCKED_SOLVES_FROM_BYTES: u64 = 512 << 20;
+/// The block size [`auto_block_size`] chooses for a large factor.
+pub const AUTO_BLOCK_SIZE: usize = 8;
+
+/// The block size n_BS for a factor of `factor_bytes` on each rank: a solve streams the
+/// whole factor from memory, so once the factor is far larger than the caches a block of
+/// n_BS vectors costs little more than one vector and n_BS = [`AUTO_BLOCK_SIZE`] (at most
+/// n_EV) pays for the larger basis it builds; below [`BLOCKED_SOLVES_FROM_BYTES`] a
+/// single-vector solve is cheap and n_BS = 1 needs the fewest solves and products.
+/// From the block-size study in docs/eigen.md.
+pub fn auto_block_size(factor_bytes: u64, nev: usize) -> usize {
+    if factor_bytes >= BLOCKED_SOLVES_FROM_BYTES {
+        AUTO_BLOCK_SIZE.min(nev).max(1)
+    } else {
+        1
+    }
+}
+
 /// Figures of one eigensolver run.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EigenStats {

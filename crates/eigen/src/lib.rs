@@ -50,10 +50,10 @@ pub mod target;
 
 pub use arnoldi::{block_arnoldi, ArnoldiStats, ExpansionPoint};
 pub use basis::{InnerProduct, Orthogonalizer};
-pub use check::{check_completeness, mass_check, true_residuals, Completeness, MassCheck};
+pub use check::{check_completeness, mass_check, mass_check_alone, true_residuals, Completeness, MassCheck};
 pub use driver::{eigenpairs_in_window, nearest_eigenpairs, DriverOptions, DriverResult};
 pub use error::EigenError;
-pub use krylov_schur::{krylov_schur, EigenSolution, EigenStats, KrylovSchurOptions};
+pub use krylov_schur::{auto_block_size, krylov_schur, EigenSolution, EigenStats, KrylovSchurOptions};
 pub use st::{LinearSolve, Operator, ShiftInvert, ShiftedMatrix};
 
 /// A default shift for the lowest eigenvalues: σ = −10⁻⁶ ‖K‖₁/‖M‖₁, below the spectrum

@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use femor_distmat::{CombinationPlan, Comm, DistCsr, DistMultiVec, SpmmWorkspace};
-use femor_multifrontal::{Analysis, Factor, FactorOptions};
+use femor_multifrontal::{Analysis, Factor, FactorOptions, FactorStats};
 
 use crate::EigenError;
 
@@ -63,6 +63,13 @@ impl ShiftedMatrix {
     pub fn factor(&self, comm: &Comm, analysis: &Analysis, opts: &FactorOptions) -> Result<Factor, EigenError> {
         self.factorizations.set(self.factorizations.get() + 1);
         Factor::new(comm, analysis, &self.a, opts).map_err(|e| EigenError::factor(self.sigma, e))
+    }
+
+    /// The figures of the factorization of the current values (inertia, null pivots)
+    /// without keeping the factor ([`Factor::inertia_only`]). Collective.
+    pub fn inertia(&self, comm: &Comm, analysis: &Analysis, opts: &FactorOptions) -> Result<FactorStats, EigenError> {
+        self.factorizations.set(self.factorizations.get() + 1);
+        Factor::inertia_only(comm, analysis, &self.a, opts).map_err(|e| EigenError::factor(self.sigma, e))
     }
 
     /// Factors K − σM at the target σ or, where σ is an eigenvalue (the factor is singular),

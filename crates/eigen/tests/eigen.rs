@@ -397,3 +397,13 @@ fn many_pairs_come_from_planned_windows() {
         }
     }
 }
+
+#[test]
+fn the_automatic_block_size_blocks_only_large_factors_and_never_exceeds_nev() {
+    use femor_eigen::krylov_schur::{AUTO_BLOCK_SIZE, BLOCKED_SOLVES_FROM_BYTES};
+    assert_eq!(femor_eigen::auto_block_size(BLOCKED_SOLVES_FROM_BYTES - 1, 40), 1);
+    assert_eq!(femor_eigen::auto_block_size(BLOCKED_SOLVES_FROM_BYTES, 40), AUTO_BLOCK_SIZE);
+    assert_eq!(femor_eigen::auto_block_size(u64::MAX, 3), 3);
+    let o = KrylovSchurOptions { nev: 3, block_size: femor_eigen::auto_block_size(u64::MAX, 3), ..Default::default() };
+    o.validate_request(1000).unwrap();
+}

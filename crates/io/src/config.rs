@@ -60,7 +60,9 @@ impl Default for SolverConfig {
 pub struct EigenConfig {
     /// shift λ in rad²/s²; `None`: a negative shift below the spectrum
     pub shift: Option<f64>,
-    pub block_size: usize,
+    /// `None`: automatic (8 where the factor exceeds 512 MiB a rank, else 1; 1 when
+    /// `num_blocks` is given)
+    pub block_size: Option<usize>,
     /// 0: automatic (3·nev / block size)
     pub num_blocks: usize,
     pub tol: f64,
@@ -69,7 +71,7 @@ pub struct EigenConfig {
 
 impl Default for EigenConfig {
     fn default() -> Self {
-        EigenConfig { shift: None, block_size: 1, num_blocks: 0, tol: 1e-8, max_restarts: 100 }
+        EigenConfig { shift: None, block_size: None, num_blocks: 0, tol: 1e-8, max_restarts: 100 }
     }
 }
 
@@ -282,7 +284,7 @@ impl RunConfig {
         if !(self.solver.threshold > 0.0 && self.solver.threshold <= 0.5) {
             return bad(format!("solver.threshold = {} must lie in (0, 0.5]", self.solver.threshold));
         }
-        if !(self.eigen.tol > 0.0 && self.eigen.tol < 1.0) || self.eigen.block_size == 0 {
+        if !(self.eigen.tol > 0.0 && self.eigen.tol < 1.0) || self.eigen.block_size == Some(0) {
             return bad("eigen.tol must lie in (0, 1) and eigen.block_size be at least 1".into());
         }
         if let Some(s) = self.eigen.shift.filter(|s| !s.is_finite()) {

@@ -390,7 +390,17 @@ pub fn couple(
     let desc: Vec<String> = refs.iter().map(|r| format!("{} {:?} to {} nodes", r.id, r.kind, r.patch_nodes.len())).collect();
     provenance.source = format!("{}; reference nodes: {}", provenance.source, desc.join(", "));
     Ok((
-        FeModel { name: model.name.clone(), k, m, dofs, nodes: Some(node_table), sets, units: model.units.clone(), provenance },
+        FeModel {
+            name: model.name.clone(),
+            k,
+            m,
+            dofs,
+            nodes: Some(node_table),
+            sets,
+            units: model.units.clone(),
+            provenance,
+            mass_facts: None,
+        },
         reports,
     ))
 }

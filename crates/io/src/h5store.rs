@@ -24,7 +24,7 @@ use std::str::FromStr;
 use femor_distmat::{Comm, DistCsr, RowMap};
 use hdf5::types::VarLenUnicode;
 
-use crate::model::{DofTable, FeModel, NodeTable, Provenance, Units};
+use crate::model::{DofTable, FeModel, MassFacts, NodeTable, Provenance, Units};
 use crate::IoError;
 
 /// `format` attribute of a femor model file.
@@ -137,6 +137,9 @@ fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Resu
             write_str_attr(&f, "units_mass", &model.units.mass).map_err(pe)?;
             write_str_attr(&f, "units_time", &model.units.time).map_err(pe)?;
             write_str_attr(&f, "provenance", &serde_json::to_string(&model.provenance).unwrap()).map_err(pe)?;
+            if let Some(facts) = &model.mass_facts {
+                write_str_attr(&f, "mass_check", &serde_json::to_string(facts).unwrap()).map_err(pe)?;
+            }
             for (g, total) in [("K", k_total), ("M", m_total)] {
                 let grp = f.create_group(g).map_err(pe)?;
                 write_str_attr(&grp, "storage", "lower").map_err(pe)?;
@@ -224,6 +227,9 @@ pub struct ModelHeader {
     pub has_nodes: bool,
     pub units: Units,
     pub provenance: Provenance,
+    /// M's null space and definiteness from the import (`mass_check` attribute; absent in
+    /// files written before it was stored)
+    pub mass_facts: Option<MassFacts>,
 }
 
 fn open_model(path: &Path) -> Result<hdf5::File, IoError> {
@@ -265,6 +271,18 @@ pub fn read_header(path: &Path) -> Result<ModelHeader, IoError> {
         sets.insert(name.clone(), sg.dataset(&name).map_err(|e| pe(e).in_dataset(&format!("sets/{name}")))?.size() as u64);
     }
     let provenance = serde_json::from_str(&read_str_attr(&f, "provenance").map_err(pe)?).unwrap_or_default();
+    let mass_facts = match f.attr("mass_check") {
+        Err(_) => None,
+        Ok(_) => Some(
+            read_str_attr(&f, "mass_check")
+                .map_err(pe)
+                .and_then(|t| {
+                    serde_json::from_str::<MassFacts>(&t)
+                        .map_err(|e| IoError::Format { path: path.display().to_string(), msg: e.to_string() })
+                })
+                .map_err(|e| e.in_dataset("attribute mass_check"))?,
+        ),
+    };
     Ok(ModelHeader {
         name: read_str_attr(&f, "name").unwrap_or_default(),
         n,
@@ -278,6 +296,7 @@ pub fn read_header(path: &Path) -> Result<ModelHeader, IoError> {
             time: read_str_attr(&f, "units_time").map_err(pe)?,
         },
         provenance,
+        mass_facts,
     })
 }
 
@@ -456,7 +475,17 @@ pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
     let (k, m) = crate::agree(comm, km)?;
     let tables = read_tables(&f, path, &map, comm.rank(), header.has_nodes);
     let (dofs, nodes, sets) = crate::agree(comm, tables)?;
-    Ok(FeModel { name: header.name, k, m, dofs, nodes, sets, units: header.units, provenance: header.provenance })
+    Ok(FeModel {
+        name: header.name,
+        k,
+        m,
+        dofs,
+        nodes,
+        sets,
+        units: header.units,
+        provenance: header.provenance,
+        mass_facts: header.mass_facts,
+    })
 }
 
 #[cfg(test)]
@@ -488,6 +517,22 @@ mod tests {
         }
         let h = read_header(&path).unwrap();
         assert_eq!(h.nnz_k as usize, (model.k.local_nnz() + model.n()) / 2);
+        // no mass facts: none read back; facts: the same read back
+        assert_eq!((back.mass_facts, h.mass_facts), (None, None));
+        let facts = MassFacts { null_dimension: 2, negative_eigenvalues: 0, null_pivot_dofs: vec![3, 17] };
+        let with = FeModel { mass_facts: Some(facts.clone()), ..model.clone() };
+        let path2 = dir.join("m2.h5");
+        write_model(&comm, &with, &path2).unwrap();
+        assert_eq!(read_model(&comm, &path2).unwrap().mass_facts, Some(facts));
+        // a damaged attribute is refused by name
+        hdf5::File::open_rw(&path2)
+            .unwrap()
+            .attr("mass_check")
+            .unwrap()
+            .write_scalar(&VarLenUnicode::from_str("{\"null").unwrap())
+            .unwrap();
+        let e = read_model(&comm, &path2).unwrap_err().to_string();
+        assert!(e.contains("mass_check"), "{e}");
         // a file without the completion mark is refused
         let f = hdf5::File::create(dir.join("bad.h5")).unwrap();
         write_str_attr(&f, "format", MODEL_FORMAT).unwrap();

@@ -22,7 +22,7 @@ pub mod paths;
 pub mod result;
 pub mod sid;
 
-pub use model::{DofTable, FeModel, NodeTable, Provenance, SourceFile, Units};
+pub use model::{DofTable, FeModel, MassFacts, NodeTable, Provenance, SourceFile, Units};
 
 use thiserror::Error;
 

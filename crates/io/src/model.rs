@@ -95,6 +95,18 @@ pub struct Provenance {
     pub notes: Vec<String>,
 }
 
+/// What a factorization of M said about it, computed once (at import) and kept in the
+/// model file, so that every eigensolve need not factor M again.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MassFacts {
+    /// dim null(M): (K, M) has as many infinite eigenvalues
+    pub null_dimension: usize,
+    /// negative eigenvalues of M (not a mass matrix when > 0)
+    pub negative_eigenvalues: usize,
+    /// DOF where the factorization found null pivots (the first 100)
+    pub null_pivot_dofs: Vec<usize>,
+}
+
 /// A finite-element model distributed by DOF rows.
 #[derive(Clone, Debug)]
 pub struct FeModel {
@@ -109,6 +121,8 @@ pub struct FeModel {
     pub sets: BTreeMap<String, Vec<usize>>,
     pub units: Units,
     pub provenance: Provenance,
+    /// M's null space and definiteness, where known (stored in the model file)
+    pub mass_facts: Option<MassFacts>,
 }
 
 /// One 64-bit word of a fingerprint from `words` (a splitmix64-style mixing chain).

@@ -94,8 +94,11 @@ pub fn configure(session: &mut Session<'_>, config: &RunConfig) {
         null_pivot_tol: config.solver.null_pivot_tol,
         ..Default::default()
     };
-    session.ks.block_size = config.eigen.block_size.max(1);
-    session.ks.basis_size = (config.eigen.num_blocks > 0).then(|| config.eigen.num_blocks * config.eigen.block_size.max(1));
+    // a given number of blocks is counted in blocks of the given (or unit) size
+    let block = config.eigen.block_size.unwrap_or(1).max(1);
+    session.auto_block_size = config.eigen.block_size.is_none() && config.eigen.num_blocks == 0;
+    session.ks.block_size = block;
+    session.ks.basis_size = (config.eigen.num_blocks > 0).then(|| config.eigen.num_blocks * block);
     session.ks.tol = config.eigen.tol;
     session.ks.max_restarts = config.eigen.max_restarts;
 }

@@ -28,6 +28,9 @@ pub struct Session<'a> {
     pub factor_opts: FactorOptions,
     /// Krylov–Schur settings (n_EV is set per request)
     pub ks: KrylovSchurOptions,
+    /// the modes' block size from the factor's size ([`femor_eigen::auto_block_size`])
+    /// instead of `ks.block_size`
+    pub auto_block_size: bool,
     pub check_completeness: bool,
     analysis: Option<Analysis>,
     shifted: Option<ShiftedMatrix>,
@@ -44,6 +47,7 @@ impl<'a> Session<'a> {
             analysis_opts: AnalysisOptions::default(),
             factor_opts: FactorOptions::default(),
             ks: KrylovSchurOptions::default(),
+            auto_block_size: true,
             check_completeness: true,
             analysis: None,
             shifted: None,
@@ -118,11 +122,15 @@ impl<'a> Session<'a> {
     /// The number of eigenvalues below λ (one factorization). Collective.
     pub fn count_below(&mut self, lambda: f64) -> Result<usize, MorError> {
         // a count needs the exact inertia: static pivoting (a solve strategy) perturbs it
-        let saved = std::mem::replace(&mut self.factor_opts.static_pivoting, false);
-        let f = self.factor_at(lambda);
-        self.factor_opts.static_pivoting = saved;
-        let f = f.map_err(|e| femor_eigen::EigenError::factor(lambda, e))?;
-        Ok(f.inertia().negative)
+        self.ensure_analysis()?;
+        let t = Instant::now();
+        let opts = FactorOptions { static_pivoting: false, ..self.factor_opts.clone() };
+        let (p, sh) = (self.problem, self.shifted.as_mut().unwrap());
+        sh.set_shift(&p.k, &p.m, lambda)?;
+        let r = sh.inertia(self.comm, self.analysis.as_ref().unwrap(), &opts);
+        self.timings.factor_s += t.elapsed().as_secs_f64();
+        self.timings.factorizations += 1;
+        Ok(r?.inertia.negative)
     }
 
     /// At least the `nev` lowest eigenpairs of the problem (computed once; a later
@@ -133,7 +141,11 @@ impl<'a> Session<'a> {
             self.base_factor()?;
             let t = Instant::now();
             let (sigma, factor) = self.base.as_ref().unwrap();
-            let ks = KrylovSchurOptions { nev, ..self.ks.clone() };
+            let mut ks = KrylovSchurOptions { nev, ..self.ks.clone() };
+            if self.auto_block_size {
+                let per_rank = self.analysis.as_ref().unwrap().prediction().factor_bytes / self.comm.size() as u64;
+                ks.block_size = femor_eigen::auto_block_size(per_rank, nev);
+            }
             let dopts =
                 DriverOptions { ks, check: self.check_completeness, factor: self.factor_opts.clone(), ..Default::default() };
             let p = self.problem;

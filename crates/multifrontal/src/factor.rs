@@ -8,10 +8,10 @@ use femor_distmat::{Comm, DistCsr, DistMultiVec};
 use crate::analysis::{check_square, layout_fingerprint, Analysis, Tree};
 use crate::dist::{self, DistFactor};
 use crate::error::{agree, FactorError};
-use crate::numeric::{factor_rows, FactorOptions, NumericFactor};
+use crate::numeric::{factor_rows, inertia_rows, FactorOptions, NumericFactor};
 use crate::scaling::distributed_equilibration;
 use crate::stats::{FactorStats, Inertia};
-use crate::store::{check_disk_space, FactorStore, InCoreStore, OutOfCoreStore};
+use crate::store::{check_disk_space, DiscardStore, FactorStore, InCoreStore, OutOfCoreStore};
 use crate::symbolic::Symbolic;
 
 /// The numeric factorization of one matrix with the pattern of an [`Analysis`].
@@ -33,6 +33,20 @@ impl Factor {
     /// Factors `a` (same pattern as analysed). Collective; a singular matrix is an error
     /// on every rank (unless `opts.allow_singular`).
     pub fn new(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions) -> Result<Factor, FactorError> {
+        Factor::build(comm, analysis, a, opts, true)
+    }
+
+    /// The figures of the factorization of `a` without the factor: inertia, null, static
+    /// and 2×2 pivots, as [`Factor::new`] would give them, with each panel dropped as soon
+    /// as it is made. It reuses the analysis, writes nothing out of core and holds only
+    /// the active fronts (the factor's bytes are not needed): this is an inertia count.
+    /// Collective; a singular matrix is an error unless `opts.allow_singular`.
+    pub fn inertia_only(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions) -> Result<FactorStats, FactorError> {
+        let opts = FactorOptions { ooc: None, ..opts.clone() };
+        Factor::build(comm, analysis, a, &opts, false).map(|f| f.stats)
+    }
+
+    fn build(comm: &Comm, analysis: &Analysis, a: &DistCsr, opts: &FactorOptions, keep: bool) -> Result<Factor, FactorError> {
         check_square(a)?;
         let same = layout_fingerprint(a) == analysis.layout;
         if a.nrows() != analysis.n() || !comm.all_ok(same) {
@@ -49,13 +63,14 @@ impl Factor {
                 } else {
                     (Vec::new(), None)
                 };
-                let num = factor_rows(sym, a, &scale, amax, opts)?;
+                let num = if keep { factor_rows(sym, a, &scale, amax, opts)? } else { inertia_rows(sym, a, &scale, amax, opts)? };
                 let stats = num.stats.clone();
                 Ok(Factor { kind: Kind::Local { sym: Arc::clone(sym), num, scale }, stats, n })
             }
             Tree::Distributed(plan) => {
                 let fronts = plan.sym.fronts.len();
                 let store: Result<Box<dyn FactorStore>, FactorError> = match &opts.ooc {
+                    _ if !keep => Ok(Box::new(DiscardStore)),
                     None => Ok(Box::new(InCoreStore::new(fronts))),
                     Some(o) => check_disk_space(o, plan.sym.prediction.factor_bytes / comm.size() as u64)
                         .and_then(|_| OutOfCoreStore::create(o, fronts))

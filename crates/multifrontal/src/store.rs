@@ -200,6 +200,11 @@ pub trait FactorStore: Send + Sync {
     fn stream(&self, order: Vec<usize>) -> Box<dyn Iterator<Item = Result<Arc<FrontFactor>, FactorError>> + '_> {
         Box::new(order.into_iter().map(move |s| self.get(s)))
     }
+    /// Whether the factorization should hand its panels over at all (an inertia count
+    /// needs only the pivots).
+    fn keeps_panels(&self) -> bool {
+        true
+    }
 }
 
 /// Where an out-of-core store writes and how many panel bytes it keeps in memory.
@@ -438,6 +443,26 @@ fn take_spare(lent: &mut std::collections::VecDeque<Arc<FrontFactor>>, need: usi
         .map(|(i, _)| i)?;
     let p = lent.remove(best)?;
     Arc::try_unwrap(p).ok().map(|f| f.l)
+}
+
+/// No panel at all: the store of an inertia-only factorization
+/// ([`crate::Factor::inertia_only`]), which keeps the pivots' counts and drops each front
+/// once it is eliminated, so that its memory is the active fronts alone.
+pub struct DiscardStore;
+
+impl FactorStore for DiscardStore {
+    fn put(&self, _front: usize, panel: FrontFactor) -> Result<Option<Vec<f64>>, FactorError> {
+        Ok(Some(panel.l))
+    }
+    fn get(&self, front: usize) -> Result<Arc<FrontFactor>, FactorError> {
+        Err(FactorError::Store(format!("front {front}: an inertia-only factorization keeps no panels to solve with")))
+    }
+    fn bytes_in_core(&self) -> u64 {
+        0
+    }
+    fn keeps_panels(&self) -> bool {
+        false
+    }
 }
 
 /// Every panel in memory.

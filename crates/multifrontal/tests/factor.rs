@@ -516,3 +516,53 @@ fn equilibration_on_rows_equals_the_one_on_the_lower_pattern() {
         assert_eq!(e.local_max, amax, "{par:?}");
     }
 }
+
+#[test]
+fn inertia_only_gives_the_full_factorizations_pivots_and_keeps_no_panel() {
+    let comm = Comm::single();
+    // SPD, indefinite with 2×2 pivots and delays (KKT), and near an eigenvalue
+    for (name, a, threshold) in [
+        ("spd", random_sym(120, 0.05, 8.0, 3), 0.01),
+        ("kkt", grid_kkt(12, 30, 0.3), 0.5),
+        ("shifted", random_sym(150, 0.04, -0.2, 5), 0.1),
+    ] {
+        let d = to_dist(&comm, &a);
+        let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+        let fo = FactorOptions { threshold, ..Default::default() };
+        let full = Factor::new(&comm, &an, &d, &fo).unwrap();
+        let s = full.stats();
+        let io = Factor::inertia_only(&comm, &an, &d, &fo).unwrap();
+        assert_eq!(io.inertia, s.inertia, "{name}");
+        let (p, q, z) = dense_inertia(&a);
+        assert_eq!((io.inertia.positive, io.inertia.negative, io.inertia.zero), (p, q, z), "{name}: dense");
+        assert_eq!(
+            (io.delayed_pivots, io.two_by_two_pivots, io.factor_entries),
+            (s.delayed_pivots, s.two_by_two_pivots, s.factor_entries),
+            "{name}"
+        );
+        assert!(s.factor_bytes > 0 && io.factor_bytes == 0, "{name}: {} bytes kept", io.factor_bytes);
+        if name == "kkt" {
+            assert!(io.two_by_two_pivots + io.delayed_pivots > 0, "the KKT case tests no 2×2 or delayed pivot");
+        }
+        // out-of-core options are ignored: nothing to write
+        let ooc = FactorOptions {
+            ooc: Some(femor_multifrontal::OocOptions { dir: "/nonexistent/femor".into(), budget_bytes: 0 }),
+            ..fo.clone()
+        };
+        assert_eq!(Factor::inertia_only(&comm, &an, &d, &ooc).unwrap().inertia, s.inertia, "{name}: ooc");
+    }
+    // singular: the same error as the full factorization, and the null pivots when allowed
+    let mut orphan = random_sym(10, 0.3, 5.0, 1);
+    for j in 0..10 {
+        orphan[(4, j)] = 0.0;
+        orphan[(j, 4)] = 0.0;
+    }
+    let d = to_dist(&comm, &orphan);
+    let an = Analysis::new(&comm, &d, &AnalysisOptions::default()).unwrap();
+    match Factor::inertia_only(&comm, &an, &d, &FactorOptions::default()) {
+        Err(FactorError::Singular { count: 1, dofs, .. }) => assert_eq!(dofs, vec![4]),
+        other => panic!("expected one null pivot at DOF 4, got {:?}", other.map(|s| s.inertia)),
+    }
+    let s = Factor::inertia_only(&comm, &an, &d, &FactorOptions { allow_singular: true, ..Default::default() }).unwrap();
+    assert_eq!((s.inertia.zero, s.null_pivot_dofs.clone()), (1, vec![4]));
+}

@@ -106,6 +106,7 @@ pub(super) fn two_bars(comm: &Comm, dofs: usize) -> Result<(FeModel, NodePairs),
         sets,
         units: a.units.clone(),
         provenance: a.provenance.clone(),
+        mass_facts: None,
     };
     Ok((model, pairs))
 }

@@ -552,6 +552,7 @@ pub fn generate(comm: &Comm, spec: &GeneratorSpec) -> Result<FeModel, IoError> {
             created: crate::utc_now(),
             notes: vec![],
         },
+        mass_facts: None,
     })
 }
 

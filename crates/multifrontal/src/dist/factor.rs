@@ -446,12 +446,15 @@ pub(super) fn master_front(
     out.nulls.extend(res.nulls.iter().map(|&q| sym.perm[findex[q]]));
     out.max_front = m;
     out.count_pivots(&res.pivots, ctx.tiny_abs);
-    crate::store::pack_panel_in_place(&mut panel, m, ne);
     ctx.free(bytes);
-    if let Some(spent) =
-        ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, d: BlockDiagonal::from_pivots(&res.pivots) })?
-    {
-        ctx.buffers.give_block(spent);
+    // (an inertia-only factorization keeps none)
+    if ctx.store.keeps_panels() {
+        crate::store::pack_panel_in_place(&mut panel, m, ne);
+        if let Some(spent) =
+            ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, d: BlockDiagonal::from_pivots(&res.pivots) })?
+        {
+            ctx.buffers.give_block(spent);
+        }
     }
     Ok(out)
 }

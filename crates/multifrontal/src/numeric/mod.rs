@@ -32,7 +32,7 @@ use rayon::prelude::*;
 
 use crate::error::FactorError;
 use crate::stats::{FactorStats, Inertia};
-use crate::store::{check_disk_space, FactorStore, InCoreStore, OutOfCoreStore};
+use crate::store::{check_disk_space, DiscardStore, FactorStore, InCoreStore, OutOfCoreStore};
 use crate::symbolic::Symbolic;
 use femor_distmat::DistCsr;
 
@@ -69,6 +69,31 @@ pub fn factor_rows(
     amax: Option<f64>,
     opts: &FactorOptions,
 ) -> Result<NumericFactor, FactorError> {
+    rows_into(sym, a, scale, amax, opts, None)
+}
+
+/// [`factor_rows`] for the pivots alone: every panel is dropped once made (a
+/// [`DiscardStore`]), so the factorization holds only its active fronts; its figures
+/// (inertia, null and static pivots) are those of the full factorization.
+pub fn inertia_rows(
+    sym: &Symbolic,
+    a: &DistCsr,
+    scale: &[f64],
+    amax: Option<f64>,
+    opts: &FactorOptions,
+) -> Result<NumericFactor, FactorError> {
+    rows_into(sym, a, scale, amax, opts, Some(Box::new(DiscardStore)))
+}
+
+/// Checks the rows' layout, then factors into `store` (None: the one `opts` asks for).
+fn rows_into(
+    sym: &Symbolic,
+    a: &DistCsr,
+    scale: &[f64],
+    amax: Option<f64>,
+    opts: &FactorOptions,
+    store: Option<Box<dyn FactorStore>>,
+) -> Result<NumericFactor, FactorError> {
     if a.nrows() != sym.n || a.local_nrows() != sym.n || !(scale.is_empty() || scale.len() == sym.n) {
         return Err(FactorError::DimMismatch(format!(
             "{} of {} rows on this rank and {} scale factors for {} unknowns",
@@ -78,7 +103,11 @@ pub fn factor_rows(
             sym.n
         )));
     }
-    factor_from(sym, Values::Rows { a, scale, amax }, opts)
+    let values = Values::Rows { a, scale, amax };
+    match store {
+        Some(store) => factor_values_into(sym, values, opts, store),
+        None => factor_from(sym, values, opts),
+    }
 }
 
 fn factor_from(sym: &Symbolic, values: Values<'_>, opts: &FactorOptions) -> Result<NumericFactor, FactorError> {

@@ -156,15 +156,18 @@ pub(crate) fn factor_subtree(ctx: &Ctx<'_>, s: usize) -> Result<(Option<Contribu
     // the panel: the first ne columns
     // out of core the panel is on its way to disk: its buffer comes back from the store
     // into this thread's pool; in core it stays, so it gets its own pages
-    let len = crate::panel::panel_len(m, ne);
-    let mut panel = if ctx.opts.ooc.is_some() { ctx.buffers.take_block(len) } else { huge_vec(len) };
-    crate::store::pack_panel(&mut panel, &fm, m, ne);
-    ctx.buffers.give_front(fm);
-    if let Some(spent) =
-        ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, d: BlockDiagonal::from_pivots(&r.pivots) })?
-    {
-        ctx.buffers.give_block(spent);
+    // (an inertia-only factorization keeps none)
+    if ctx.store.keeps_panels() {
+        let len = crate::panel::panel_len(m, ne);
+        let mut panel = if ctx.opts.ooc.is_some() { ctx.buffers.take_block(len) } else { huge_vec(len) };
+        crate::store::pack_panel(&mut panel, &fm, m, ne);
+        if let Some(spent) =
+            ctx.store.put(s, FrontFactor { index: narrow(&findex), ne, l: panel, d: BlockDiagonal::from_pivots(&r.pivots) })?
+        {
+            ctx.buffers.give_block(spent);
+        }
     }
+    ctx.buffers.give_front(fm);
     ctx.free(front_bytes);
     ctx.t_copy.fetch_add(t_copy.elapsed().as_nanos() as u64, AtomicOrdering::Relaxed);
     Ok((cb, outcome))

@@ -210,6 +210,19 @@ pub(crate) fn check_dist_factor(comm: &Comm) -> Check {
         let (xo, _) = fo.solve_refined(comm, &a, &b, &RefineOptions::default()).map_err(|e| e.to_string())?;
         ensure!(xo == x, "{name}: out-of-core solution differs from the in-core one");
         ensure!(fo.stats().per_rank.iter().all(|r| r.factor_bytes == 0), "{name}: out-of-core panels kept in core");
+        // the inertia-only factorization: the same pivots, no panel kept
+        let io = Factor::inertia_only(comm, &an, &a, &fopts).map_err(|e| format!("{name}: inertia only: {e}"))?;
+        ensure!(
+            (io.inertia, io.delayed_pivots, io.two_by_two_pivots) == (s.inertia, s.delayed_pivots, s.two_by_two_pivots),
+            "{name}: inertia only {:?}/{}/{} vs {:?}/{}/{}",
+            io.inertia,
+            io.delayed_pivots,
+            io.two_by_two_pivots,
+            s.inertia,
+            s.delayed_pivots,
+            s.two_by_two_pivots
+        );
+        ensure!(io.factor_bytes == 0 && io.per_rank.iter().all(|r| r.factor_bytes == 0), "{name}: inertia only kept panels");
     }
     // singular: node 0's three DOF decoupled and zero
     let mut t = grid_operator(nx, ny, nz, |_, _| 6.8);
@@ -221,6 +234,11 @@ pub(crate) fn check_dist_factor(comm: &Comm) -> Check {
     };
     let a = assemble(comm, &map, &map, &t)?.with_symmetric(true);
     let an = Analysis::new(comm, &a, &shared).map_err(|e| e.to_string())?;
+    match Factor::inertia_only(comm, &an, &a, &FactorOptions::default()) {
+        Err(FactorError::Singular { count: 3, dofs, .. }) if dofs == vec![0, 1, 2] => {}
+        Err(e) => return Err(format!("singular, inertia only: unexpected error {e}")),
+        Ok(_) => return Err("a singular matrix was counted without an error".into()),
+    }
     match Factor::new(comm, &an, &a, &FactorOptions::default()) {
         Err(FactorError::Singular { count: 3, dofs, .. }) if dofs == vec![0, 1, 2] => Ok(()),
         Err(e) => Err(format!("singular: unexpected error {e}")),
