@@ -96,3 +96,154 @@ pub fn accumulate_rows<const W: usize>(cols: &[u32], vals: &[f64], x: &[f64], k:
     }
     even
 }
+
+/// Rows per task of [`tall_update`]: 8 rows per register tile, a block of every column
+/// of X in L2.
+const TALL_ROWS: usize = 512;
+
+/// C ← C + X S for column-major X (n × j) and C (n × k), both of leading dimension n, and
+/// a small S given row-major (`s[l·k + c]`). Row blocks run in parallel; inside, tiles of
+/// 8 rows × 8 columns of C stay in registers while the j columns of X pass (one load per
+/// 8 multiply-adds), so X streams from memory once at a tall-and-skinny product's
+/// bandwidth. Each entry of C gets the same sum in the same order on every thread count
+/// and instruction set.
+pub fn tall_update(c: &mut [f64], x: &[f64], n: usize, j: usize, k: usize, s: &[f64]) {
+    use rayon::prelude::*;
+    assert!(c.len() >= n * k && x.len() >= n * j && s.len() >= j * k, "tall_update: block sizes");
+    let cp = SharedRows(c.as_mut_ptr());
+    let blocks = n.div_ceil(TALL_ROWS);
+    let min_len = if n * j * k < 1 << 18 { blocks.max(1) } else { 1 };
+    let level = simd_level();
+    (0..blocks).into_par_iter().with_min_len(min_len).for_each(|b| {
+        let r0 = b * TALL_ROWS;
+        let r1 = (r0 + TALL_ROWS).min(n);
+        // SAFETY: the instruction set was detected; rows r0..r1 of C belong to this task
+        unsafe {
+            match level {
+                #[cfg(target_arch = "x86_64")]
+                SimdLevel::Avx512 => tall_avx512(cp, x, n, j, k, s, r0, r1),
+                #[cfg(target_arch = "x86_64")]
+                SimdLevel::Avx2 => tall_avx2(cp, x, n, j, k, s, r0, r1),
+                _ => tall_body(cp, x, n, j, k, s, r0, r1),
+            }
+        }
+    });
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tall_avx512(c: SharedRows, x: &[f64], n: usize, j: usize, k: usize, s: &[f64], r0: usize, r1: usize) {
+    tall_body(c, x, n, j, k, s, r0, r1)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tall_avx2(c: SharedRows, x: &[f64], n: usize, j: usize, k: usize, s: &[f64], r0: usize, r1: usize) {
+    tall_body(c, x, n, j, k, s, r0, r1)
+}
+
+/// Rows r0..r1 of [`tall_update`]: 8 × W tiles, then the remaining rows one by one.
+/// Safety: the caller owns rows r0..r1 of C.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tall_body(c: SharedRows, x: &[f64], n: usize, j: usize, k: usize, s: &[f64], r0: usize, r1: usize) {
+    let mut c0 = 0;
+    while c0 < k {
+        let w = (k - c0).min(8);
+        match w {
+            8 => tall_tile::<8>(c, x, n, j, k, s, r0, r1, c0),
+            4..=7 => {
+                tall_tile::<4>(c, x, n, j, k, s, r0, r1, c0);
+                c0 += 4;
+                continue;
+            }
+            _ => tall_tile::<1>(c, x, n, j, k, s, r0, r1, c0),
+        }
+        c0 += if w == 8 { 8 } else { 1 };
+    }
+}
+
+/// Columns c0..c0+W of C over rows r0..r1. Safety: as [`tall_body`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tall_tile<const W: usize>(
+    c: SharedRows,
+    x: &[f64],
+    n: usize,
+    j: usize,
+    k: usize,
+    s: &[f64],
+    r0: usize,
+    r1: usize,
+    c0: usize,
+) {
+    let cbase = c.get();
+    let tiles_end = r0 + (r1 - r0) / 8 * 8;
+    // X's columns in groups of 8 over the row block (few streams for the prefetchers), the
+    // 8 × W tile of C loaded, updated by the group and stored back
+    let mut l0 = 0;
+    while l0 < j {
+        let l1 = (l0 + 8).min(j);
+        let mut r = r0;
+        while r < tiles_end {
+            let mut acc = [[0.0f64; 8]; W];
+            for (q, a) in acc.iter_mut().enumerate() {
+                a.copy_from_slice(std::slice::from_raw_parts(cbase.add((c0 + q) * n + r), 8));
+            }
+            for l in l0..l1 {
+                let xv: &[f64; 8] = x[l * n + r..l * n + r + 8].try_into().unwrap();
+                let sl = &s[l * k + c0..l * k + c0 + W];
+                for (a, &sv) in acc.iter_mut().zip(sl) {
+                    for i in 0..8 {
+                        a[i] += sv * xv[i];
+                    }
+                }
+            }
+            for (q, a) in acc.iter().enumerate() {
+                std::slice::from_raw_parts_mut(cbase.add((c0 + q) * n + r), 8).copy_from_slice(a);
+            }
+            r += 8;
+        }
+        l0 = l1;
+    }
+    let mut r = tiles_end;
+    while r < r1 {
+        for q in 0..W {
+            let mut a = 0.0;
+            for l in 0..j {
+                a += s[l * k + c0 + q] * x[l * n + r];
+            }
+            *cbase.add((c0 + q) * n + r) += a;
+        }
+        r += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The tiled product against a plain triple loop on shapes that exercise every tile
+    /// width and the remainder rows, on one and several threads.
+    #[test]
+    fn tall_update_equals_the_plain_product() {
+        for (n, j, k) in [(1, 1, 1), (7, 3, 2), (1500, 13, 8), (2053, 9, 13), (4100, 120, 5), (999, 0, 3)] {
+            let x: Vec<f64> = (0..n * j).map(|i| ((i * 37 % 101) as f64 - 50.0) / 7.0).collect();
+            let s: Vec<f64> = (0..j * k).map(|i| ((i * 11 % 23) as f64 - 11.0) / 3.0).collect();
+            let c0: Vec<f64> = (0..n * k).map(|i| (i % 5) as f64).collect();
+            let mut c = c0.clone();
+            super::tall_update(&mut c, &x, n, j, k, &s);
+            for col in 0..k {
+                for r in 0..n {
+                    let want = c0[col * n + r] + (0..j).map(|l| x[l * n + r] * s[l * k + col]).sum::<f64>();
+                    let got = c[col * n + r];
+                    assert!((got - want).abs() <= 1e-12 * (1.0 + want.abs()), "({n}, {j}, {k}) at ({r}, {col}): {got} vs {want}");
+                }
+            }
+            let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+            let mut c1 = c0.clone();
+            one.install(|| super::tall_update(&mut c1, &x, n, j, k, &s));
+            assert_eq!(c1, c, "({n}, {j}, {k}): the thread count changed the sums");
+        }
+    }
+}

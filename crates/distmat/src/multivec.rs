@@ -220,7 +220,9 @@ impl DistMultiVec {
         }
         let n = self.local_len();
         let mut out = DistMultiVec { map: self.map.clone(), rank: self.rank, ncols: s.ncols(), data: vec![0.0; n * s.ncols()] };
-        matmul(out.local_mut(), Accum::Replace, self.local(), s, 1.0, par_for(n, s.nrows() * s.ncols()));
+        let (j, k) = (s.nrows(), s.ncols());
+        let sr: Vec<f64> = (0..j).flat_map(|l| (0..k).map(move |c| s[(l, c)])).collect();
+        crate::kernels::tall_update(&mut out.data, &self.data, n, j, k, &sr);
         Ok(out)
     }
 
@@ -240,9 +242,11 @@ impl DistMultiVec {
             });
         }
         let n = self.local_len();
+        let j = x.ncols;
+        // S scaled by α, row-major: the kernel reads a row of it per column of X
         let k = self.ncols;
-        // the work is n × (columns of X) × k: a tall X times a thin S is worth threads
-        matmul(self.local_mut(), Accum::Add, x.local(), s, alpha, par_for(n, x.ncols * k));
+        let sa: Vec<f64> = (0..j).flat_map(|l| (0..k).map(move |c| alpha * s[(l, c)])).collect();
+        crate::kernels::tall_update(&mut self.data, &x.data, n, j, k, &sa);
         Ok(())
     }
 
