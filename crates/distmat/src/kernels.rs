@@ -221,8 +221,66 @@ unsafe fn tall_tile<const W: usize>(
     }
 }
 
+/// Rows per task of the transposes.
+const TRANSPOSE_ROWS: usize = 1024;
+
+/// The row-major copy `r` (n × k, `r[i·k + c]`) of a column-major block `c` of leading
+/// dimension n. Row blocks run in parallel.
+pub fn columns_to_rows(c: &[f64], n: usize, k: usize, r: &mut [f64]) {
+    use rayon::prelude::*;
+    assert!(c.len() >= n * k && r.len() >= n * k, "columns_to_rows: block sizes");
+    r[..n * k].par_chunks_mut(TRANSPOSE_ROWS * k.max(1)).enumerate().for_each(|(b, dst)| {
+        let r0 = b * TRANSPOSE_ROWS;
+        let rows = dst.len() / k.max(1);
+        for col in 0..k {
+            let src = &c[col * n + r0..col * n + r0 + rows];
+            for (i, &v) in src.iter().enumerate() {
+                dst[i * k + col] = v;
+            }
+        }
+    });
+}
+
+/// The column-major copy `c` (leading dimension n) of a row-major block `r` (n × k).
+/// Row blocks run in parallel.
+pub fn rows_to_columns(r: &[f64], n: usize, k: usize, c: &mut [f64]) {
+    use rayon::prelude::*;
+    assert!(c.len() >= n * k && r.len() >= n * k, "rows_to_columns: block sizes");
+    let cp = SharedRows(c.as_mut_ptr());
+    let blocks = n.div_ceil(TRANSPOSE_ROWS);
+    (0..blocks).into_par_iter().for_each(|b| {
+        let r0 = b * TRANSPOSE_ROWS;
+        let r1 = (r0 + TRANSPOSE_ROWS).min(n);
+        for col in 0..k {
+            // SAFETY: rows r0..r1 of every column belong to this task; c holds n·k values
+            let dst = unsafe { std::slice::from_raw_parts_mut(cp.get().add(col * n + r0), r1 - r0) };
+            for (i, d) in dst.iter_mut().enumerate() {
+                *d = r[(r0 + i) * k + col];
+            }
+        }
+    });
+}
+
 #[cfg(test)]
 mod tests {
+    /// The two transposes undo each other and put every entry where the layouts say.
+    #[test]
+    fn transposes_move_every_entry_to_its_place() {
+        for (n, k) in [(0, 3), (1, 1), (1023, 4), (2500, 16), (3001, 7)] {
+            let c: Vec<f64> = (0..n * k).map(|i| i as f64).collect();
+            let mut r = vec![0.0; n * k];
+            super::columns_to_rows(&c, n, k, &mut r);
+            for i in 0..n {
+                for col in 0..k {
+                    assert_eq!(r[i * k + col], c[col * n + i], "({n}, {k}) at ({i}, {col})");
+                }
+            }
+            let mut back = vec![0.0; n * k];
+            super::rows_to_columns(&r, n, k, &mut back);
+            assert_eq!(back, c, "({n}, {k})");
+        }
+    }
+
     /// The tiled product against a plain triple loop on shapes that exercise every tile
     /// width and the remainder rows, on one and several threads.
     #[test]

@@ -15,10 +15,17 @@ pub struct SpmmWorkspace {
     pub(super) ghost: Vec<f64>,
     pub(super) send: Vec<f64>,
     pub(super) recv: Vec<f64>,
+    /// row-major copies of up to [`ROWS_CHUNK_COLS`] columns of x and y
+    pub(super) xr: Vec<f64>,
+    pub(super) yr: Vec<f64>,
 }
 
 /// Rows per rayon task in the product kernels.
 const ROW_CHUNK: usize = 512;
+/// From this many columns a column-major block is multiplied through row-major copies.
+const ROWS_FROM_COLS: usize = 4;
+/// Columns per row-major pass of [`DistCsr::spmm_columns`].
+const ROWS_CHUNK_COLS: usize = 16;
 
 impl DistCsr {
     /// y = A x for a block of vectors (SpMM); the halo exchange overlaps the owned part.
@@ -58,18 +65,49 @@ impl DistCsr {
             });
         }
         let k = cols.len();
-        let ng = self.ghosts.len();
-        ws.ghost.resize(ng * k, 0.0);
         let ldx = x.local_len();
         let xl = &x.local_data()[cols.start * ldx..cols.end * ldx];
+        if k >= ROWS_FROM_COLS {
+            return self.spmm_columns_by_rows(comm, xl, ldx, k, y, ws);
+        }
+        let ng = self.ghosts.len();
+        ws.ghost.resize(ng * k, 0.0);
         let ldy = y.local_len();
         let yptr = SharedRows(y.local_data_mut().as_mut_ptr());
-        let SpmmWorkspace { ghost, send, recv } = ws;
+        let SpmmWorkspace { ghost, send, recv, .. } = ws;
         self.plan.import_cols(comm, xl, ldx, k, ghost, send, recv, || {
             self.kernel(xl, ldx, k, yptr, ldy, false, xl, 0);
         });
         if ng > 0 {
             self.kernel(xl, ldx, k, yptr, ldy, true, ghost, ng);
+        }
+        Ok(())
+    }
+
+    /// y = A x for a column-major block of k ≥ [`ROWS_FROM_COLS`] columns through row-major
+    /// copies, [`ROWS_CHUNK_COLS`] columns at a time: a gathered row of x is then one or two
+    /// cache lines instead of one line per column, which the transposes (x and y streamed
+    /// once more each) repay many times.
+    fn spmm_columns_by_rows(
+        &self,
+        comm: &Comm,
+        xl: &[f64],
+        ldx: usize,
+        k: usize,
+        y: &mut DistMultiVec,
+        ws: &mut SpmmWorkspace,
+    ) -> Result<(), DistError> {
+        let nloc = y.local_len();
+        let SpmmWorkspace { ghost, send, xr, yr, .. } = ws;
+        let mut c0 = 0;
+        while c0 < k {
+            let w = (k - c0).min(ROWS_CHUNK_COLS);
+            xr.resize(ldx * w, 0.0);
+            yr.resize(nloc * w, 0.0);
+            crate::kernels::columns_to_rows(&xl[c0 * ldx..(c0 + w) * ldx], ldx, w, xr);
+            self.spmm_rows(comm, xr, w, yr, ghost, send)?;
+            crate::kernels::rows_to_columns(yr, nloc, w, &mut y.local_data_mut()[c0 * nloc..(c0 + w) * nloc]);
+            c0 += w;
         }
         Ok(())
     }
