@@ -16,6 +16,10 @@ mod cmd_reduce;
 mod cmd_tfc;
 mod reduce_out;
 
+/// Large blocks in their own huge-page mappings (see `femor_cli::alloc`).
+#[global_allocator]
+static ALLOC: femor_cli::alloc::MappedLarge = femor_cli::alloc::MappedLarge;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use femor_cli::{startup, util};

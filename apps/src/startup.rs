@@ -3,12 +3,14 @@
 
 use femor_distmat::Runtime;
 
-/// Gives blocks of 4 MiB and more (panels, contribution blocks, messages) their own
-/// mappings, returned to the system when freed: glibc's adaptive threshold would otherwise
-/// move them into the heap after the first free, where a factorization's freed panels stay
-/// resident (out of core, that is most of its memory). `FEMOR_MMAP_THRESHOLD` (bytes; 0:
-/// glibc's adaptive default) trades that against the page faults of fresh mappings. Call
-/// it before any thread starts.
+/// Gives blocks of 4 MiB and more (panels, contribution blocks, messages, blocks of
+/// vectors) their own mappings, returned to the system when freed: glibc's adaptive
+/// threshold would otherwise move them into the heap after the first free, where a
+/// factorization's freed panels stay resident (out of core, that is most of its memory).
+/// The binaries' allocator ([`crate::alloc::MappedLarge`]) maps them with huge pages, which
+/// makes the page faults of fresh mappings cheap; glibc maps what reaches it from the same
+/// size. `FEMOR_MMAP_THRESHOLD` (bytes; 0: glibc's adaptive default for every block) sets
+/// the size. Call it before any thread starts.
 pub fn set_mmap_threshold(program: &str) {
     let threshold = match std::env::var("FEMOR_MMAP_THRESHOLD") {
         Err(_) => 4 << 20,
@@ -17,6 +19,7 @@ pub fn set_mmap_threshold(program: &str) {
             std::process::exit(2)
         }),
     };
+    crate::alloc::set_threshold(threshold as usize);
     if threshold > 0 {
         // SAFETY: mallopt only changes allocator parameters, before any thread starts
         unsafe {
