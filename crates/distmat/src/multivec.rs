@@ -138,6 +138,36 @@ impl DistMultiVec {
         DistMultiVec { map: self.map.clone(), rank: self.rank, ncols: idx.len(), data }
     }
 
+    /// Keeps the first k columns and releases the memory of the others.
+    pub fn truncate_columns(&mut self, k: usize) {
+        let k = k.min(self.ncols);
+        self.data.truncate(self.local_len() * k);
+        self.data.shrink_to_fit();
+        self.ncols = k;
+    }
+
+    /// Copies columns `from` to columns `to..to + from.len()` (the ranges may overlap).
+    pub fn move_columns(&mut self, from: std::ops::Range<usize>, to: usize) -> Result<(), DistError> {
+        let len = from.end.saturating_sub(from.start);
+        if from.start > from.end || from.end > self.ncols || to + len > self.ncols {
+            return Err(DistError::DimMismatch { what: format!("columns {from:?} to {to}.. of a block of {}", self.ncols) });
+        }
+        let n = self.local_len();
+        self.data.copy_within(from.start * n..from.end * n, to * n);
+        Ok(())
+    }
+
+    /// Overwrites columns `c0..c0 + src.ncols()` with the columns of `src` (same map).
+    pub fn set_columns(&mut self, c0: usize, src: &DistMultiVec) -> Result<(), DistError> {
+        self.same_shape_rows(src)?;
+        if c0 + src.ncols > self.ncols {
+            return Err(DistError::DimMismatch { what: format!("{} columns at {c0} into a block of {}", src.ncols, self.ncols) });
+        }
+        let n = self.local_len();
+        self.data[c0 * n..(c0 + src.ncols) * n].copy_from_slice(&src.data);
+        Ok(())
+    }
+
     /// Appends the columns of `other` (same map).
     pub fn append(&mut self, other: &DistMultiVec) -> Result<(), DistError> {
         self.same_shape_rows(other)?;
@@ -215,14 +245,21 @@ impl DistMultiVec {
 
     /// X · S for a small dense S (k × j), e.g. rotating a basis. Local only.
     pub fn mul_small(&self, s: MatRef<'_, f64>) -> Result<DistMultiVec, DistError> {
-        if s.nrows() != self.ncols {
-            return Err(DistError::DimMismatch { what: format!("X has {} columns, S has {} rows", self.ncols, s.nrows()) });
+        self.columns_mul_small(0..self.ncols, s)
+    }
+
+    /// X[:, cols] · S without copying the columns. Local only.
+    pub fn columns_mul_small(&self, cols: std::ops::Range<usize>, s: MatRef<'_, f64>) -> Result<DistMultiVec, DistError> {
+        if cols.start > cols.end || cols.end > self.ncols || s.nrows() != cols.len() {
+            return Err(DistError::DimMismatch {
+                what: format!("columns {cols:?} of a block of {}, S has {} rows", self.ncols, s.nrows()),
+            });
         }
         let n = self.local_len();
         let mut out = DistMultiVec { map: self.map.clone(), rank: self.rank, ncols: s.ncols(), data: vec![0.0; n * s.ncols()] };
         let (j, k) = (s.nrows(), s.ncols());
         let sr: Vec<f64> = (0..j).flat_map(|l| (0..k).map(move |c| s[(l, c)])).collect();
-        crate::kernels::tall_update(&mut out.data, &self.data, n, j, k, &sr);
+        crate::kernels::tall_update(&mut out.data, &self.data[cols.start * n..cols.end * n], n, j, k, &sr);
         Ok(out)
     }
 

@@ -35,15 +35,17 @@ pub struct Orthogonalizer<'a> {
     pub time_s: f64,
     /// products with B
     pub n_products: usize,
+    /// seconds of those products (also inside `time_s` where a step made them)
+    pub time_products_s: f64,
 }
 
 /// W ≈ Q R with Q orthonormal (r columns) and R r × k.
 pub struct Orthonormalized {
     pub q: DistMultiVec,
     pub r: Mat<f64>,
-    /// B·Q from the last pass's product (scaled with Q), when asked for
-    /// ([`Orthogonalizer::orthonormalize_with_image`]; the shift-invert operator applies M
-    /// to the newest block); `None` otherwise and for B = I
+    /// B·Q from the last pass's product (transformed with Q), when asked for
+    /// ([`Orthogonalizer::orthonormalize_with_image`] with B = M,
+    /// [`Orthogonalizer::orthonormalize_imaged`]); `None` otherwise
     pub bq: Option<DistMultiVec>,
 }
 
@@ -56,6 +58,7 @@ impl<'a> Orthogonalizer<'a> {
             ws: SpmmWorkspace::default(),
             time_s: 0.0,
             n_products: 0,
+            time_products_s: 0.0,
         }
     }
 
@@ -68,9 +71,11 @@ impl<'a> Orthogonalizer<'a> {
         match self.ip {
             InnerProduct::Euclidean => Ok(x.clone()),
             InnerProduct::Matrix(b) => {
+                let t = Instant::now();
                 let mut y = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
                 b.spmm_with(comm, x, &mut y, &mut self.ws)?;
                 self.n_products += x.ncols();
+                self.time_products_s += t.elapsed().as_secs_f64();
                 Ok(y)
             }
         }
@@ -105,13 +110,8 @@ impl<'a> Orthogonalizer<'a> {
         if v.ncols() > 0 {
             let h1 = DistMultiVec::gram(comm, v, &bw)?;
             w.add_mul_small(-1.0, v, h1.as_ref())?;
-            // Pythagoras in the B-norm: what is left of each column after the first pass
-            let redo = (0..k).any(|c| {
-                let lost: f64 = (0..v.ncols()).map(|i| h1[(i, c)] * h1[(i, c)]).sum();
-                before[c] - lost < self.eta * self.eta * before[c]
-            });
             h += &h1;
-            if redo {
+            if self.needs_redo(&h1, &before) {
                 let bw2 = self.apply_b(comm, w)?;
                 let h2 = DistMultiVec::gram(comm, v, &bw2)?;
                 w.add_mul_small(-1.0, v, h2.as_ref())?;
@@ -120,6 +120,65 @@ impl<'a> Orthogonalizer<'a> {
         }
         self.time_s += t.elapsed().as_secs_f64();
         Ok((h, before.into_iter().map(f64::sqrt).collect()))
+    }
+
+    /// [`Orthogonalizer::project_out`] with the B-images kept: `bv` = B·V and `bw` = B·W
+    /// on entry, and BW ← BW − BV·H with W. Without a DGKS redo the update is accurate (W
+    /// kept at least η of its norm) and no product with B is made; a redo takes a fresh
+    /// product, since after heavy cancellation the updated image has lost its relative
+    /// accuracy. Collective.
+    pub fn project_out_imaged(
+        &mut self,
+        comm: &Comm,
+        v: &DistMultiVec,
+        bv: &DistMultiVec,
+        w: &mut DistMultiVec,
+        bw: &mut DistMultiVec,
+    ) -> Result<(Mat<f64>, Vec<f64>), EigenError> {
+        let t = Instant::now();
+        let k = w.ncols();
+        let before: Vec<f64> = DistMultiVec::column_dots(comm, w, bw)?.into_iter().map(|d| d.max(0.0)).collect();
+        let mut h = Mat::<f64>::zeros(v.ncols(), k);
+        if v.ncols() > 0 {
+            let h1 = DistMultiVec::gram(comm, v, bw)?;
+            w.add_mul_small(-1.0, v, h1.as_ref())?;
+            h += &h1;
+            if self.needs_redo(&h1, &before) {
+                *bw = self.apply_b(comm, w)?;
+                let h2 = DistMultiVec::gram(comm, v, bw)?;
+                w.add_mul_small(-1.0, v, h2.as_ref())?;
+                bw.add_mul_small(-1.0, bv, h2.as_ref())?;
+                h += &h2;
+            } else {
+                bw.add_mul_small(-1.0, bv, h1.as_ref())?;
+            }
+        }
+        self.time_s += t.elapsed().as_secs_f64();
+        Ok((h, before.into_iter().map(f64::sqrt).collect()))
+    }
+
+    /// DGKS by Pythagoras in the B-norm: whether a column kept less than η of its norm
+    /// (squared norms `before`) after the projection with coefficients `h`.
+    fn needs_redo(&self, h: &Mat<f64>, before: &[f64]) -> bool {
+        (0..h.ncols()).any(|c| {
+            let lost: f64 = (0..h.nrows()).map(|i| h[(i, c)] * h[(i, c)]).sum();
+            before[c] - lost < self.eta * self.eta * before[c]
+        })
+    }
+
+    /// [`Orthogonalizer::orthonormalize`] from W and its image `bw` = B·W, returning B·Q.
+    /// The first pass uses `bw`; the second reuses the first pass's updated image when
+    /// that pass was well conditioned (the scaled Gram matrix's smallest kept eigenvalue
+    /// at least η⁴ = 1/4 of its largest, so the update amplifies rounding at most
+    /// twofold), and makes a fresh product otherwise. Collective.
+    pub fn orthonormalize_imaged(
+        &mut self,
+        comm: &Comm,
+        w: &DistMultiVec,
+        bw: DistMultiVec,
+        reference: Option<&[f64]>,
+    ) -> Result<Orthonormalized, EigenError> {
+        self.orthonormalize_impl(comm, w, Some(bw), reference, true)
     }
 
     /// W = Q R, Q B-orthonormal, by SVQB twice. Columns whose B-norm is below
@@ -131,7 +190,7 @@ impl<'a> Orthogonalizer<'a> {
         w: &DistMultiVec,
         reference: Option<&[f64]>,
     ) -> Result<Orthonormalized, EigenError> {
-        self.orthonormalize_impl(comm, w, reference, false)
+        self.orthonormalize_impl(comm, w, None, reference, false)
     }
 
     /// [`Orthogonalizer::orthonormalize`], also returning B·Q (from the last pass's
@@ -143,26 +202,33 @@ impl<'a> Orthogonalizer<'a> {
         w: &DistMultiVec,
         reference: Option<&[f64]>,
     ) -> Result<Orthonormalized, EigenError> {
-        self.orthonormalize_impl(comm, w, reference, true)
+        self.orthonormalize_impl(comm, w, None, reference, true)
     }
 
     fn orthonormalize_impl(
         &mut self,
         comm: &Comm,
         w: &DistMultiVec,
+        image: Option<DistMultiVec>,
         reference: Option<&[f64]>,
         want_image: bool,
     ) -> Result<Orthonormalized, EigenError> {
         let t = Instant::now();
         let k = w.ncols();
+        let imaged = image.is_some();
         let mut q = w.clone();
         let mut r = Mat::<f64>::identity(k, k);
         let mut last_bq = None;
+        // B·Q for the next pass, where it is known
+        let mut next_bq = image;
         // twice also for one column: after a projection with heavy cancellation the first
         // norm carries the M-norm's rounding (one pass made rank counts disagree at 1e-10)
         let passes = 2;
         for pass in 0..passes {
-            let bq = self.apply_b(comm, &q)?;
+            let bq = match next_bq.take() {
+                Some(bq) => bq,
+                None => self.apply_b(comm, &q)?,
+            };
             let mut g = DistMultiVec::gram(comm, &q, &bq)?;
             symmetrize(&mut g);
             let kq = q.ncols();
@@ -192,8 +258,13 @@ impl<'a> Orthogonalizer<'a> {
             let r_step =
                 Mat::<f64>::from_fn(rk, kq, |i, j| if keep_col[j] { s[kept[i]].sqrt() * u[(j, kept[i])] * d[j] } else { 0.0 });
             q = q.mul_small(t_mat.as_ref())?;
-            if want_image && matches!(self.ip, InnerProduct::Matrix(_)) && pass + 1 == passes {
+            let last = pass + 1 == passes;
+            let smin = kept.iter().map(|&i| s[i]).fold(f64::INFINITY, f64::min);
+            let well_conditioned = rk > 0 && smin >= self.eta.powi(4) * smax;
+            if last && (imaged || (want_image && matches!(self.ip, InnerProduct::Matrix(_)))) {
                 last_bq = Some(bq.mul_small(t_mat.as_ref())?);
+            } else if !last && imaged && well_conditioned {
+                next_bq = Some(bq.mul_small(t_mat.as_ref())?);
             }
             r = &r_step * &r;
         }

@@ -1,7 +1,7 @@
 //! Checks that do not trust the solver: true residuals of the original problem, the
 //! inertia count that proves no eigenvalue was missed, and the null space of M.
 
-use femor_distmat::{Comm, DistCsr, DistMultiVec};
+use femor_distmat::{Comm, DistCsr, DistMultiVec, ReduceOp};
 use femor_multifrontal::{Analysis, FactorError, FactorOptions};
 
 use crate::st::ShiftedMatrix;
@@ -34,12 +34,39 @@ pub fn rayleigh_and_residuals(
     k_norm1: f64,
     x: &DistMultiVec,
 ) -> Result<RayleighResiduals, EigenError> {
-    let (kx, mx) = k_and_m_products(comm, k, m, x)?;
-    let xkx = DistMultiVec::column_dots(comm, x, &kx)?;
-    let xmx = DistMultiVec::column_dots(comm, x, &mx)?;
-    let lambda = quotients(&xkx, &xmx);
-    let res = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
-    Ok(RayleighResiduals { lambda, residuals: res, xmx })
+    residuals_at(comm, k, m, k_norm1, x, None)
+}
+
+/// Columns multiplied at a time by the checks: their products' blocks stay this narrow
+/// whatever the number of pairs.
+const CHECK_COLUMNS: usize = 16;
+
+/// True relative residuals of the columns of x at the eigenvalues `lambda` (`None`: their
+/// Rayleigh quotients, returned too), and xᵀMx; K·X and M·X are made
+/// [`CHECK_COLUMNS`] columns at a time. Collective.
+fn residuals_at(
+    comm: &Comm,
+    k: &DistCsr,
+    m: &DistCsr,
+    k_norm1: f64,
+    x: &DistMultiVec,
+    lambda: Option<&[f64]>,
+) -> Result<RayleighResiduals, EigenError> {
+    let mut out = RayleighResiduals { lambda: vec![], residuals: vec![], xmx: vec![] };
+    for c0 in (0..x.ncols()).step_by(CHECK_COLUMNS) {
+        let c1 = (c0 + CHECK_COLUMNS).min(x.ncols());
+        let xs = x.columns(c0, c1);
+        let (kx, mx) = k_and_m_products(comm, k, m, &xs)?;
+        let xmx = DistMultiVec::column_dots(comm, &xs, &mx)?;
+        let l = match lambda {
+            Some(l) => l[c0..c1].to_vec(),
+            None => quotients(&DistMultiVec::column_dots(comm, &xs, &kx)?, &xmx),
+        };
+        out.residuals.extend(residuals_from_products(comm, k_norm1, &xs, &kx, &mx, &l)?);
+        out.lambda.extend(l);
+        out.xmx.extend(xmx);
+    }
+    Ok(out)
 }
 
 /// KX and MX. Collective.
@@ -78,7 +105,9 @@ pub struct RitzPolish {
 /// only to the accuracy of their residuals (1e-9 where eigenvalues cluster); in the span
 /// of good eigenvectors the step keeps them as good and makes the basis M-orthonormal.
 /// Returns the products' figures of X as it was, and the step's result unless G is not
-/// positive definite (dependent columns). One product with K and one with M. Collective.
+/// positive definite (dependent columns). Two products with K and two with M, each
+/// [`CHECK_COLUMNS`] columns at a time (so the memory beyond X and XU is a few narrow
+/// blocks). Collective.
 pub fn rayleigh_ritz(
     comm: &Comm,
     k: &DistCsr,
@@ -86,21 +115,30 @@ pub fn rayleigh_ritz(
     k_norm1: f64,
     x: &DistMultiVec,
 ) -> Result<(RayleighResiduals, Option<RitzPolish>), EigenError> {
-    let (kx, mx) = k_and_m_products(comm, k, m, x)?;
-    let h = DistMultiVec::gram(comm, x, &kx)?;
-    let g = DistMultiVec::gram(comm, x, &mx)?;
-    let xmx: Vec<f64> = (0..x.ncols()).map(|j| g[(j, j)]).collect();
-    let lambda = quotients(&(0..x.ncols()).map(|j| h[(j, j)]).collect::<Vec<_>>(), &xmx);
-    let residuals = residuals_from_products(comm, k_norm1, x, &kx, &mx, &lambda)?;
-    let before = RayleighResiduals { lambda, residuals, xmx };
+    let c = x.ncols();
+    let mut h = faer::Mat::<f64>::zeros(c, c);
+    let mut g = faer::Mat::<f64>::zeros(c, c);
+    let mut before = RayleighResiduals { lambda: vec![], residuals: vec![], xmx: vec![] };
+    for c0 in (0..c).step_by(CHECK_COLUMNS) {
+        let c1 = (c0 + CHECK_COLUMNS).min(c);
+        let xs = x.columns(c0, c1);
+        let (kx, mx) = k_and_m_products(comm, k, m, &xs)?;
+        let hc = DistMultiVec::gram(comm, x, &kx)?;
+        let gc = DistMultiVec::gram(comm, x, &mx)?;
+        h.as_mut().subcols_mut(c0, c1 - c0).copy_from(&hc);
+        g.as_mut().subcols_mut(c0, c1 - c0).copy_from(&gc);
+        let xmx: Vec<f64> = (c0..c1).map(|j| g[(j, j)]).collect();
+        let lambda = quotients(&(c0..c1).map(|j| h[(j, j)]).collect::<Vec<_>>(), &xmx);
+        before.residuals.extend(residuals_from_products(comm, k_norm1, &xs, &kx, &mx, &lambda)?);
+        before.lambda.extend(lambda);
+        before.xmx.extend(xmx);
+    }
     // (the pencil routine reads G's lower triangle and symmetrizes the projected H)
     let Some((mu, u)) = crate::projected::generalized_symmetric(&h, &g) else {
         return Ok((before, None));
     };
     let vectors = x.mul_small(u.as_ref())?;
-    let kxu = kx.mul_small(u.as_ref())?;
-    let mxu = mx.mul_small(u.as_ref())?;
-    let residuals = residuals_from_products(comm, k_norm1, &vectors, &kxu, &mxu, &mu)?;
+    let residuals = residuals_at(comm, k, m, k_norm1, &vectors, Some(&mu))?.residuals;
     Ok((before, Some(RitzPolish { vectors, lambda: mu, residuals })))
 }
 
@@ -126,15 +164,11 @@ pub fn residuals_from_products(
     let kn = kx.column_norms(comm);
     let mn = mx.column_norms(comm);
     let xn = x.column_norms(comm);
-    let mut r = kx.clone();
-    for j in 0..c {
-        let l = lambda[j];
-        let mc = mx.col(j);
-        for (a, b) in r.col_mut(j).iter_mut().zip(mc) {
-            *a -= l * b;
-        }
-    }
-    let rn = r.column_norms(comm);
+    // ‖Kx − λMx‖ without forming the residual block
+    let mut rn: Vec<f64> =
+        (0..c).map(|j| kx.col(j).iter().zip(mx.col(j)).map(|(&a, &b)| (a - lambda[j] * b) * (a - lambda[j] * b)).sum()).collect();
+    comm.allreduce_slice(&mut rn, ReduceOp::Sum);
+    let rn: Vec<f64> = rn.into_iter().map(f64::sqrt).collect();
     Ok((0..c)
         .map(|j| {
             let rigid = kn[j] < 1e-6 * k_norm1 * xn[j];

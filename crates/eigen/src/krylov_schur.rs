@@ -193,9 +193,13 @@ pub fn krylov_schur(
     // locked output: purified vectors and their θ
     let mut out_x = DistMultiVec::zeros(comm, map.clone(), 0);
     let mut out_theta: Vec<f64> = Vec::new();
+    // the basis V and its image M·V, kept beside it (updated with every change of V, so
+    // that the orthogonalization and the solves need M only for each new block)
     let mut v = DistMultiVec::zeros(comm, map.clone(), 0);
+    let mut mv = DistMultiVec::zeros(comm, map.clone(), 0);
     if let Some((d, lam)) = deflate {
         v.append(d)?;
+        mv.append(&orth.apply_b(comm, d)?)?;
         out_x.append(d)?;
         out_theta.extend(lam.iter().map(|&l| 1.0 / (l - sigma)));
     }
@@ -205,8 +209,9 @@ pub fn krylov_schur(
     // start block: S·random, so that it lies in the range of S (free of M's null space)
     let start = random_block(comm, &map, b, seed);
     let w = op.apply(comm, &start)?;
-    let NewBlock { q, mq: mut newest_mq, .. } = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?;
+    let NewBlock { q, mq, .. } = new_block(comm, op, &mut orth, &v, &mv, w, b, &mut seed, &mut stats)?;
     v.append(&q)?;
+    mv.append(&mq)?;
     let mut mcols = nlock; // columns of V in the Krylov relation (the residual block follows)
     let mut h = Mat::<f64>::zeros(nk + 2 * b, nk + b);
     let mut t_dense = 0.0;
@@ -219,13 +224,9 @@ pub fn krylov_schur(
         // expansion, with a convergence test after every block
         while mcols + b <= nk {
             // the block to expand is always the newest one (also after a restart, which
-            // keeps it as the residual block), whose M-image the orthogonalization made
-            let w = match newest_mq.take() {
-                Some(mq) => op.solve(comm, &mq)?,
-                None => op.apply(comm, &v.columns(mcols, mcols + b))?,
-            };
-            let NewBlock { q, coeff, r, mq } = new_block(comm, op, &mut orth, &v, w, b, &mut seed, &mut stats)?;
-            newest_mq = mq;
+            // keeps it as the residual block): S·q = (K − σM)⁻¹ (M·q) from the kept image
+            let w = op.solve(comm, &mv.columns(mcols, mcols + b))?;
+            let NewBlock { q, coeff, r, mq } = new_block(comm, op, &mut orth, &v, &mv, w, b, &mut seed, &mut stats)?;
             for i in 0..mcols + b {
                 for j in 0..b {
                     h[(i, mcols + j)] = coeff[(i, j)];
@@ -237,6 +238,7 @@ pub fn krylov_schur(
                 }
             }
             v.append(&q)?;
+            mv.append(&mq)?;
             mcols += b;
             let td = Instant::now();
             let rp = ritz_pairs(h.as_ref().submatrix(nlock, nlock, mcols - nlock, mcols - nlock))?;
@@ -259,6 +261,7 @@ pub fn krylov_schur(
                     stats.time_dense_s = t_dense;
                     stats.time_residual_s = t_res;
                     let next = rp.theta.get(take).map(|&t| op.back_transform(t));
+                    drop((v, mv));
                     return finish(comm, k, m, k_norm1, out_x, opts.tol, next, vec![], &orth, op, stats, t_total);
                 }
                 // the estimates lie for some pairs: expand a few more blocks before asking again
@@ -317,6 +320,7 @@ pub fn krylov_schur(
             stats.time_dense_s = t_dense;
             stats.time_residual_s = t_res;
             let next = None;
+            drop((v, mv));
             return finish(comm, k, m, k_norm1, out_x, opts.tol, next, rest, &orth, op, stats, t_total);
         }
         stats.n_restarts += 1;
@@ -325,12 +329,8 @@ pub fn krylov_schur(
         let y_keep = Mat::<f64>::from_fn(active, keep, |i, j| rp.y[(i, order[j])]);
         out_x.append(&locked_x)?;
         out_theta.extend(order[..nnew].iter().map(|&j| rp.theta[j]));
-        let kept = v.columns(nlock, mcols).mul_small(y_keep.as_ref())?;
-        let resblock = v.columns(mcols, mcols + b);
-        let mut nv = v.columns(0, nlock);
-        nv.append(&kept)?;
-        nv.append(&resblock)?;
-        v = nv;
+        restart_in_place(&mut v, nlock, mcols, b, &y_keep)?;
+        restart_in_place(&mut mv, nlock, mcols, b, &y_keep)?;
         let spike = &hres * &y_keep;
         h.fill(0.0);
         for j in 0..keep {
@@ -347,38 +347,53 @@ pub fn krylov_schur(
             stats.time_dense_s = t_dense;
             stats.time_residual_s = t_res;
             let next = (0..keep).find(|&j| !passing[j]).map(|j| op.back_transform(rp.theta[j]));
+            drop((v, mv));
             return finish(comm, k, m, k_norm1, out_x, opts.tol, next, vec![], &orth, op, stats, t_total);
         }
     }
 }
 
-/// A new orthonormal block Q with the coefficients against the basis, its R, and M·Q
-/// when the orthogonalization produced it.
+/// The basis after a restart, in place: the locked columns, the active ones times Y, the
+/// residual block (applied alike to V and to M·V; the only new memory is the kept block).
+fn restart_in_place(v: &mut DistMultiVec, nlock: usize, mcols: usize, b: usize, y: &Mat<f64>) -> Result<(), EigenError> {
+    let keep = y.ncols();
+    let kept = v.columns_mul_small(nlock..mcols, y.as_ref())?;
+    v.move_columns(mcols..mcols + b, nlock + keep)?;
+    v.set_columns(nlock, &kept)?;
+    v.truncate_columns(nlock + keep + b);
+    Ok(())
+}
+
+/// A new orthonormal block Q with the coefficients against the basis, its R, and M·Q.
 struct NewBlock {
     q: DistMultiVec,
     coeff: Mat<f64>,
     r: Mat<f64>,
-    mq: Option<DistMultiVec>,
+    mq: DistMultiVec,
 }
 
-/// Orthogonalizes S·Q against V and inside itself; deflated columns are replaced by
-/// random vectors (orthogonalized, with zero coupling) so that the block keeps b columns.
-/// Returns the new block, its coefficients against V, R (b × b) and M·Q.
+/// Orthogonalizes W = S·Q against V (with its image M·V) and inside itself, with one
+/// product with M for W (two when DGKS asks for a redo, three when the block is badly
+/// conditioned); deflated columns are replaced by random vectors (orthogonalized, with
+/// zero coupling) so that the block keeps b columns. Returns the new block, its
+/// coefficients against V, R (b × b) and M·Q.
 #[allow(clippy::too_many_arguments)]
 fn new_block(
     comm: &Comm,
     op: &mut ShiftInvert<'_>,
     orth: &mut Orthogonalizer<'_>,
     v: &DistMultiVec,
+    mv: &DistMultiVec,
     mut w: DistMultiVec,
     b: usize,
     seed: &mut u64,
     stats: &mut EigenStats,
 ) -> Result<NewBlock, EigenError> {
-    let (coeff, before) = orth.project_out(comm, v, &mut w)?;
-    let o = orth.orthonormalize_with_image(comm, &w, Some(&before))?;
+    let mut mw = orth.apply_b(comm, &w)?;
+    let (coeff, before) = orth.project_out_imaged(comm, v, mv, &mut w, &mut mw)?;
+    let o = orth.orthonormalize_imaged(comm, &w, mw, Some(&before))?;
     let mut q = o.q;
-    let mut mq = o.bq;
+    let mut mq = o.bq.expect("an imaged orthonormalization returns B·Q");
     let mut r = Mat::<f64>::zeros(b, b);
     for i in 0..o.r.nrows() {
         for j in 0..b {
@@ -387,8 +402,6 @@ fn new_block(
     }
     let mut tries = 0;
     while q.ncols() < b {
-        // refilled columns come without their M-image
-        mq = None;
         tries += 1;
         if tries > 10 {
             return Err(EigenError::Invalid("could not extend the basis: the problem is smaller than the basis".into()));
@@ -398,15 +411,16 @@ fn new_block(
         let z = random_block(comm, v.map(), missing, *seed);
         let mut z = op.apply(comm, &z)?;
         stats.deflated_columns += missing;
-        orth.project_out(comm, v, &mut z)?;
-        orth.project_out(comm, &q, &mut z)?;
-        let oz = orth.orthonormalize(comm, &z, None)?;
-        let mut z = oz.q;
-        // one more pass against everything keeps the refill orthogonal to working accuracy
-        orth.project_out(comm, v, &mut z)?;
-        orth.project_out(comm, &q, &mut z)?;
-        let oz = orth.orthonormalize(comm, &z, None)?;
-        q.append(&oz.q)?;
+        // twice against everything keeps the refill orthogonal to working accuracy (the
+        // fresh products: a refill is rare, and follows a block that lost its rank)
+        for _ in 0..2 {
+            orth.project_out(comm, v, &mut z)?;
+            orth.project_out(comm, &q, &mut z)?;
+            z = orth.orthonormalize(comm, &z, None)?.q;
+        }
+        let mz = orth.apply_b(comm, &z)?;
+        q.append(&z)?;
+        mq.append(&mz)?;
     }
     Ok(NewBlock { q, coeff, r, mq })
 }
@@ -425,7 +439,7 @@ fn purified(
 ) -> Result<DistMultiVec, EigenError> {
     let active = mcols - nlock;
     let yk = y.as_ref().subcols(0, take);
-    let mut x = v.columns(nlock, mcols).mul_small(yk)?;
+    let mut x = v.columns_mul_small(nlock..mcols, yk)?;
     let hres = h.as_ref().submatrix(mcols, nlock, b, active);
     let mut corr = hres * yk;
     for j in 0..take {
@@ -473,6 +487,12 @@ fn finish(
     stats.n_solves = op.stats().n_solves;
     stats.time_solve_s = op.stats().time_solve_s;
     stats.time_orthogonalization_s = orth.time_s;
+    tracing::debug!(
+        "orthogonalization: {:.2} s, {} columns multiplied by M in {:.2} s",
+        orth.time_s,
+        orth.n_products,
+        orth.time_products_s
+    );
     stats.time_total_s = t_total.elapsed().as_secs_f64();
     Ok(EigenSolution {
         eigenvalues: order.iter().map(|&i| lambda[i]).collect(),
