@@ -73,8 +73,9 @@ pub struct Args {
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
     util::set_threads(a.threads)?;
     let t_total = Instant::now();
-    let model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
-    let problem = femor_mor::Problem::new(comm, &model, a.fix.as_deref())?;
+    let mut model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    // one copy of K and M: the problem's (the model keeps its tables)
+    let problem = femor_mor::Problem::take_from(comm, &mut model, a.fix.as_deref())?;
     if a.rigid_exact && a.fix.is_some() {
         bail!("--rigid-exact is for free bodies; the model is clamped with --fix");
     }

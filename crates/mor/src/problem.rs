@@ -41,18 +41,8 @@ impl Problem {
     /// The model as it is (`fix = None`) or with the named set clamped. Collective.
     pub fn new(comm: &Comm, model: &FeModel, fix: Option<&str>) -> Result<Problem, MorError> {
         let start = model.k.row_map().start(comm.rank());
-        let nloc = model.k.local_nrows();
         let Some(name) = fix else {
-            return Ok(Problem {
-                k: model.k.clone(),
-                m: model.m.clone(),
-                model_dofs: (start..start + nloc).collect(),
-                fixed: None,
-                to_row: None,
-                node: model.dofs.node.clone(),
-                dir: model.dofs.dir.iter().map(|d| d.saturating_sub(1)).collect(),
-                coords: coords_of(model, &model.dofs.node),
-            });
+            return Ok(Problem::whole(model, start, model.k.clone(), model.m.clone()));
         };
         let set = named_set(model, name)?;
         if set.is_empty() {
@@ -82,6 +72,45 @@ impl Problem {
         let dir = local.iter().map(|&g| model.dofs.dir[g - start].saturating_sub(1)).collect();
         let coords = coords_of(model, &node);
         Ok(Problem { k, m, model_dofs: local, fixed: Some(name.into()), to_row: Some(to_row), node, dir, coords })
+    }
+
+    /// [`Problem::new`] that leaves the model without its K and M (0 × 0 matrices in their
+    /// place; its DOF table, nodes, sets and facts stay): the free problem takes them over
+    /// instead of copying them, the clamped one drops them once extracted, so a command
+    /// holds one copy of its matrices. Collective.
+    pub fn take_from(comm: &Comm, model: &mut FeModel, fix: Option<&str>) -> Result<Problem, MorError> {
+        let empty = || {
+            let map = femor_distmat::RowMap::uniform(0, comm.size());
+            DistCsr::from_local_rows(comm, map.clone(), map, vec![0], vec![], vec![])
+        };
+        let p = match fix {
+            Some(_) => Problem::new(comm, model, fix)?,
+            None => {
+                let start = model.k.row_map().start(comm.rank());
+                let k = std::mem::replace(&mut model.k, empty()?);
+                let m = std::mem::replace(&mut model.m, empty()?);
+                return Ok(Problem::whole(model, start, k, m));
+            }
+        };
+        model.k = empty()?;
+        model.m = empty()?;
+        Ok(p)
+    }
+
+    /// The whole model as the problem, with its matrices K and M (this rank's rows from
+    /// global row `start` on).
+    fn whole(model: &FeModel, start: usize, k: DistCsr, m: DistCsr) -> Problem {
+        let nloc = k.local_nrows();
+        Problem {
+            k,
+            m,
+            model_dofs: (start..start + nloc).collect(),
+            fixed: None,
+            to_row: None,
+            node: model.dofs.node.clone(),
+            dir: model.dofs.dir.iter().map(|d| d.saturating_sub(1)).collect(),
+            coords: coords_of(model, &model.dofs.node),
+        }
     }
 
     pub fn n(&self) -> usize {

@@ -393,3 +393,28 @@ fn pcg_amg_without_coordinates_is_a_clear_error() {
     let e = craig_bampton_basis(&mut s, &rows, &o).err().expect("no coordinates").to_string();
     assert!(e.contains("coordinates"), "{e}");
 }
+
+/// `Problem::take_from` gives the problem `Problem::new` gives, free and clamped, and
+/// leaves the model its tables without the matrices.
+#[test]
+fn take_from_moves_the_matrices_and_builds_the_same_problem() {
+    let comm = Comm::single();
+    for fix in [None, Some("interface")] {
+        let mut model = bar(900);
+        let want = Problem::new(&comm, &model, fix).unwrap();
+        let got = Problem::take_from(&comm, &mut model, fix).unwrap();
+        assert_eq!(got.n(), want.n());
+        assert_eq!(got.model_dofs, want.model_dofs);
+        assert_eq!((&got.node, &got.dir), (&want.node, &want.dir));
+        let x = DistMultiVec::from_fn(&comm, want.k.row_map().clone(), 2, |i, c| (i * (c + 3) % 7) as f64);
+        for (a, b) in [(&got.k, &want.k), (&got.m, &want.m)] {
+            let mut ya = DistMultiVec::zeros(&comm, a.row_map().clone(), 2);
+            let mut yb = DistMultiVec::zeros(&comm, b.row_map().clone(), 2);
+            a.spmm(&comm, &x, &mut ya).unwrap();
+            b.spmm(&comm, &x, &mut yb).unwrap();
+            assert_eq!(ya.local_data(), yb.local_data(), "fix {fix:?}");
+        }
+        assert_eq!((model.k.nrows(), model.m.nrows()), (0, 0), "fix {fix:?}: the model keeps no matrix");
+        assert!(!model.dofs.node.is_empty() && model.sets.contains_key("interface"));
+    }
+}
