@@ -17,6 +17,11 @@ fn distributed_factorization_with_shared_fronts_equals_one_rank() {
 }
 
 #[test]
+fn eigenvalues_on_several_ranks_equal_one_rank_to_1e_12_and_are_complete() {
+    check("eigen");
+}
+
+#[test]
 fn matrix_market_and_hdf5_in_parallel() {
     check("io");
 }

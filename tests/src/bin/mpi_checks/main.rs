@@ -17,11 +17,13 @@ macro_rules! ensure {
 }
 
 mod distmat;
+mod eigen;
 mod helpers;
 mod pipeline;
 mod solver;
 
 use distmat::*;
+use eigen::*;
 use pipeline::*;
 use solver::*;
 
@@ -78,6 +80,7 @@ fn run(case: &str, comm: &Comm) -> Check {
         "bad-input" => check_bad_input(comm),
         "factor" => check_factor(comm),
         "dist-factor" => check_dist_factor(comm),
+        "eigen" => check_eigen(comm),
         "io" => check_io(comm),
         "reduce" => check_reduce(comm),
         "export" => check_export(comm),
