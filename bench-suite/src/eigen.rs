@@ -1,6 +1,7 @@
 //! Suite `eigen`: the published Krylov–Schur experiments on the largest shared model
 //! (block-size table, basis-size sweep), and 40 lowest eigenpairs against SciPy `eigsh`
-//! (ARPACK) and SLEPc Krylov–Schur timed by the peer scripts in the same run.
+//! (ARPACK) and SLEPc Krylov–Schur timed by the peer scripts in the same run; in the full
+//! run also `femor eigen` on the generated 420 k-DOF crankshaft ([`crate::eigen_large`]).
 
 use std::path::Path;
 use std::process::Command;
@@ -187,16 +188,27 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             for f in ["K.mtx.gz", "M.mtx.gz", "reference_freqs_free.txt"] {
                 std::fs::copy(Path::new(super::SHARED_MODEL).join(f), dir.join(f)).with_context(|| format!("copying {f}"))?;
             }
-            let st = Command::new("python3").arg("../shared/peers/prep.py").arg(&dir).status()?;
-            anyhow::ensure!(st.success(), "prep.py failed");
+            // the peers' inputs: without them (no SciPy here) the peers are reported as not run
+            let out = Command::new("python3").arg("../shared/peers/prep.py").arg(&dir).output();
+            if let Some(why) = match &out {
+                Ok(o) if o.status.success() => None,
+                Ok(o) => Some(format!("prep.py: {}", String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("failed"))),
+                Err(e) => Some(format!("prep.py: {e}")),
+            } {
+                for k in ["scipy_eigsh_superlu", "scipy_eigsh_cholmod", "slepc_mumps", "slepc_cholmod"] {
+                    peers[k] = json!({ "error": why });
+                }
+            }
         }
-        let d = dir.display().to_string();
-        peers["scipy_eigsh_superlu"] = peer("python3", &["../shared/peers/py_peers.py", "eigsh", &d, "splu"]);
-        peers["scipy_eigsh_cholmod"] = peer("python3", &["../shared/peers/py_peers.py", "eigsh", &d, "cholmod"]);
-        peers["slepc_mumps"] = peer("/usr/bin/python3", &["../shared/peers/slepc_eig.py", &d, "mumps"]);
-        peers["slepc_cholmod"] = peer("/usr/bin/python3", &["../shared/peers/slepc_eig.py", &d, "cholmod"]);
+        if peers.as_object().is_some_and(|o| o.is_empty()) {
+            let d = dir.display().to_string();
+            peers["scipy_eigsh_superlu"] = peer("python3", &["../shared/peers/py_peers.py", "eigsh", &d, "splu"]);
+            peers["scipy_eigsh_cholmod"] = peer("python3", &["../shared/peers/py_peers.py", "eigsh", &d, "cholmod"]);
+            peers["slepc_mumps"] = peer("/usr/bin/python3", &["../shared/peers/slepc_eig.py", &d, "mumps"]);
+            peers["slepc_cholmod"] = peer("/usr/bin/python3", &["../shared/peers/slepc_eig.py", &d, "cholmod"]);
+        }
     }
-    let v = json!({"model": name, "n": model.n(), "shift": sigma, "threads": rayon::current_num_threads(),
+    let mut v = json!({"model": name, "n": model.n(), "shift": sigma, "threads": rayon::current_num_threads(),
         "analysis_s": t_an, "factor_s": t_fac, "block_sizes": bs, "basis_sweep": sweep, "by_nev": by_nev,
         "lowest40": {"median_s": med, "spread": [lo, hi], "with_check_median_s": medc, "complete": totals.iter().all(|t| t.2),
                      "n_solves": totals[0].3, "max_rel_freq_err_vs_ccx_elastic_7_40": totals[0].4},
@@ -296,6 +308,12 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             }
         }
         md.push_str("\n(The peers do the same work as femor without the check: analysis, factorization, Krylov–Schur; they do not prove completeness. Peers run after femor in the same process tree.)\n");
+    }
+    // the large model, whole `femor eigen` processes (not in the quick run: minutes)
+    if !quick {
+        let (lv, lmd) = crate::eigen_large::drive(reps)?;
+        v["large"] = lv;
+        md.push_str(&lmd);
     }
     Ok((v, md))
 }

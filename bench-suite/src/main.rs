@@ -9,6 +9,7 @@
 //! and the peers as the scripts of `../shared/peers/`.
 
 mod eigen;
+mod eigen_large;
 mod export;
 mod factor;
 mod fuzz;
@@ -20,6 +21,10 @@ mod scaling;
 mod spmm;
 mod stability;
 mod stability_peers;
+
+/// Large blocks in their own huge-page mappings (see `femor_cli::alloc`).
+#[global_allocator]
+static ALLOC: femor_cli::alloc::MappedLarge = femor_cli::alloc::MappedLarge;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
