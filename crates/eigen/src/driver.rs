@@ -244,14 +244,18 @@ fn nearest_direct(
             let t = Instant::now();
             let c = check_completeness(comm, shifted, k, m, analysis, &opts.factor, &sol.eigenvalues, lo, count_lo, hi)?;
             time_check += t.elapsed().as_secs_f64();
-            let missing = c.expected.saturating_sub(c.found);
-            let done = c.complete || missing == 0 || rounds >= opts.max_rounds;
+            // a window proven whole can still hold fewer than n_EV (a stalled run's estimates
+            // were copies of found pairs): the rest lies beyond it
+            let short = nev.saturating_sub(sel.keep.len());
+            let missing = c.expected.saturating_sub(c.found).max(short);
+            let done = (c.complete && short == 0) || missing == 0 || rounds >= opts.max_rounds;
             completeness = Some(c);
             if done {
                 break;
             }
             tracing::info!(
-                "the inertia counts say {missing} eigenvalue(s) in ({lo:e}, {hi:e}) were missed; searching with the found ones deflated"
+                "{missing} eigenvalue(s) missing ({} found in ({lo:e}, {hi:e}), n_EV = {nev}); searching with the found ones deflated",
+                sel.keep.len()
             );
             rounds += 1;
             let (known, known_l) = (sol.vectors.clone(), sol.eigenvalues.clone());
@@ -262,13 +266,17 @@ fn nearest_direct(
             sol.stats.absorb(&stats_before);
         }
         // keep what lies in the proven window (the n_EV nearest, clusters whole)
-        if let Some(c) = &completeness {
+        if let Some(c) = completeness.as_mut() {
             if c.complete {
                 let keep: Vec<usize> =
                     (0..sol.eigenvalues.len()).filter(|&j| sol.eigenvalues[j] > c.lo && sol.eigenvalues[j] < c.hi).collect();
                 select(&mut sol, &keep)?;
                 let base = nev.min(keep.len());
                 notes.extend(crate::target::widened_note(&sol.eigenvalues, nev, keep.len() - base, scale));
+            }
+            if c.complete && sol.eigenvalues.len() < nev {
+                c.complete = false;
+                c.message = format!("only {} of the {nev} wanted eigenpairs were found ({})", sol.eigenvalues.len(), c.message);
             }
         }
     } else {
