@@ -19,7 +19,9 @@ use crate::util;
     after_help = "Examples:\n  femor eigen crank.h5 --nev 40 --json\n  femor eigen crank.h5 --nev 40 --fix clamped --block-size 4\n  femor eigen crank.h5 --window 5000,8000\n\n\
 The default shift is σ = −1e-6·‖K‖₁/‖M‖₁ (below the spectrum, so K − σM is positive definite\n\
 also for a free-free body). With --shift σ the n_EV eigenvalues nearest σ on both sides are\n\
-returned (SLEPc's target magnitude); a cluster that n_EV would cut is returned whole. The\n\
+returned (SLEPc's target magnitude); a cluster that n_EV would cut is returned whole. At or\n\
+below 0 they are the lowest n_EV of a positive semi-definite K: the factor is then made at the\n\
+default shift where it proves that shift below the spectrum (\"factor_shift\" in --json). The\n\
 completeness check counts the eigenvalues in (σ − r, σ + r), r between the farthest returned\n\
 and the next, by the inertia of K − (σ ± r)M, and compares with the number found; a failed\n\
 check ends with exit status 1 after the results are printed."
@@ -124,7 +126,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     };
     pb.set_message("factorization");
     let t = Instant::now();
-    let (factor, sigma) = shifted.factor_near(comm, k, m, &analysis, &fopts, target)?;
+    let (factor, sigma) = shifted.factor_for_target(comm, k, m, &analysis, &fopts, target)?;
     let t_fac = util::secs(t);
     let deflate = if a.rigid_exact {
         let rb = problem.rigid_body_modes(comm, &model)?;

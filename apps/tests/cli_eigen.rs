@@ -54,6 +54,7 @@ fn a_shift_inside_the_spectrum_returns_the_nearest_on_both_sides_with_clusters_w
     // the reference: the 30 lowest (6 rigid-body modes at ≈ 0, then elastic ones)
     let v = eigen_json(&d, &["--nev", "30"]);
     let reference = floats(&v, "eigenvalues");
+    let default_shift = v["factor_shift"].as_f64().unwrap();
     // M was factored once, by `generate`: the eigensolve reads what it found from the
     // file, and factors M itself where the file's facts do not cover the problem
     assert_eq!((v["mass_check_source"].as_str(), v["mass_null_dimension"].as_u64()), (Some("model file"), Some(0)), "{v}");
@@ -77,10 +78,19 @@ fn a_shift_inside_the_spectrum_returns_the_nearest_on_both_sides_with_clusters_w
     let v = eigen_json(&d, &["--nev", "3", "--shift", &format!("{l7:e}")]);
     assert_nearest(&v, &reference[..20], l7, 3);
     assert!(floats(&v, "eigenvalues").iter().any(|&l| (l - l7).abs() < 1e-8 * l7));
-    // 0 on a free body (K singular): factored beside it, the rigid-body modes returned
+    // 0 on a free body (K singular): factored at the default shift, below the spectrum,
+    // the rigid-body modes returned
     let v = eigen_json(&d, &["--nev", "2", "--shift", "0"]);
     assert_nearest(&v, &reference[..20], 0.0, 2);
     assert_eq!(floats(&v, "eigenvalues").len(), 6);
+    assert_eq!(v["factor_shift"].as_f64(), Some(default_shift), "{v}");
+    // −(2π·1 Hz)², just below the rigid-body modes: the same factor, the 12 lowest
+    let sigma = -(2.0 * std::f64::consts::PI).powi(2);
+    let v = eigen_json(&d, &["--nev", "12", "--shift", &format!("{sigma:e}")]);
+    assert_nearest(&v, &reference[..20], sigma, 12);
+    assert_eq!(v["factor_shift"].as_f64(), Some(default_shift), "{v}");
+    // a shift above the rigid-body modes is factored as given
+    assert!(eigen_json(&d, &["--nev", "3", "--shift", &format!("{l7:e}")])["factor_shift"].as_f64().unwrap() > 0.0);
 
     // fewer than the rigid-body count: the cluster whole, and why
     let (ok, out, err) = femor(&d, &["eigen", "g.h5", "--nev", "3"]);

@@ -289,6 +289,11 @@ pub fn krylov_schur(
             let (_, res) = true_residuals(comm, k, m, k_norm1, &x)?;
             t_res += tr.elapsed().as_secs_f64();
             let ok: Vec<usize> = (0..cand.len()).filter(|&c| res[c] <= opts.tol).collect();
+            tracing::trace!(
+                "restart candidates: residual estimates {:?}, true residuals {:?}",
+                cand.iter().map(|&j| est[j] / rp.theta[j].abs()).collect::<Vec<_>>(),
+                res
+            );
             for &c in &ok {
                 passing[cand[c]] = true;
             }

@@ -112,6 +112,44 @@ impl ShiftedMatrix {
         }
         Err(first)
     }
+
+    /// Factors K − σM for the pairs nearest `target`: a target at or below 0 asks, for a
+    /// positive semi-definite K, for the lowest n_EV, and they are computed at the default
+    /// shift ([`crate::default_shift`]) instead; the factor proves that shift below the
+    /// spectrum (no negative pivot), otherwise it is released and the target factored
+    /// ([`ShiftedMatrix::factor_near`]). A shift just below the rigid-body modes (such as
+    /// −(2π·1 Hz)²) would make their |θ| dwarf the rest's, whose residuals then stall at
+    /// the round-off of the Krylov relation (docs/eigen.md). The pairs are still chosen
+    /// nearest the target and proven complete around it (the driver's
+    /// [`crate::DriverOptions::target`]). Returns the factor and its shift. Collective.
+    #[allow(clippy::too_many_arguments)]
+    pub fn factor_for_target(
+        &mut self,
+        comm: &Comm,
+        k: &DistCsr,
+        m: &DistCsr,
+        analysis: &Analysis,
+        opts: &FactorOptions,
+        target: f64,
+    ) -> Result<(Factor, f64), EigenError> {
+        if !target.is_finite() {
+            return Err(EigenError::Invalid(format!("the shift must be a finite number, got {target}")));
+        }
+        if target <= 0.0 {
+            let below = crate::default_shift(comm, k, m);
+            if below != target {
+                let (f, s) = self.factor_near(comm, k, m, analysis, opts, below)?;
+                if f.stats().static_pivots == 0 && f.inertia().negative == 0 {
+                    tracing::info!(
+                        "the target σ = {target:e} lies at or below the spectrum: factored at {s:e} (below the spectrum too)"
+                    );
+                    return Ok((f, s));
+                }
+                drop(f);
+            }
+        }
+        self.factor_near(comm, k, m, analysis, opts, target)
+    }
 }
 
 /// X = (K − σM)⁻¹ B by some means other than a factorization (e.g. preconditioned CG).

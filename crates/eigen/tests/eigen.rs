@@ -100,6 +100,75 @@ fn restarts_and_locking_reach_the_same_values() {
     }
 }
 
+/// A target at or below 0 (−(2π·1 Hz)² and far below) is factored at the default shift
+/// and still gets the pairs nearest it, proven; an indefinite K (no shift at or below 0
+/// is below its spectrum) is factored at the target itself.
+#[test]
+fn a_target_at_or_below_zero_is_factored_at_the_default_shift() {
+    let (_, p) = bar(900, 10.0);
+    let comm = Comm::single();
+    let reference = dense_gen_eigs(&dense(&p.k), &dense(&p.m));
+    let default = femor_eigen::default_shift(&comm, &p.k, &p.m);
+    let fopts = FactorOptions::default();
+    for target in [-(2.0 * std::f64::consts::PI).powi(2), 0.0, -1e3 * reference[40]] {
+        let mut shifted = ShiftedMatrix::new(&comm, &p.k, &p.m, target).unwrap();
+        let analysis = Analysis::new(&comm, &shifted.a, &AnalysisOptions::default()).unwrap();
+        let (f, sigma) = shifted.factor_for_target(&comm, &p.k, &p.m, &analysis, &fopts, target).unwrap();
+        assert_eq!(sigma, default, "target {target:e}");
+        let dopts = DriverOptions {
+            ks: KrylovSchurOptions { nev: 16, block_size: 4, ..Default::default() },
+            target: Some(target),
+            ..Default::default()
+        };
+        let r = nearest_eigenpairs(&comm, &p.k, &p.m, &analysis, &mut shifted, &f, sigma, None, &dopts).unwrap();
+        let c = r.completeness.unwrap();
+        assert!(c.complete && c.lo < target && c.hi > reference[15], "target {target:e}: {}", c.message);
+        let found = r.solution.eigenvalues.len();
+        assert!((16..=18).contains(&found), "target {target:e}: {found} pairs (n_EV 16, a cut cluster whole)");
+        for j in 6..found {
+            assert!((r.solution.eigenvalues[j] - reference[j]).abs() <= 1e-8 * reference[j], "target {target:e}, λ_{j}");
+        }
+    }
+    // K − 2λ₇M: its lowest eigenvalues lie at −2λ₇ … −λ₇, the default shift inside the spectrum
+    let lift = 2.0 * reference[6];
+    let k2 = ShiftedMatrix::new(&comm, &p.k, &p.m, lift).unwrap().a;
+    let mut shifted = ShiftedMatrix::new(&comm, &k2, &p.m, 0.0).unwrap();
+    let analysis = Analysis::new(&comm, &shifted.a, &AnalysisOptions::default()).unwrap();
+    let (f, sigma) = shifted.factor_for_target(&comm, &k2, &p.m, &analysis, &fopts, 0.0).unwrap();
+    assert_eq!(sigma, 0.0);
+    assert_eq!(f.inertia().negative, reference.iter().filter(|&&l| l < lift).count());
+}
+
+/// Factored just below the rigid-body modes the far pairs stall (their estimates can be
+/// copies of found pairs); what comes back is never called complete with fewer than n_EV,
+/// and what is called complete is right.
+#[test]
+fn a_factor_at_the_rigid_body_modes_is_never_complete_and_short() {
+    let (_, p) = bar(900, 10.0);
+    let comm = Comm::single();
+    let reference = dense_gen_eigs(&dense(&p.k), &dense(&p.m));
+    let sigma = -1e-8 * reference[6];
+    let mut shifted = ShiftedMatrix::new(&comm, &p.k, &p.m, sigma).unwrap();
+    let analysis = Analysis::new(&comm, &shifted.a, &AnalysisOptions::default()).unwrap();
+    let (f, sigma) = shifted.factor_near(&comm, &p.k, &p.m, &analysis, &FactorOptions::default(), sigma).unwrap();
+    let dopts = DriverOptions {
+        ks: KrylovSchurOptions { nev: 16, block_size: 4, tol: 1e-9, ..Default::default() },
+        ..Default::default()
+    };
+    let r = nearest_eigenpairs(&comm, &p.k, &p.m, &analysis, &mut shifted, &f, sigma, None, &dopts).unwrap();
+    let c = r.completeness.unwrap();
+    let found = r.solution.eigenvalues.len();
+    eprintln!("{found} pairs, rounds {}, slices {}: {}", r.rounds, r.slices, c.message);
+    if c.complete {
+        assert!(found >= 16, "complete with {found} pairs: {}", c.message);
+        for j in 6..found {
+            assert!((r.solution.eigenvalues[j] - reference[j]).abs() <= 1e-8 * reference[j], "λ_{j}");
+        }
+    } else {
+        assert!(found < 16 || c.expected != c.found, "{}", c.message);
+    }
+}
+
 #[test]
 fn clamped_bar_and_completeness_check() {
     let (model, p) = bar(900, 10.0);
