@@ -1,7 +1,8 @@
 //! Suite `eigen`, large part: `femor eigen` as a user runs it (its own process, M's facts
 //! from the model file, the automatic block size, the inertia proof) on the generated
-//! ≥ 400 k-DOF crankshaft, at the default shift and at −(2π·1 Hz)², the shift SLEPc and
-//! ARPACK users pass: phase table, solves and peak RSS per run.
+//! ≥ 400 k-DOF crankshaft, at the default shift and at the user shifts of issue 38:
+//! −(2π·1 Hz)² (the shift SLEPc and ARPACK users pass), 0 and −10⁻³·λ₇: phase table,
+//! factor shift, solves and peak RSS per run.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -56,17 +57,21 @@ fn run(path: &std::path::Path, shift: Option<f64>) -> Result<Value> {
     Ok(v)
 }
 
-/// `reps` runs at the default shift and one at −(2π·1 Hz)²: the JSON and a markdown table.
+/// `reps` runs at the default shift, then one each at −(2π·1 Hz)², 0 and −10⁻³·λ₇ (λ₇
+/// from the first run): the JSON and a markdown table.
 pub fn drive(reps: usize) -> Result<(Value, String)> {
     let path = model_file()?;
     let mut runs = Vec::new();
     for _ in 0..reps.max(1) {
         runs.push(run(&path, None)?);
     }
-    let user = -(2.0 * std::f64::consts::PI).powi(2);
-    runs.push(run(&path, Some(user))?);
+    let f7 = runs[0]["frequencies_hz"][6].as_f64().context("the default run returned no 7th frequency")?;
+    let lambda7 = (2.0 * std::f64::consts::PI * f7).powi(2);
+    for user in [-(2.0 * std::f64::consts::PI).powi(2), 0.0, -1e-3 * lambda7] {
+        runs.push(run(&path, Some(user))?);
+    }
     let mut md = format!(
-        "\n**`femor eigen --nev 40` on the generated crankshaft** ({} DOF, {}; its own process each, one after the other, M's facts from the model file, automatic block size, inertia proof included):\n\n| shift | wall (s) | total | analysis | factor | check | solves | orthogonalization | residuals | n_BS | n_sol | complete | worst residual | peak RSS |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|\n",
+        "\n**`femor eigen --nev 40` on the generated crankshaft** ({} DOF, {}; its own process each, one after the other, M's facts from the model file, automatic block size, inertia proof included):\n\n| shift | factor shift | wall (s) | total | analysis | factor | check | solves | orthogonalization | residuals | n_BS | n_sol | complete | worst residual | peak RSS |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|\n",
         runs[0]["n"],
         LAYOUT.label()
     );
@@ -74,8 +79,9 @@ pub fn drive(reps: usize) -> Result<(Value, String)> {
         let t = |k: &str| r["times_s"][k].as_f64().map_or("–".to_string(), |x| format!("{x:.1}"));
         let peak = r["peak_rss_bytes"].as_array().and_then(|p| p.iter().filter_map(Value::as_f64).reduce(f64::max));
         md.push_str(&format!(
-            "| {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1e} | {} |\n",
+            "| {} | {:.4e} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1e} | {} |\n",
             r["shift_given"].as_f64().map_or("default".to_string(), |s| format!("{s:.3}")),
+            r["factor_shift"].as_f64().unwrap_or(f64::NAN),
             r["wall_s"].as_f64().unwrap_or(f64::NAN),
             t("total"),
             t("analysis"),
