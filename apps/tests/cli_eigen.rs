@@ -78,6 +78,8 @@ fn a_shift_inside_the_spectrum_returns_the_nearest_on_both_sides_with_clusters_w
     let v = eigen_json(&d, &["--nev", "3", "--shift", &format!("{l7:e}")]);
     assert_nearest(&v, &reference[..20], l7, 3);
     assert!(floats(&v, "eigenvalues").iter().any(|&l| (l - l7).abs() < 1e-8 * l7));
+    // a shift above the rigid-body modes is factored as given
+    assert!(v["factor_shift"].as_f64().unwrap() > 0.0);
     // 0 on a free body (K singular): factored at the default shift, below the spectrum,
     // the rigid-body modes returned
     let v = eigen_json(&d, &["--nev", "2", "--shift", "0"]);
@@ -89,8 +91,6 @@ fn a_shift_inside_the_spectrum_returns_the_nearest_on_both_sides_with_clusters_w
     let v = eigen_json(&d, &["--nev", "12", "--shift", &format!("{sigma:e}")]);
     assert_nearest(&v, &reference[..20], sigma, 12);
     assert_eq!(v["factor_shift"].as_f64(), Some(default_shift), "{v}");
-    // a shift above the rigid-body modes is factored as given
-    assert!(eigen_json(&d, &["--nev", "3", "--shift", &format!("{l7:e}")])["factor_shift"].as_f64().unwrap() > 0.0);
 
     // fewer than the rigid-body count: the cluster whole, and why
     let (ok, out, err) = femor(&d, &["eigen", "g.h5", "--nev", "3"]);

@@ -132,10 +132,8 @@ impl ShiftedMatrix {
         opts: &FactorOptions,
         target: f64,
     ) -> Result<(Factor, f64), EigenError> {
-        if !target.is_finite() {
-            return Err(EigenError::Invalid(format!("the shift must be a finite number, got {target}")));
-        }
-        if target <= 0.0 {
+        // a NaN or infinite target is refused by factor_near
+        if target.is_finite() && target <= 0.0 {
             let below = crate::default_shift(comm, k, m);
             if below != target {
                 let (f, s) = self.factor_near(comm, k, m, analysis, opts, below)?;

@@ -158,7 +158,6 @@ fn a_factor_at_the_rigid_body_modes_is_never_complete_and_short() {
     let r = nearest_eigenpairs(&comm, &p.k, &p.m, &analysis, &mut shifted, &f, sigma, None, &dopts).unwrap();
     let c = r.completeness.unwrap();
     let found = r.solution.eigenvalues.len();
-    eprintln!("{found} pairs, rounds {}, slices {}: {}", r.rounds, r.slices, c.message);
     if c.complete {
         assert!(found >= 16, "complete with {found} pairs: {}", c.message);
         for j in 6..found {
