@@ -8,7 +8,7 @@ use std::time::Duration;
 fn every_parser_survives_its_mutants() {
     let dir = std::env::temp_dir().join(format!("femor-fuzz-test-{}", std::process::id()));
     let targets = femor_tests::fuzz::targets::all(&dir).unwrap();
-    assert!(targets.len() >= 17, "{} targets", targets.len());
+    assert!(targets.len() >= 18, "{} targets", targets.len());
     let mut failures = vec![];
     for t in &targets {
         let cases = if t.name == "hdf5-model" { 150 } else { 400 };

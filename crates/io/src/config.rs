@@ -175,6 +175,56 @@ pub struct MethodConfig {
     /// moment matching: moments per expansion point (one value for all, or one each)
     #[serde(default)]
     pub moments: Vec<usize>,
+    /// moment matching and static correction: the model's named input matrix B to match
+    /// (default: `interface`'s unit loads, else `tfc.inputs`)
+    #[serde(default)]
+    pub inputs: Option<String>,
+}
+
+/// How the transfer-function points are spaced between `f_min_hz` and `f_max_hz`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Spacing {
+    #[default]
+    Linear,
+    Log,
+}
+
+/// Damping of the transfer function.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DampingConfig {
+    /// D = α M + β K
+    pub rayleigh: [f64; 2],
+}
+
+/// Checks a transfer-function band: `f_min < f_max`, both finite, `f_min > 0` for log
+/// spacing, and an explicit list of finite, non-negative, distinct frequencies. The error
+/// names the key.
+pub fn check_band(f_min: Option<f64>, f_max: Option<f64>, spacing: Spacing, list: &[f64]) -> Result<(), String> {
+    if let Some(f) = f_min.filter(|f| !(f.is_finite() && *f >= 0.0)) {
+        return Err(format!("tfc.f_min_hz = {f} must be a finite frequency ≥ 0"));
+    }
+    if let (Some(a), Some(b)) = (f_min, f_max) {
+        if a >= b {
+            return Err(format!("tfc.f_min_hz = {a} must lie below tfc.f_max_hz = {b}"));
+        }
+    }
+    if spacing == Spacing::Log && list.is_empty() && f_min.is_none_or(|f| f <= 0.0) {
+        return Err(format!(
+            "tfc.spacing = \"log\" needs tfc.f_min_hz > 0 (got {})",
+            f_min.map_or("none".to_string(), |f| f.to_string())
+        ));
+    }
+    if let Some(f) = list.iter().find(|f| !(f.is_finite() && **f >= 0.0)) {
+        return Err(format!("tfc.frequencies_hz: {f} is not a finite frequency ≥ 0"));
+    }
+    let mut sorted = list.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return Err(format!("tfc.frequencies_hz: {} Hz is listed twice", w[0]));
+    }
+    Ok(())
 }
 
 /// The transfer-function error computation.
@@ -184,9 +234,20 @@ pub struct TfcConfig {
     pub enabled: bool,
     /// upper end of the band; `None`: 1.2 × the highest retained frequency
     pub f_max_hz: Option<f64>,
+    /// lower end of the band; `None`: the grid f_max·i/points, i = 1 … points
+    pub f_min_hz: Option<f64>,
+    pub spacing: Spacing,
+    /// explicit frequencies (then `f_min_hz`, `f_max_hz`, `points` and `spacing` are unused)
+    pub frequencies_hz: Vec<f64>,
     pub points: usize,
-    /// the DOF set of inputs and (collocated) outputs
+    /// the DOF set of unit-load inputs and (collocated) outputs, when `inputs` is not given
     pub interface: String,
+    /// the model's named input matrix B (default: unit loads at `interface`)
+    pub inputs: Option<String>,
+    /// the model's named output matrix C (default: Bᵀ, collocated)
+    pub outputs: Option<String>,
+    /// damping of the transfer function (default: none, G real)
+    pub damping: Option<DampingConfig>,
     /// eigenfrequencies of the full model computed to compare with (0: none)
     pub reference_modes: usize,
     /// ranks per full-model factorization; the frequency points are spread over the
@@ -199,8 +260,14 @@ impl Default for TfcConfig {
         TfcConfig {
             enabled: true,
             f_max_hz: None,
+            f_min_hz: None,
+            spacing: Spacing::Linear,
+            frequencies_hz: vec![],
             points: 200,
             interface: "interface".into(),
+            inputs: None,
+            outputs: None,
+            damping: None,
             reference_modes: 20,
             ranks_per_frequency: 0,
         }
@@ -303,6 +370,25 @@ impl RunConfig {
         if t.enabled && t.points == 0 {
             return bad("tfc.points must be at least 1".into());
         }
+        if let Err(e) = check_band(t.f_min_hz, t.f_max_hz, t.spacing, &t.frequencies_hz) {
+            return bad(e);
+        }
+        if let Some(d) = &t.damping {
+            if let Some(c) = d.rayleigh.iter().find(|c| !(c.is_finite() && **c >= 0.0)) {
+                return bad(format!(
+                    "tfc.damping.rayleigh = {:?}: the coefficients α, β must be finite and ≥ 0 (got {c})",
+                    d.rayleigh
+                ));
+            }
+            if d.rayleigh == [0.0, 0.0] {
+                return bad("tfc.damping.rayleigh = [0, 0] is no damping: leave tfc.damping out".into());
+            }
+        }
+        for (key, name) in [("tfc.inputs", &t.inputs), ("tfc.outputs", &t.outputs)] {
+            if name.as_deref() == Some("") {
+                return bad(format!("{key} must name a matrix of the model (or be left out)"));
+            }
+        }
         if t.enabled && t.interface.is_empty() {
             return bad("tfc.interface must name a DOF set (or set tfc.enabled = false)".into());
         }
@@ -338,21 +424,26 @@ impl RunConfig {
                     if let Some(f) = m.f_max_hz.filter(|f| !(f.is_finite() && *f > 0.0)) {
                         return bad(key(&format!("f_max_hz = {f} must be a positive finite frequency")));
                     }
-                    if (m.interface.is_some() && !m.static_correction)
+                    if ((m.interface.is_some() || m.inputs.is_some()) && !m.static_correction)
                         || !m.frequencies_hz.is_empty()
                         || !m.moments.is_empty()
                         || m.orthonormalize
                         || m.constraint_solver.is_some()
                     {
-                        return bad(key("`frequencies_hz`, `moments`, `orthonormalize`, `constraint_solver` do not apply (`interface` only with `static_correction`)"));
+                        return bad(key("`frequencies_hz`, `moments`, `orthonormalize`, `constraint_solver` do not apply (`interface` and `inputs` only with `static_correction`)"));
                     }
                 }
                 MethodKind::CraigBampton => {
                     if m.interface.is_none() || m.n.is_none() {
                         return bad(key("needs `interface` (a DOF set name) and `n` (fixed-interface modes)"));
                     }
-                    if !m.frequencies_hz.is_empty() || !m.moments.is_empty() || m.f_max_hz.is_some() || m.static_correction {
-                        return bad(key("`frequencies_hz`, `moments`, `f_max_hz`, `static_correction` do not apply"));
+                    if !m.frequencies_hz.is_empty()
+                        || !m.moments.is_empty()
+                        || m.f_max_hz.is_some()
+                        || m.static_correction
+                        || m.inputs.is_some()
+                    {
+                        return bad(key("`frequencies_hz`, `moments`, `f_max_hz`, `static_correction`, `inputs` do not apply (Craig–Bampton keeps its interface set and projects tfc's B and C)"));
                     }
                 }
                 MethodKind::MomentMatching => {
@@ -483,6 +574,15 @@ write_v = true
             ("[tfc]\nf_max_hz = nan\n", "tfc.f_max_hz = NaN"),
             ("[tfc]\nf_max_hz = -1.0\n", "tfc.f_max_hz = -1"),
             ("[tfc]\npoints = 0\n", "tfc.points"),
+            ("[tfc]\nf_min_hz = 65.0\nf_max_hz = 55.0\n", "must lie below tfc.f_max_hz"),
+            ("[tfc]\nf_min_hz = 0.0\nspacing = \"log\"\n", "needs tfc.f_min_hz > 0"),
+            ("[tfc]\nspacing = \"log\"\n", "needs tfc.f_min_hz > 0"),
+            ("[tfc]\nfrequencies_hz = [61.0, -1.0]\n", "tfc.frequencies_hz: -1"),
+            ("[tfc]\nfrequencies_hz = [61.0, 61.0]\n", "listed twice"),
+            ("[tfc]\ndamping = { rayleigh = [-1.0, 0.0] }\n", "tfc.damping.rayleigh"),
+            ("[tfc]\ndamping = { rayleigh = [0.0, 0.0] }\n", "no damping"),
+            ("[tfc]\ninputs = \"\"\n", "tfc.inputs"),
+            ("[[methods]]\nkind = \"craig-bampton\"\ninterface = \"i\"\nn = 2\ninputs = \"b\"\n", "`inputs` do not apply"),
             (
                 "[[methods]]\nkind = \"moment-matching\"\ninterface = \"i\"\nfrequencies_hz = [nan]\nmoments = [1]\n",
                 "expansion frequency NaN",

@@ -156,6 +156,11 @@ pub fn couple(
 ) -> Result<(FeModel, Vec<CouplingReport>), IoError> {
     let bad = |m: String| IoError::Invalid(format!("reference nodes: {m}"));
     let nodes = model.nodes.as_ref().ok_or_else(|| bad("the model has no node coordinates".into()))?;
+    if let Some(name) = model.loads.inputs.keys().chain(model.loads.outputs.keys()).next() {
+        return Err(bad(format!(
+            "the model holds input or output matrices ({name:?}), which coupling would have to transform; couple the model without them and give the loads at the reference nodes"
+        )));
+    }
     let n = model.n();
     let map = model.k.row_map();
     let start = map.start(comm.rank());
@@ -400,6 +405,7 @@ pub fn couple(
             units: model.units.clone(),
             provenance,
             mass_facts: None,
+            loads: Default::default(),
         },
         reports,
     ))

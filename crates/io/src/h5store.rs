@@ -77,6 +77,27 @@ fn local_lower(a: &DistCsr, rank: usize) -> (Vec<u64>, Vec<u64>, Vec<f64>) {
     (indptr, cols, vals)
 }
 
+/// This rank's rows of a matrix as written: (row pointers from 0, columns, values).
+type Rows64 = (Vec<u64>, Vec<u64>, Vec<f64>);
+/// This rank's rows of a matrix as read: (row pointers from 0, columns, values).
+type Rows = (Vec<usize>, Vec<usize>, Vec<f64>);
+
+/// This rank's rows of a (rectangular) matrix, columns ascending.
+fn local_rows(a: &DistCsr) -> Rows64 {
+    let mut indptr = vec![0u64];
+    let (mut cols, mut vals) = (Vec::new(), Vec::new());
+    let mut row: Vec<(usize, f64)> = Vec::new();
+    for i in 0..a.local_nrows() {
+        row.clear();
+        row.extend(a.row(i));
+        row.sort_unstable_by_key(|e| e.0);
+        cols.extend(row.iter().map(|e| e.0 as u64));
+        vals.extend(row.iter().map(|e| e.1));
+        indptr.push(cols.len() as u64);
+    }
+    (indptr, cols, vals)
+}
+
 /// Runs `f` on each rank in turn (rank 0 first), passing a token with barriers.
 fn in_turn(comm: &Comm, mut f: impl FnMut() -> Result<(), IoError>) -> Result<(), IoError> {
     let mut result = Ok(());
@@ -95,7 +116,7 @@ fn in_turn(comm: &Comm, mut f: impl FnMut() -> Result<(), IoError>) -> Result<()
 
 /// Writes `model` to `path` (collective): temporary file, then rename.
 pub fn write_model(comm: &Comm, model: &FeModel, path: &Path) -> Result<(), IoError> {
-    for name in model.sets.keys() {
+    for name in model.sets.keys().chain(model.loads.inputs.keys()).chain(model.loads.outputs.keys()) {
         crate::model::check_set_name(name).map_err(|e| IoError::Invalid(format!("{}: {e}", path.display())))?;
     }
     // removed on failure or on a signal; renamed onto `path` on success
@@ -110,6 +131,16 @@ fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Resu
     let (mp, mc, mv) = local_lower(&model.m, rank);
     let (k_before, k_total) = comm.exscan_sum(kc.len() as u64);
     let (m_before, m_total) = comm.exscan_sum(mc.len() as u64);
+    // inputs and outputs: (group, columns, local rows, entries before this rank, total)
+    let loads: Vec<(String, usize, Rows64, u64, u64)> = [("inputs", &model.loads.inputs), ("outputs", &model.loads.outputs)]
+        .into_iter()
+        .flat_map(|(g, map)| map.iter().map(move |(name, a)| (format!("{g}/{name}"), a)))
+        .map(|(g, a)| {
+            let rows = local_rows(a);
+            let (before, total) = comm.exscan_sum(rows.1.len() as u64);
+            (g, a.ncols(), rows, before, total)
+        })
+        .collect();
     let row0 = model.k.row_map().start(rank);
     // node table: gathered on rank 0 (O(nodes) there), duplicates across ranks removed
     let nodes = model.nodes.as_ref().map(|t| {
@@ -147,6 +178,17 @@ fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Resu
                 grp.new_dataset::<u64>().shape(total as usize).create("indices").map_err(pe)?;
                 grp.new_dataset::<f64>().shape(total as usize).create("data").map_err(pe)?;
             }
+            for g in ["inputs", "outputs"] {
+                f.create_group(g).map_err(pe)?;
+            }
+            for (g, cols, _, _, total) in &loads {
+                let grp = f.create_group(g).map_err(pe)?;
+                write_str_attr(&grp, "storage", if g.starts_with("inputs") { "B" } else { "transposed" }).map_err(pe)?;
+                grp.new_attr::<u64>().create("columns").and_then(|a| a.write_scalar(&(*cols as u64))).map_err(pe)?;
+                grp.new_dataset::<u64>().shape(n + 1).create("indptr").map_err(pe)?;
+                grp.new_dataset::<u64>().shape(*total as usize).create("indices").map_err(pe)?;
+                grp.new_dataset::<f64>().shape(*total as usize).create("data").map_err(pe)?;
+            }
             let dg = f.create_group("dofs").map_err(pe)?;
             dg.new_dataset::<u64>().shape(n).create("node").map_err(pe)?;
             dg.new_dataset::<u8>().shape(n).create("direction").map_err(pe)?;
@@ -180,7 +222,9 @@ fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Resu
     let _ = has_nodes;
     in_turn(comm, || {
         let f = hdf5::File::open_rw(tmp).map_err(pe)?;
-        for (g, p, c, v, before) in [("K", &kp, &kc, &kv, k_before), ("M", &mp, &mc, &mv, m_before)] {
+        let fixed = [("K", &kp, &kc, &kv, k_before), ("M", &mp, &mc, &mv, m_before)];
+        let named = loads.iter().map(|(g, _, (p, c, v), before, _)| (g.as_str(), p, c, v, *before));
+        for (g, p, c, v, before) in fixed.into_iter().chain(named) {
             let grp = f.group(g).map_err(pe)?;
             let ptr: Vec<u64> = p.iter().map(|x| x + before).collect();
             let nl = ptr.len() - 1;
@@ -230,6 +274,10 @@ pub struct ModelHeader {
     /// M's null space and definiteness from the import (`mass_check` attribute; absent in
     /// files written before it was stored)
     pub mass_facts: Option<MassFacts>,
+    /// named inputs B and their column counts p
+    pub inputs: BTreeMap<String, u64>,
+    /// named outputs C and their row counts q
+    pub outputs: BTreeMap<String, u64>,
 }
 
 fn open_model(path: &Path) -> Result<hdf5::File, IoError> {
@@ -283,7 +331,23 @@ pub fn read_header(path: &Path) -> Result<ModelHeader, IoError> {
                 .map_err(|e| e.in_dataset("attribute mass_check"))?,
         ),
     };
+    let mut roles = [BTreeMap::new(), BTreeMap::new()];
+    for (g, map) in ["inputs", "outputs"].into_iter().zip(roles.iter_mut()) {
+        let Ok(grp) = f.group(g) else { continue };
+        for name in grp.member_names().map_err(|e| pe(e).in_dataset(g))? {
+            let at = format!("{g}/{name}");
+            let cols = grp
+                .group(&name)
+                .and_then(|m| m.attr("columns"))
+                .and_then(|a| a.read_scalar::<u64>())
+                .map_err(|e| pe(e).in_dataset(&format!("{at}: attribute columns")))?;
+            map.insert(name, cols);
+        }
+    }
+    let [inputs, outputs] = roles;
     Ok(ModelHeader {
+        inputs,
+        outputs,
         name: read_str_attr(&f, "name").unwrap_or_default(),
         n,
         nnz_k: nnz("K")?,
@@ -459,6 +523,70 @@ fn read_tables(f: &hdf5::File, path: &Path, map: &RowMap, rank: usize, has_nodes
     Ok((DofTable { node, dir }, nodes, sets))
 }
 
+/// This rank's rows of one input or output matrix (`g` = `inputs/NAME`), checked: row
+/// pointers consistent, columns below `p`, values finite.
+fn read_load_rows(f: &hdf5::File, path: &Path, g: &str, p: usize, map: &RowMap, rank: usize) -> Result<Rows, IoError> {
+    let named = |what: &'static str| move |e: hdf5::Error| h5err(path, e).in_dataset(&format!("{g}/{what}"));
+    let bad = |msg: String| IoError::Format { path: path.display().to_string(), msg: format!("{g}{msg}") };
+    let grp = f.group(g).map_err(named(""))?;
+    let rows = map.range(rank);
+    let nptr = grp.dataset("indptr").map(|d| d.size()).map_err(named("indptr"))?;
+    let nidx = grp.dataset("indices").map(|d| d.size()).map_err(named("indices"))?;
+    let ndata = grp.dataset("data").map(|d| d.size()).map_err(named("data"))?;
+    if nptr != map.n() + 1 || nidx != ndata {
+        return Err(bad(format!(": indptr has {nptr} entries (n + 1 = {} expected), indices {nidx}, data {ndata}", map.n() + 1)));
+    }
+    let ptr: Vec<u64> = grp
+        .dataset("indptr")
+        .and_then(|d| d.read_slice_1d::<u64, _>(rows.start..rows.end + 1))
+        .map_err(named("indptr"))?
+        .to_vec();
+    check_row_pointers(&ptr, rows.start, nidx as u64, rows.end == map.n()).map_err(|m| bad(format!("/indptr{m}")))?;
+    let (s, e) = (ptr[0] as usize, *ptr.last().unwrap() as usize);
+    let (cols, vals): (Vec<u64>, Vec<f64>) = if e > s {
+        (
+            grp.dataset("indices").and_then(|d| d.read_slice_1d::<u64, _>(s..e)).map_err(named("indices"))?.to_vec(),
+            grp.dataset("data").and_then(|d| d.read_slice_1d::<f64, _>(s..e)).map_err(named("data"))?.to_vec(),
+        )
+    } else {
+        (vec![], vec![])
+    };
+    if let Some(&c) = cols.iter().find(|&&c| c >= p as u64) {
+        return Err(bad(format!("/indices: column {c} is out of range (attribute columns = {p})")));
+    }
+    if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
+        return Err(bad(format!("/data: value {v} is not finite")));
+    }
+    let indptr = ptr.iter().map(|&x| (x - ptr[0]) as usize).collect();
+    Ok((indptr, cols.into_iter().map(|c| c as usize).collect(), vals))
+}
+
+/// The model file's inputs and outputs, every rank its rows. Collective.
+fn read_loads(
+    comm: &Comm,
+    f: &hdf5::File,
+    path: &Path,
+    map: &RowMap,
+    header: &ModelHeader,
+) -> Result<crate::loads::Loads, IoError> {
+    let list: Vec<(&str, &String, usize)> = [("inputs", &header.inputs), ("outputs", &header.outputs)]
+        .into_iter()
+        .flat_map(|(g, m)| m.iter().map(move |(name, &p)| (g, name, p as usize)))
+        .collect();
+    let parts = list
+        .iter()
+        .map(|(g, name, p)| read_load_rows(f, path, &format!("{g}/{name}"), *p, map, comm.rank()))
+        .collect::<Result<Vec<_>, _>>();
+    let parts = crate::agree(comm, parts)?;
+    let mut loads = crate::loads::Loads::default();
+    for ((g, name, p), (indptr, cols, vals)) in list.into_iter().zip(parts) {
+        let a = DistCsr::from_local_rows(comm, map.clone(), RowMap::uniform(p, comm.size()), indptr, cols, vals)?;
+        let target = if g == "inputs" { &mut loads.inputs } else { &mut loads.outputs };
+        target.insert(name.clone(), a);
+    }
+    Ok(loads)
+}
+
 /// Reads a model (collective): each rank reads its block of rows of a uniform row map.
 pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
     let opened = open_model(path);
@@ -475,7 +603,9 @@ pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
     let (k, m) = crate::agree(comm, km)?;
     let tables = read_tables(&f, path, &map, comm.rank(), header.has_nodes);
     let (dofs, nodes, sets) = crate::agree(comm, tables)?;
+    let loads = read_loads(comm, &f, path, &map, &header)?;
     Ok(FeModel {
+        loads,
         name: header.name,
         k,
         m,

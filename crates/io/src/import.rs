@@ -435,7 +435,21 @@ pub fn import_mtx(comm: &Comm, spec: &MtxImport, opts: &ImportOptions) -> Result
     let mut prov = provenance(comm, format!("femor import --k {} --m {}", spec.k.display(), spec.m.display()), &files)?;
     prov.notes = report.warnings.clone();
     let name = spec.k.file_stem().map(|s| s.to_string_lossy().trim_end_matches(".mtx").to_string()).unwrap_or_default();
-    Ok((FeModel { name, k, m, dofs, nodes, sets, units: Units::default(), provenance: prov, mass_facts: None }, report))
+    Ok((
+        FeModel {
+            name,
+            k,
+            m,
+            dofs,
+            nodes,
+            sets,
+            units: Units::default(),
+            provenance: prov,
+            mass_facts: None,
+            loads: Default::default(),
+        },
+        report,
+    ))
 }
 
 /// Adds the DOF set `name`: an error when the name cannot be stored or is given twice.
@@ -477,5 +491,19 @@ pub fn import_calculix(comm: &Comm, spec: &CalculixImport, opts: &ImportOptions)
     let mut prov = provenance(comm, format!("femor import --calculix {}", spec.job.display()), &files)?;
     prov.notes = report.warnings.clone();
     let name = spec.job.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    Ok((FeModel { name, k, m, dofs, nodes, sets, units: Units::default(), provenance: prov, mass_facts: None }, report))
+    Ok((
+        FeModel {
+            name,
+            k,
+            m,
+            dofs,
+            nodes,
+            sets,
+            units: Units::default(),
+            provenance: prov,
+            mass_facts: None,
+            loads: Default::default(),
+        },
+        report,
+    ))
 }

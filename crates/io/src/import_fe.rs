@@ -249,5 +249,19 @@ pub fn import_fe(comm: &Comm, spec: &FeImport, opts: &ImportOptions) -> Result<(
         .chain(report.warnings.iter().cloned())
         .collect();
     let name = kpath.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    Ok((FeModel { name, k, m, dofs, nodes, sets, units: Units::default(), provenance: prov, mass_facts: None }, report))
+    Ok((
+        FeModel {
+            name,
+            k,
+            m,
+            dofs,
+            nodes,
+            sets,
+            units: Units::default(),
+            provenance: prov,
+            mass_facts: None,
+            loads: Default::default(),
+        },
+        report,
+    ))
 }

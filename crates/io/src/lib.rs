@@ -19,11 +19,13 @@ pub mod generate;
 pub mod h5store;
 pub mod import;
 pub mod import_fe;
+pub mod loads;
 pub mod model;
 pub mod mtx;
 pub mod paths;
 pub mod result;
 pub mod sid;
+pub mod tfstore;
 
 pub use model::{DofTable, FeModel, MassFacts, NodeTable, Provenance, SourceFile, Units};
 

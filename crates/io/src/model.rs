@@ -123,6 +123,8 @@ pub struct FeModel {
     pub provenance: Provenance,
     /// M's null space and definiteness, where known (stored in the model file)
     pub mass_facts: Option<MassFacts>,
+    /// named inputs B and outputs C (stored in the model file)
+    pub loads: crate::loads::Loads,
 }
 
 /// One 64-bit word of a fingerprint from `words` (a splitmix64-style mixing chain).

@@ -41,6 +41,12 @@ pub struct ReducedModel {
     pub mr: Mat<f64>,
     pub kr: Mat<f64>,
     pub br: Mat<f64>,
+    /// C V (q × n); Brᵀ for collocated outputs
+    pub cr: Mat<f64>,
+    /// what B is: `set:NAME` (unit loads at a DOF set) or `input:NAME` ("": not recorded)
+    pub inputs: String,
+    /// what C is: `collocated` (C = Bᵀ) or `output:NAME`
+    pub outputs: String,
     pub frequencies_hz: Vec<f64>,
     pub error_columns: Vec<String>,
     /// rows of the error table (e.g. frequency, |G|, relative error)
@@ -59,6 +65,9 @@ impl Default for ReducedModel {
             mr: empty(),
             kr: empty(),
             br: empty(),
+            cr: empty(),
+            inputs: String::new(),
+            outputs: "collocated".into(),
             frequencies_hz: vec![],
             error_columns: vec![],
             error_table: empty(),
@@ -113,6 +122,9 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
             write_mat(&f, "Mr", &r.mr).map_err(pe)?;
             write_mat(&f, "Kr", &r.kr).map_err(pe)?;
             write_mat(&f, "Br", &r.br).map_err(pe)?;
+            write_mat(&f, "Cr", &r.cr).map_err(pe)?;
+            str_attr(&f, "inputs", &r.inputs).map_err(pe)?;
+            str_attr(&f, "outputs", &r.outputs).map_err(pe)?;
             f.new_dataset_builder().with_data(&r.frequencies_hz[..]).create("frequencies_hz").map_err(pe)?;
             write_mat(&f, "error_table", &r.error_table).map_err(pe)?;
             let ds = f.dataset("error_table").map_err(|e| pe(e).in_dataset("error_table"))?;
@@ -223,7 +235,15 @@ pub fn read_result(path: &Path) -> Result<ReducedModel, IoError> {
         .map_err(|e| pe(e).in_dataset("attribute columns"))?
         .as_str()
         .to_string();
+    let br = read_mat(&f, "Br").map_err(pe)?;
+    // files written before outputs were stored: collocated
+    let cr =
+        if f.dataset("Cr").is_ok() { read_mat(&f, "Cr").map_err(|e| pe(e).in_dataset("Cr"))? } else { br.transpose().to_owned() };
+    let opt = |n: &str, default: &str| if f.attr(n).is_ok() { s(n) } else { Ok(default.to_string()) };
     Ok(ReducedModel {
+        inputs: opt("inputs", "")?,
+        outputs: opt("outputs", "collocated")?,
+        cr,
         method: s("method")?,
         parameters: json("parameters")?,
         timings: json("timings")?,
@@ -231,7 +251,7 @@ pub fn read_result(path: &Path) -> Result<ReducedModel, IoError> {
         n_full: f.attr("n_full").and_then(|a| a.read_scalar::<u64>()).map_err(|e| pe(e).in_dataset("attribute n_full"))?,
         mr: read_mat(&f, "Mr").map_err(pe)?,
         kr: read_mat(&f, "Kr").map_err(pe)?,
-        br: read_mat(&f, "Br").map_err(pe)?,
+        br,
         frequencies_hz: f
             .dataset("frequencies_hz")
             .and_then(|d| d.read_raw::<f64>())
@@ -282,6 +302,9 @@ mod tests {
             mr: Mat::from_fn(3, 3, |i, j| if i == j { 1.0 } else { 0.0 }),
             kr: Mat::from_fn(3, 3, |i, j| (i + j) as f64),
             br: Mat::from_fn(3, 2, |i, j| (i * 2 + j) as f64),
+            cr: Mat::from_fn(4, 3, |i, j| (i * 3 + j) as f64 - 0.5),
+            inputs: "input:bearings".into(),
+            outputs: "output:sensors".into(),
             frequencies_hz: vec![1.0, 2.0, 3.0],
             error_columns: vec!["f_hz".into(), "rel_error".into()],
             error_table: Mat::from_fn(4, 2, |i, j| (i + 10 * j) as f64),

@@ -1,6 +1,6 @@
 //! Fuzz targets of the FE codes' matrix formats: Nastran OP4 (ASCII and binary),
-//! Harwell–Boeing, Abaqus matrix output and ANSYS's `.mapping`, each from valid seeds
-//! written from the format.
+//! Harwell–Boeing, Abaqus matrix output and ANSYS's `.mapping`, and the force patterns of
+//! `--input`, each from valid seeds written from the format.
 
 use std::path::Path;
 
@@ -104,6 +104,29 @@ pub(super) fn mapping_target(dir: &Path) -> Target {
         parse: Box::new(move |b| {
             std::fs::write(&p, b).expect("scratch file");
             outcome(dofmap::read_ansys_mapping(&p, 3))
+        }),
+    }
+}
+
+/// The force-pattern CSV of `--input` (`node,direction,value,column`) against a small
+/// generated bar: nodes and directions through its DOF table.
+pub(super) fn load_pattern_target(dir: &Path) -> Target {
+    use femor_distmat::Comm;
+    use femor_io::generate::{generate, ElementKind, GeneratorSpec, Shape};
+    use femor_io::loads::{read_load, Role};
+    let p = slot(dir, "fuzz-loads.csv");
+    let name = p.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+    let model = generate(&Comm::single(), &GeneratorSpec::new(Shape::Bar, ElementKind::Hex20, 200)).expect("a small bar");
+    let (a, b) = (model.dofs.node[0], model.dofs.node[model.n() - 1]);
+    let seed = format!("node,direction,value,column\n{a},1,1.5,1\n{a},2,-2.0,2\n# sensor\n{b},3,1e3,2\n");
+    Target {
+        name: "load-pattern",
+        seeds: vec![seed.into_bytes()],
+        dict: dict(&[",", "\n", "#", "0", "7", "100000", &a.to_string(), &b.to_string()]),
+        names: Some(name),
+        parse: Box::new(move |bytes| {
+            std::fs::write(&p, bytes).expect("scratch file");
+            outcome(read_load(&Comm::single(), &p, Role::Input, &model))
         }),
     }
 }

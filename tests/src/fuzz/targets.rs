@@ -323,5 +323,6 @@ pub fn all(dir: &Path) -> Result<Vec<Target>, String> {
         super::fe_targets::hb_target(dir),
         super::fe_targets::abaqus_target(dir),
         super::fe_targets::mapping_target(dir),
+        super::fe_targets::load_pattern_target(dir),
     ])
 }

@@ -107,6 +107,7 @@ pub(super) fn two_bars(comm: &Comm, dofs: usize) -> Result<(FeModel, NodePairs),
         units: a.units.clone(),
         provenance: a.provenance.clone(),
         mass_facts: None,
+        loads: Default::default(),
     };
     Ok((model, pairs))
 }

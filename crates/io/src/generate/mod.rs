@@ -553,6 +553,7 @@ pub fn generate(comm: &Comm, spec: &GeneratorSpec) -> Result<FeModel, IoError> {
             notes: vec![],
         },
         mass_facts: None,
+        loads: Default::default(),
     })
 }
 
