@@ -30,8 +30,14 @@ pub struct Args {
     /// Density in kg/m³
     #[arg(long, default_value_t = 7850.0)]
     density: f64,
+    /// Input matrix B NAME=FILE (Matrix Market N × p or CSV `node,direction,value,column`); repeatable
+    #[arg(long = "input", value_parser = femor_io::loads::parse_named_file)]
+    inputs: Vec<(String, PathBuf)>,
+    /// Output matrix C NAME=FILE (Matrix Market q × N or CSV `node,direction,value,row`); repeatable
+    #[arg(long = "output", value_parser = femor_io::loads::parse_named_file)]
+    outputs: Vec<(String, PathBuf)>,
     /// Output model file
-    #[arg(short, long)]
+    #[arg(short = 'o', long = "out")]
     output: PathBuf,
     /// Print one JSON object on stdout
     #[arg(long)]
@@ -39,12 +45,15 @@ pub struct Args {
 }
 
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
+    let files = femor_io::paths::Inputs::new(a.inputs.iter().chain(&a.outputs).map(|(_, p)| p.as_path()));
+    files.check_output_all(comm, &a.output)?;
     let mut spec = GeneratorSpec::new(a.shape, a.element, a.dofs);
     spec.material = Material { e: a.young, nu: a.poisson, rho: a.density };
     let pb = util::spinner(comm, "generating");
     let t = Instant::now();
     let mut model = generate(comm, &spec).context("generating the model")?;
     let t_gen = util::secs(t);
+    crate::cmd_import::attach_loads(comm, &mut model, &a.inputs, &a.outputs)?;
     pb.set_message("mass check");
     let t_mass = util::add_mass_facts(comm, &mut model)?;
     pb.set_message("writing");

@@ -8,13 +8,14 @@ use anyhow::{bail, Context, Result};
 use femor_distmat::Comm;
 use femor_io::import::{import_calculix, import_mtx, CalculixImport, ImportOptions, MtxImport};
 use femor_io::import_fe::{import_fe, FeFormat, FeImport};
+use femor_io::loads::{read_load, Role};
 use serde_json::json;
 
 use crate::util;
 
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  femor import --k K.mtx.gz --m M.mtx.gz --nodes nodes.csv --dofs dofs.csv --set interface=interface.txt -o model.h5\n  femor import --calculix models/job_mat --inp models/job_mat.inp --nset NEND -o model.h5\n  femor import --op4 kaa.op4 --k-name KAAX --m-name MAAX --dof-map grids.csv --nodes nodes.csv -o model.h5\n  femor import --hb-k K.matrix --hb-m M.matrix --mapping K.mapping -o model.h5\n  femor import --abaqus-k job_STIF1.mtx --abaqus-m job_MASS1.mtx --inp job.inp --nset BEARING -o model.h5"
+    after_help = "Examples:\n  femor import --k K.mtx.gz --m M.mtx.gz --nodes nodes.csv --dofs dofs.csv --set interface=interface.txt --input bearings=B.mtx --output sensors=C.csv -o model.h5\n  femor import --calculix models/job_mat --inp models/job_mat.inp --nset NEND -o model.h5\n  femor import --op4 kaa.op4 --k-name KAAX --m-name MAAX --dof-map grids.csv --nodes nodes.csv -o model.h5\n  femor import --hb-k K.matrix --hb-m M.matrix --mapping K.mapping -o model.h5\n  femor import --abaqus-k job_STIF1.mtx --abaqus-m job_MASS1.mtx --inp job.inp --nset BEARING -o model.h5"
 )]
 pub struct Args {
     /// Stiffness matrix (Matrix Market, optionally .gz)
@@ -65,6 +66,12 @@ pub struct Args {
     /// Named DOF set NAME=FILE (one 0-based DOF per line, # comments); repeatable
     #[arg(long = "set", value_parser = parse_set)]
     sets: Vec<(String, PathBuf)>,
+    /// Input matrix B NAME=FILE: Matrix Market N × p (columns = load cases) or CSV force pattern `node,direction,value,column` (columns from 1); repeatable
+    #[arg(long = "input", value_parser = femor_io::loads::parse_named_file)]
+    inputs: Vec<(String, PathBuf)>,
+    /// Output matrix C NAME=FILE: Matrix Market q × N or CSV `node,direction,value,row` (rows from 1); repeatable
+    #[arg(long = "output", value_parser = femor_io::loads::parse_named_file)]
+    outputs: Vec<(String, PathBuf)>,
     /// A deck node set to import as a DOF set (CalculiX); repeatable
     #[arg(long = "nset")]
     nsets: Vec<String>,
@@ -72,7 +79,7 @@ pub struct Args {
     #[arg(long)]
     allow_massless: bool,
     /// Output model file
-    #[arg(short, long)]
+    #[arg(short = 'o', long = "out")]
     output: PathBuf,
     /// Print one JSON object on stdout
     #[arg(long)]
@@ -94,7 +101,7 @@ fn named_inputs(a: &Args) -> femor_io::paths::Inputs {
     {
         inputs.add(p);
     }
-    for (_, p) in &a.sets {
+    for (_, p) in a.sets.iter().chain(&a.inputs).chain(&a.outputs) {
         inputs.add(p);
     }
     if let Some(job) = &a.calculix {
@@ -166,6 +173,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     // every file the import read (a deck's *INCLUDE files too)
     femor_io::paths::Inputs::new(model.provenance.files.iter().map(|f| std::path::Path::new(&f.path)))
         .check_output_all(comm, &a.output)?;
+    pb.set_message("inputs and outputs");
+    attach_loads(comm, &mut model, &a.inputs, &a.outputs)?;
     pb.set_message("mass check");
     let t_mass = util::add_mass_facts(comm, &mut model)?;
     pb.set_message("writing");
@@ -177,6 +186,8 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "n": model.n(), "nnz_full_k": model.k.global_nnz(comm), "output": a.output, "warnings": report.warnings,
         "symmetry_error_k": report.symmetry_error_k, "sets": model.sets.iter().map(|(k, v)| (k.clone(), v.len())).collect::<std::collections::BTreeMap<_, _>>(),
         "mass_check": model.mass_facts,
+        "inputs": model.loads.inputs.iter().map(|(k, b)| (k.clone(), b.ncols())).collect::<std::collections::BTreeMap<_, _>>(),
+        "outputs": model.loads.outputs.iter().map(|(k, c)| (k.clone(), c.ncols())).collect::<std::collections::BTreeMap<_, _>>(),
         "times_s": {"read": t_read, "mass_check": t_mass, "write": t_write}, "peak_rss_bytes": util::peak_rss_per_rank(comm),
     });
     if a.json {
@@ -184,6 +195,27 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     } else if comm.is_root() {
         eprintln!("imported {} DOF in {t_read:.2} s, written in {t_write:.2} s → {}", model.n(), a.output.display());
         mass_notes(model.mass_facts.as_ref());
+    }
+    Ok(())
+}
+
+/// Reads the named input matrices B and output matrices C into the model. Collective.
+pub(crate) fn attach_loads(
+    comm: &Comm,
+    model: &mut femor_io::FeModel,
+    inputs: &[(String, PathBuf)],
+    outputs: &[(String, PathBuf)],
+) -> Result<()> {
+    for (list, role) in [(inputs, Role::Input), (outputs, Role::Output)] {
+        let mut seen = std::collections::BTreeSet::new();
+        for (name, file) in list {
+            if !seen.insert(name) {
+                bail!("the {} name {name:?} is given twice", role.word());
+            }
+            let b = read_load(comm, file, role, model).with_context(|| format!("{} {name}", role.word()))?;
+            let target = if role == Role::Input { &mut model.loads.inputs } else { &mut model.loads.outputs };
+            target.insert(name.clone(), b);
+        }
     }
     Ok(())
 }

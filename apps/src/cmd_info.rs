@@ -25,7 +25,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let bbox = model.bounding_box(comm);
     let v = json!({
         "name": header.name, "n": header.n, "nnz_k": header.nnz_k, "nnz_m": header.nnz_m,
-        "sets": header.sets, "mass_kg": mass, "symmetry_error": sym,
+        "sets": header.sets, "inputs": header.inputs, "outputs": header.outputs, "mass_kg": mass, "symmetry_error": sym,
         "bounding_box": bbox.map(|(lo, hi)| json!({"min": lo, "max": hi})),
         "units": header.units, "provenance": header.provenance, "mass_check": header.mass_facts,
         "peak_rss_bytes": util::peak_rss_per_rank(comm),
@@ -53,6 +53,12 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         }
         for (name, size) in &header.sets {
             println!("set        {name}: {size} DOF");
+        }
+        for (name, p) in &header.inputs {
+            println!("input      {name}: B with {p} column(s)");
+        }
+        for (name, q) in &header.outputs {
+            println!("output     {name}: C with {q} row(s)");
         }
         println!("source     {}", header.provenance.source);
         for note in &header.provenance.notes {

@@ -15,6 +15,7 @@ mod cmd_plan;
 mod cmd_reduce;
 mod cmd_tfc;
 mod reduce_out;
+mod tf_out;
 
 /// Large blocks in their own huge-page mappings (see `femor_cli::alloc`).
 #[global_allocator]

@@ -104,6 +104,9 @@ pub fn write_outputs(
             mr: m.reduced.mr.clone(),
             kr: m.reduced.kr.clone(),
             br: m.reduced.br.clone(),
+            cr: m.reduced.cr.clone(),
+            inputs: report.inputs.clone(),
+            outputs: report.outputs.clone(),
             frequencies_hz: m.frequencies_hz.clone(),
             error_columns: cols,
             error_table: table,
@@ -260,7 +263,7 @@ pub fn summary_json(report: &RunReport) -> serde_json::Value {
         })
         .collect();
     json!({
-        "methods": methods,
+        "methods": methods, "inputs": report.inputs, "outputs": report.outputs,
         "reference_hz": report.reference_hz, "reference_complete": report.reference_complete,
         "tf_points": report.full_tf.as_ref().map(|t| t.frequencies_hz.len()),
         "tf_band_hz": report.full_tf.as_ref().and_then(|t| t.frequencies_hz.last().copied()),

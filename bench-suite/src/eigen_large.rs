@@ -15,10 +15,10 @@ use super::{femor_command, Layout};
 /// DOF of the generated model.
 pub const DOFS: usize = 420_000;
 
-const LAYOUT: Layout = Layout { ranks: 1, threads: 2 };
+pub const LAYOUT: Layout = Layout { ranks: 1, threads: 2 };
 
 /// The model file, generated once into the temporary directory (with M's facts).
-fn model_file() -> Result<PathBuf> {
+pub fn model_file() -> Result<PathBuf> {
     let path = std::env::temp_dir().join(format!("femor-bench-crankshaft-{DOFS}.h5"));
     if !path.is_file() {
         let part = std::env::temp_dir().join(format!("femor-bench-crankshaft-{DOFS}.part.h5"));

@@ -61,7 +61,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
     for &n in sizes {
         let v = modes.columns(0, n);
         let b = femor_distmat::DistMultiVec::zeros(&comm, v.map().clone(), 0);
-        let p = project(&comm, &model.k, &model.m, &b, &v)?;
+        let p = project(&comm, &model.k, &model.m, &b, None, &v)?;
         let red = ReducedModel { method: "modal".into(), mr: p.mr, kr: p.kr, n_full: model.n() as u64, ..Default::default() };
         let mut times = vec![];
         let mut inv_times = vec![];

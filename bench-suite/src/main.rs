@@ -22,6 +22,7 @@ mod scaling;
 mod spmm;
 mod stability;
 mod stability_peers;
+mod tf_scale;
 
 /// Large blocks in their own huge-page mappings (see `femor_cli::alloc`).
 #[global_allocator]

@@ -143,7 +143,7 @@ pub fn worker(comm: &Comm, dofs: usize, reps: usize, iterative: bool) -> Result<
     let cb = craig_bampton_basis(&mut session, &rows, &o)?;
     let cb_s = util::secs(t);
     let b = problem.unit_loads(comm, &rows);
-    let red = project(comm, &problem.k, &problem.m, &b, &cb.v)?;
+    let red = project(comm, &problem.k, &problem.m, &b, None, &cb.v)?;
     let freqs: Vec<f64> = reduced_eigenvalues(red.kr.as_ref(), red.mr.as_ref())?.into_iter().map(hz).collect();
     // the full model's eigenfrequencies for the errors (direct worker, shared model only)
     let reference: Vec<f64> = if !iterative && dofs == 0 {

@@ -65,7 +65,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
     let rows = problem.rows_of(&model.sets["interface"], "interface")?;
     let b = problem.unit_loads(&comm, &rows);
     let t = Instant::now();
-    let full = full_transfer(&mut session, &b, &frequency_grid(f_max, points), RanksPerPoint::Auto)?;
+    let full = full_transfer(&mut session, &b, None, &frequency_grid(f_max, points), RanksPerPoint::Auto)?;
     let t_full = util::secs(t);
     let mut out = Vec::new();
     for (family, body) in &methods {
@@ -77,7 +77,7 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
         let r = femor_mor::pipeline::run(&comm, &model, &cfg, |_| {})?;
         let total = util::secs(t);
         let m = &r.methods[0];
-        let red = reduced_transfer_function(&m.reduced.kr, &m.reduced.mr, &m.reduced.br, &full.frequencies_hz);
+        let red = reduced_transfer_function(&m.reduced.kr, &m.reduced.mr, &m.reduced.br, &m.reduced.cr, &full.frequencies_hz);
         let c = error_curve(&full, &red, &reference);
         let fe: Vec<f64> = reference.iter().zip(&m.frequencies_hz).skip(6).take(20).map(|(&f, &g)| (g - f).abs() / f).collect();
         out.push(json!({"family": family, "label": m.label, "n": m.reduced.kr.nrows(), "time_s": total,
@@ -136,6 +136,13 @@ pub fn drive(quick: bool, _reps: usize) -> Result<(Value, String)> {
             r["near_resonance_points"],
             t("freq_err_max_20")
         ));
+    }
+    if !quick {
+        let (tv, tmd) = crate::tf_scale::drive()?;
+        md.push_str(&tmd);
+        let mut v = v;
+        v["transfer_function_scale"] = tv;
+        return Ok((v, md));
     }
     Ok((v, md))
 }

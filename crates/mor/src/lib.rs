@@ -28,9 +28,10 @@
 //! The steps a reader follows: [`problem`] (K, M, the clamped variant, input sets),
 //! [`session`] (the shared analysis, factorizations and modes), one module per method
 //! ([`modal`], [`cms`], [`krylov`]), [`project`], [`tfc`] (transfer functions and their
-//! error), [`pipeline`] (a whole configured run).
+//! error; [`damped`] for Rayleigh damping), [`pipeline`] (a whole configured run).
 
 pub mod cms;
+pub mod damped;
 pub mod error;
 pub mod export;
 pub mod invariants;

@@ -6,11 +6,13 @@ use std::time::Instant;
 
 use faer::Mat;
 use femor_distmat::{Comm, DistMultiVec};
-use femor_io::config::{MethodConfig, MethodKind, OrderingChoice, RunConfig};
+use femor_io::config::{MethodConfig, MethodKind, OrderingChoice, RunConfig, TfcConfig};
+use femor_io::loads::Role;
 use femor_io::model::FeModel;
 use femor_multifrontal::{AnalysisOptions, FactorOptions, Ordering};
 
 use crate::cms::{constraint_solver_from_config, craig_bampton_basis, ConstraintSolver, CraigBamptonOptions};
+use crate::damped::{damped_full_transfer, damped_reduced_transfer, Rayleigh};
 use crate::krylov::{moment_matching_basis, MomentMatchingOptions};
 use crate::modal::{modal_basis, ModalOptions, RIGID_FRACTION};
 use crate::problem::{named_set, Problem};
@@ -18,7 +20,7 @@ use crate::project::{project, Projected};
 use crate::reduced::{hz, reduced_eigenvalues};
 use crate::session::{Session, Timings};
 use crate::tfc::{
-    error_curve, frequency_grid, full_transfer, reduced_transfer_function, ErrorCurve, RanksPerPoint, TransferFunction,
+    band_points, error_curve, full_transfer, reduced_transfer_function, ErrorCurve, RanksPerPoint, TransferFunction,
 };
 use crate::MorError;
 
@@ -51,6 +53,9 @@ pub struct RunReport {
     /// whether the inertia count proved the reference modes complete
     pub reference_complete: Option<bool>,
     pub full_tf: Option<TransferFunction>,
+    /// what B and C are ([`io_names`])
+    pub inputs: String,
+    pub outputs: String,
     pub timings: Timings,
     pub time_total_s: f64,
 }
@@ -128,10 +133,86 @@ fn validate(model: &FeModel, config: &RunConfig) -> Result<(), MorError> {
             }
         }
     }
-    if config.tfc.enabled {
-        named_set(model, &config.tfc.interface)?;
+    let loads = &model.loads;
+    match &config.tfc.inputs {
+        Some(name) => {
+            loads.get(Role::Input, name)?;
+        }
+        None => {
+            named_set(model, &config.tfc.interface)?;
+        }
+    }
+    if let Some(name) = &config.tfc.outputs {
+        let c = loads.get(Role::Output, name)?;
+        if config.tfc.inputs.is_none() && c.ncols() == 0 {
+            return Err(MorError::Invalid(format!("output {name:?} has no rows")));
+        }
+    }
+    for (i, m) in config.methods.iter().enumerate() {
+        if let Some(name) = &m.inputs {
+            loads.get(Role::Input, name).map_err(|e| MorError::Invalid(format!("methods[{i}]: {e}")))?;
+        }
     }
     Ok(())
+}
+
+/// B and C (as Cᵀ; `None`: C = Bᵀ) of the transfer function, and the inputs of each
+/// method: a named input matrix, or unit loads at a DOF set.
+struct Io<'a> {
+    comm: &'a Comm,
+    model: &'a FeModel,
+    problem: &'a Problem,
+}
+
+impl Io<'_> {
+    /// Unit loads at a named DOF set.
+    fn unit(&self, set: &str) -> Result<DistMultiVec, MorError> {
+        let rows = self.problem.rows_of(named_set(self.model, set)?, set)?;
+        Ok(self.problem.unit_loads(self.comm, &rows))
+    }
+
+    /// A named input or output matrix on the problem's rows.
+    fn named(&self, role: Role, name: &str) -> Result<DistMultiVec, MorError> {
+        self.problem.load_vectors(self.comm, self.model.loads.get(role, name)?)
+    }
+
+    /// The transfer function's B: `tfc.inputs`, or unit loads at `tfc.interface`.
+    fn tfc_b(&self, t: &TfcConfig) -> Result<DistMultiVec, MorError> {
+        match &t.inputs {
+            Some(name) => self.named(Role::Input, name),
+            None => self.unit(&t.interface),
+        }
+    }
+
+    /// The transfer function's Cᵀ (`None`: collocated, C = Bᵀ).
+    fn tfc_ct(&self, t: &TfcConfig) -> Result<Option<DistMultiVec>, MorError> {
+        t.outputs.as_deref().map(|name| self.named(Role::Output, name)).transpose()
+    }
+
+    /// A method's B: its `inputs`, else unit loads at its `interface`, else tfc's B.
+    fn method_b(&self, m: &MethodConfig, t: &TfcConfig) -> Result<DistMultiVec, MorError> {
+        match (&m.inputs, &m.interface) {
+            (Some(name), _) => self.named(Role::Input, name),
+            (None, Some(set)) => self.unit(set),
+            (None, None) => self.tfc_b(t),
+        }
+    }
+
+    /// What a method's B is, for its parameters.
+    fn method_b_name(m: &MethodConfig, t: &TfcConfig) -> String {
+        match (&m.inputs, &m.interface, &t.inputs) {
+            (Some(name), _, _) | (None, None, Some(name)) => format!("input {name}"),
+            (None, Some(set), _) => format!("unit loads at {set}"),
+            (None, None, None) => format!("unit loads at {}", t.interface),
+        }
+    }
+}
+
+/// What the transfer function's inputs and outputs are, by name (for result files).
+pub fn io_names(t: &TfcConfig) -> (String, String) {
+    let b = t.inputs.as_ref().map_or_else(|| format!("set:{}", t.interface), |n| format!("input:{n}"));
+    let c = t.outputs.as_ref().map_or_else(|| "collocated".to_string(), |n| format!("output:{n}"));
+    (b, c)
 }
 
 /// Runs every method of `config` on `model`. Collective.
@@ -141,10 +222,9 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
     let problem = Problem::new(comm, model, None)?;
     let mut session = Session::new(comm, &problem);
     configure(&mut session, config);
-    let inputs = |name: &str| -> Result<DistMultiVec, MorError> {
-        let rows = problem.rows_of(named_set(model, name)?, name)?;
-        Ok(problem.unit_loads(comm, &rows))
-    };
+    let io = Io { comm, model, problem: &problem };
+    let tfc_b = io.tfc_b(&config.tfc)?;
+    let tfc_ct = io.tfc_ct(&config.tfc)?;
     // the modes are computed once, for the largest count anyone needs
     let n_modal = config.methods.iter().filter(|m| m.kind == MethodKind::Modal).filter_map(|m| m.n).max().unwrap_or(0);
     let n_ref = config.tfc.reference_modes;
@@ -167,12 +247,13 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
         let iface_name = m.interface.clone().unwrap_or_else(|| config.tfc.interface.clone());
         let (v, retained_hz, params) = match m.kind {
             MethodKind::Modal => {
-                let b = if m.static_correction { Some(inputs(&iface_name)?) } else { None };
+                let b = if m.static_correction { Some(io.method_b(m, &config.tfc)?) } else { None };
                 let o = ModalOptions { n: m.n, f_max_hz: m.f_max_hz, static_correction: m.static_correction };
                 let mb = modal_basis(&mut session, Some(model), &o, b.as_ref())?;
                 let last = hz(*mb.eigenvalues.last().unwrap());
                 let p = serde_json::json!({"n_modes": mb.eigenvalues.len(), "rigid_body_modes": mb.rigid, "exact_rigid_body_modes": mb.exact_rigid,
-                    "static_correction_columns": mb.static_columns, "static_correction_steps": mb.static_steps, "interface": m.static_correction.then_some(&iface_name)});
+                    "static_correction_columns": mb.static_columns, "static_correction_steps": mb.static_steps,
+                    "inputs": m.static_correction.then(|| Io::method_b_name(m, &config.tfc))});
                 (mb.v, last, p)
             }
             MethodKind::CraigBampton => {
@@ -199,19 +280,18 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                 (cb.v, last, p)
             }
             MethodKind::MomentMatching => {
-                let b = inputs(&iface_name)?;
+                let b = io.method_b(m, &config.tfc)?;
                 let o = MomentMatchingOptions { frequencies_hz: m.frequencies_hz.clone(), moments: m.moments.clone() };
                 let kb = moment_matching_basis(&mut session, &b, &o)?;
                 let last = m.frequencies_hz.iter().cloned().fold(0.0, f64::max);
-                let p = serde_json::json!({"interface": iface_name, "frequencies_hz": m.frequencies_hz, "moments": m.moments,
+                let p = serde_json::json!({"inputs": Io::method_b_name(m, &config.tfc), "frequencies_hz": m.frequencies_hz, "moments": m.moments,
                     "columns_per_point": kb.stats.columns, "deflated_per_point": kb.stats.deflated, "n_solves": kb.stats.n_solves});
                 (kb.v, last, p)
             }
         };
         let time_basis_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let b = inputs(&config.tfc.interface)?;
-        let reduced = project(comm, &problem.k, &problem.m, &b, &v)?;
+        let reduced = project(comm, &problem.k, &problem.m, &tfc_b, tfc_ct.as_ref(), &v)?;
         let time_project_s = t.elapsed().as_secs_f64();
         let freqs: Vec<f64> = reduced_eigenvalues(reduced.kr.as_ref(), reduced.mr.as_ref())?.into_iter().map(hz).collect();
         let frequency_errors =
@@ -233,25 +313,37 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
     }
     let mut full_tf = None;
     if config.tfc.enabled {
-        let f_max = config.tfc.f_max_hz.unwrap_or_else(|| 1.2 * methods.iter().map(|m| m.retained_hz).fold(0.0, f64::max));
+        let t = &config.tfc;
+        let f_max = t.f_max_hz.unwrap_or_else(|| 1.2 * methods.iter().map(|m| m.retained_hz).fold(0.0, f64::max));
+        let f_max = if t.frequencies_hz.is_empty() { f_max } else { t.frequencies_hz.iter().cloned().fold(0.0, f64::max) };
         if f_max.is_nan() || f_max <= 0.0 {
             return Err(MorError::Invalid("the transfer-function band is empty: set tfc.f_max_hz".into()));
         }
-        if config.tfc.points == 0 {
-            return Err(MorError::Invalid("tfc.points must be at least 1".into()));
-        }
-        let grid = frequency_grid(f_max, config.tfc.points);
+        let grid = band_points(t.f_min_hz, f_max, t.points, t.spacing, &t.frequencies_hz)?;
         progress(&format!("transfer function of the full model at {} frequencies", grid.len()));
-        let b = inputs(&config.tfc.interface)?;
-        let full = full_transfer(&mut session, &b, &grid, RanksPerPoint::from_config(config.tfc.ranks_per_frequency))?;
+        let damping =
+            t.damping.as_ref().map(|d| Rayleigh::new(d.rayleigh[0], d.rayleigh[1])).transpose().map_err(MorError::Invalid)?;
+        let full = match &damping {
+            None => {
+                full_transfer(&mut session, &tfc_b, tfc_ct.as_ref(), &grid, RanksPerPoint::from_config(t.ranks_per_frequency))?
+            }
+            Some(d) => damped_full_transfer(&mut session, &tfc_b, tfc_ct.as_ref(), &grid, d)?,
+        };
         for mr in methods.iter_mut() {
-            let red = reduced_transfer_function(&mr.reduced.kr, &mr.reduced.mr, &mr.reduced.br, &full.frequencies_hz);
+            let r = &mr.reduced;
+            let red = match &damping {
+                None => reduced_transfer_function(&r.kr, &r.mr, &r.br, &r.cr, &full.frequencies_hz),
+                Some(d) => damped_reduced_transfer(&r.kr, &r.mr, &r.br, &r.cr, &full.frequencies_hz, d),
+            };
             mr.curve = Some(error_curve(&full, &red, &reference_hz));
             mr.reduced_tf = Some(red);
         }
         full_tf = Some(full);
     }
+    let (inputs, outputs) = io_names(&config.tfc);
     Ok(RunReport {
+        inputs,
+        outputs,
         methods,
         reference_hz,
         reference_complete,

@@ -151,6 +151,40 @@ impl Problem {
         b
     }
 
+    /// A model input B (or output Cᵀ), N × p in model DOF, as a dense block on the
+    /// problem's rows; rows of a clamped DOF are dropped (a load there acts on the support).
+    /// Collective.
+    pub fn load_vectors(&self, comm: &Comm, a: &DistCsr) -> Result<DistMultiVec, MorError> {
+        if a.nrows() != self.model_n() {
+            return Err(MorError::Invalid(format!(
+                "an input or output matrix of {} rows for a model of {} DOF",
+                a.nrows(),
+                self.model_n()
+            )));
+        }
+        let Some(map) = &self.to_row else {
+            return Ok(femor_io::loads::to_multivec(comm, a));
+        };
+        let start = a.row_map().start(comm.rank());
+        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
+        for i in 0..a.local_nrows() {
+            if let Some(row) = map[start + i] {
+                for (j, x) in a.row(i) {
+                    r.push(row);
+                    c.push(j);
+                    v.push(x);
+                }
+            }
+        }
+        let moved = DistCsr::from_triplets(comm, self.k.row_map().clone(), a.col_map().clone(), &r, &c, &v)?;
+        Ok(femor_io::loads::to_multivec(comm, &moved))
+    }
+
+    /// DOF of the model the problem came from.
+    fn model_n(&self) -> usize {
+        self.to_row.as_ref().map_or(self.n(), |m| m.len())
+    }
+
     /// Exact rigid-body modes from the node coordinates (M-orthonormal). Collective.
     pub fn rigid_body_modes(&self, comm: &Comm, model: &FeModel) -> Result<DistMultiVec, MorError> {
         let nodes = model

@@ -41,12 +41,12 @@ pub fn reduced_eigenpairs(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>) -> Result<(V
     Ok((lambda, y))
 }
 
-/// G̃(s) = Brᵀ (Kr − s Mr)⁻¹ Br.
-pub fn reduced_transfer(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>, br: MatRef<'_, f64>, s: f64) -> Mat<f64> {
+/// G̃(s) = Cr (Kr − s Mr)⁻¹ Br.
+pub fn reduced_transfer(kr: MatRef<'_, f64>, mr: MatRef<'_, f64>, br: MatRef<'_, f64>, cr: MatRef<'_, f64>, s: f64) -> Mat<f64> {
     let n = kr.nrows();
     let a = Mat::from_fn(n, n, |i, j| kr[(i, j)] - s * mr[(i, j)]);
     let x = a.partial_piv_lu().solve(br);
-    br.transpose() * &x
+    cr * &x
 }
 
 /// ‖A − B‖_F / ‖A‖_F.

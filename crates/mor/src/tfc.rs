@@ -1,7 +1,9 @@
-//! The transfer-function calculator: G(f) = Bᵀ(K − (2πf)²M)⁻¹B of the full model (one
-//! numeric factorization per frequency, the analysis reused) and of a reduced model
-//! (dense), and the relative error ‖G − G̃‖_F / ‖G‖_F per frequency. With more ranks than
-//! one factorization needs, the frequency points are spread over groups of ranks.
+//! The transfer-function calculator: G(f) = C(K − (2πf)²M)⁻¹B of the full model (one
+//! numeric factorization per frequency, the analysis reused, the p columns of B solved as
+//! one block) and of a reduced model (dense), and the relative error ‖G − G̃‖_F / ‖G‖_F
+//! per frequency. C = Bᵀ (collocated) unless outputs are given. With more ranks than one
+//! factorization needs, the frequency points are spread over groups of ranks. Damped
+//! transfer functions are in [`crate::damped`].
 
 use std::time::Instant;
 
@@ -14,11 +16,14 @@ use crate::reduced::{reduced_transfer, relative_error};
 use crate::session::Session;
 use crate::MorError;
 
-/// G at each frequency of a list.
+/// G (q × p) at each frequency of a list.
 #[derive(Clone, Debug)]
 pub struct TransferFunction {
     pub frequencies_hz: Vec<f64>,
+    /// G, or its real part when damped
     pub g: Vec<Mat<f64>>,
+    /// the imaginary part of G (empty: undamped, G real)
+    pub g_im: Vec<Mat<f64>>,
     pub time_s: f64,
     /// rank groups that shared the frequency points (1: all ranks factor every point)
     pub groups: usize,
@@ -29,13 +34,65 @@ pub struct TransferFunction {
 impl TransferFunction {
     /// ‖G(f)‖_F per frequency.
     pub fn norms(&self) -> Vec<f64> {
-        self.g.iter().map(|g| g.as_ref().norm_l2()).collect()
+        (0..self.g.len()).map(|i| self.norm_at(i)).collect()
+    }
+
+    /// ‖G‖_F at point i (real and imaginary parts together).
+    fn norm_at(&self, i: usize) -> f64 {
+        let re = self.g[i].as_ref().norm_l2();
+        let im = self.g_im.get(i).map_or(0.0, |m| m.as_ref().norm_l2());
+        re.hypot(im)
+    }
+
+    /// Whether G is complex (a damped transfer function).
+    pub fn is_complex(&self) -> bool {
+        !self.g_im.is_empty()
     }
 }
 
 /// `points` frequencies evenly spaced in (0, f_max].
 pub fn frequency_grid(f_max_hz: f64, points: usize) -> Vec<f64> {
     (1..=points).map(|i| f_max_hz * i as f64 / points as f64).collect()
+}
+
+/// The points of a band: the explicit list (sorted) when given; else `points` frequencies
+/// from `f_min` to `f_max` (both included, `points` ≥ 2; one point: `f_max`), evenly
+/// spaced or in geometric progression; without `f_min`, the grid (0, f_max] of
+/// [`frequency_grid`].
+pub fn band_points(
+    f_min_hz: Option<f64>,
+    f_max_hz: f64,
+    points: usize,
+    spacing: femor_io::config::Spacing,
+    list: &[f64],
+) -> Result<Vec<f64>, MorError> {
+    femor_io::config::check_band(f_min_hz, Some(f_max_hz), spacing, list).map_err(MorError::Invalid)?;
+    if !list.is_empty() {
+        let mut l = list.to_vec();
+        l.sort_by(f64::total_cmp);
+        return Ok(l);
+    }
+    if points == 0 {
+        return Err(MorError::Invalid("the band needs at least one point".into()));
+    }
+    let log = spacing == femor_io::config::Spacing::Log;
+    let Some(f0) = f_min_hz else {
+        if log {
+            return Err(MorError::Invalid("log spacing needs f_min > 0".into()));
+        }
+        return Ok(frequency_grid(f_max_hz, points));
+    };
+    if points == 1 {
+        return Ok(vec![f_max_hz]);
+    }
+    let t = |i: usize| i as f64 / (points - 1) as f64;
+    Ok((0..points)
+        .map(|i| match (log, i) {
+            (_, i) if i == points - 1 => f_max_hz,
+            (true, i) => f0 * (f_max_hz / f0).powf(t(i)),
+            (false, i) => f0 + (f_max_hz - f0) * t(i),
+        })
+        .collect())
 }
 
 /// How many ranks each full-model factorization gets; the frequency points are spread
@@ -118,8 +175,8 @@ fn factor_near(f0: f64, mut factor: impl FnMut(f64) -> Result<Factor, FactorErro
     }
 }
 
-/// The full model's transfer function at `freqs` for inputs (and collocated outputs) `b`.
-/// A frequency that lands exactly on an eigenfrequency (K − ω²M singular) is moved up by
+/// The full model's transfer function at `freqs` for inputs `b` and outputs `ct` (Cᵀ,
+/// N × q; `None`: C = Bᵀ). A frequency that lands exactly on an eigenfrequency (K − ω²M singular) is moved up by
 /// 1e-7 relative and the moved value is what the result lists.
 ///
 /// With more ranks than one factorization needs (`ranks`), the communicator is split into
@@ -128,6 +185,7 @@ fn factor_near(f0: f64, mut factor: impl FnMut(f64) -> Result<Factor, FactorErro
 pub fn full_transfer(
     session: &mut Session<'_>,
     b: &DistMultiVec,
+    ct: Option<&DistMultiVec>,
     freqs: &[f64],
     ranks: RanksPerPoint,
 ) -> Result<TransferFunction, MorError> {
@@ -144,7 +202,7 @@ pub fn full_transfer(
     };
     let groups = (comm.size() / per_point).clamp(1, freqs.len().max(1));
     if groups > 1 {
-        return grouped_transfer(session, b, freqs, groups, t);
+        return grouped_transfer(session, b, ct, freqs, groups, t);
     }
     let mut g = Vec::with_capacity(freqs.len());
     let mut used = Vec::with_capacity(freqs.len());
@@ -153,16 +211,17 @@ pub fn full_transfer(
         let (f, factor, tries) = factor_near(f0, |s| session.factor_at(s))?;
         factorizations += tries;
         let x = factor.solve(comm, b)?;
-        g.push(DistMultiVec::gram(comm, b, &x)?);
+        g.push(DistMultiVec::gram(comm, ct.unwrap_or(b), &x)?);
         used.push(f);
     }
-    Ok(TransferFunction { frequencies_hz: used, g, time_s: t.elapsed().as_secs_f64(), groups: 1, factorizations })
+    Ok(TransferFunction { frequencies_hz: used, g, g_im: vec![], time_s: t.elapsed().as_secs_f64(), groups: 1, factorizations })
 }
 
 /// [`full_transfer`] over `groups` rank groups: group j takes the points j, j + groups, …
 fn grouped_transfer(
     session: &mut Session<'_>,
     b: &DistMultiVec,
+    ct: Option<&DistMultiVec>,
     freqs: &[f64],
     groups: usize,
     t: Instant,
@@ -174,7 +233,9 @@ fn grouped_transfer(
     let k = rg.replicate_csr(comm, &problem.k)?;
     let m = rg.replicate_csr(comm, &problem.m)?;
     let bb = rg.replicate_multivec(comm, b)?;
+    let cc = ct.map(|c| rg.replicate_multivec(comm, c)).transpose()?;
     let p = b.ncols();
+    let q = ct.map_or(p, |c| c.ncols());
     tracing::info!("transfer function: {} frequency points over {} groups of ranks", freqs.len(), rg.count());
     // per point: index, frequency used, factorizations, G column-major
     let mut results: Vec<f64> = Vec::new();
@@ -189,9 +250,9 @@ fn grouped_transfer(
                 Factor::new(sub, &analysis, &sh.a, &session.factor_opts)
             })?;
             let x = factor.solve(sub, &bb)?;
-            let g = DistMultiVec::gram(sub, &bb, &x)?;
+            let g = DistMultiVec::gram(sub, cc.as_ref().unwrap_or(&bb), &x)?;
             results.extend([i as f64, f, tries as f64]);
-            results.extend((0..p).flat_map(|c| (0..p).map(move |r| (r, c))).map(|(r, c)| g[(r, c)]));
+            results.extend((0..p).flat_map(|c| (0..q).map(move |r| (r, c))).map(|(r, c)| g[(r, c)]));
         }
         Ok(())
     })();
@@ -220,26 +281,40 @@ fn grouped_transfer(
         )));
     }
     let mut used = freqs.to_vec();
-    let mut g = vec![Mat::<f64>::zeros(p, p); freqs.len()];
+    let mut g = vec![Mat::<f64>::zeros(q, p); freqs.len()];
     let mut factorizations = 0;
-    for chunk in all.iter().flat_map(|r| r.chunks_exact(3 + p * p)) {
+    for chunk in all.iter().flat_map(|r| r.chunks_exact(3 + q * p)) {
         let i = chunk[0] as usize;
         used[i] = chunk[1];
         factorizations += chunk[2] as usize;
-        g[i] = Mat::from_fn(p, p, |r, c| chunk[3 + c * p + r]);
+        g[i] = Mat::from_fn(q, p, |r, c| chunk[3 + c * q + r]);
     }
     session.timings.factorizations += factorizations;
-    Ok(TransferFunction { frequencies_hz: used, g, time_s: t.elapsed().as_secs_f64(), groups: rg.count(), factorizations })
+    Ok(TransferFunction {
+        frequencies_hz: used,
+        g,
+        g_im: vec![],
+        time_s: t.elapsed().as_secs_f64(),
+        groups: rg.count(),
+        factorizations,
+    })
 }
 
-/// The reduced model's transfer function at the same frequencies.
-pub fn reduced_transfer_function(kr: &Mat<f64>, mr: &Mat<f64>, br: &Mat<f64>, freqs: &[f64]) -> TransferFunction {
+/// The reduced model's transfer function G̃ = Cr(Kr − ω²Mr)⁻¹Br at the same frequencies.
+pub fn reduced_transfer_function(kr: &Mat<f64>, mr: &Mat<f64>, br: &Mat<f64>, cr: &Mat<f64>, freqs: &[f64]) -> TransferFunction {
     let t = Instant::now();
     let g = freqs
         .iter()
-        .map(|&f| reduced_transfer(kr.as_ref(), mr.as_ref(), br.as_ref(), (2.0 * std::f64::consts::PI * f).powi(2)))
+        .map(|&f| reduced_transfer(kr.as_ref(), mr.as_ref(), br.as_ref(), cr.as_ref(), (2.0 * std::f64::consts::PI * f).powi(2)))
         .collect();
-    TransferFunction { frequencies_hz: freqs.to_vec(), g, time_s: t.elapsed().as_secs_f64(), groups: 1, factorizations: 0 }
+    TransferFunction {
+        frequencies_hz: freqs.to_vec(),
+        g,
+        g_im: vec![],
+        time_s: t.elapsed().as_secs_f64(),
+        groups: 1,
+        factorizations: 0,
+    }
 }
 
 /// Relative error per frequency, and its summary over the band.
@@ -257,10 +332,27 @@ pub struct ErrorCurve {
     pub near_resonance_points: usize,
 }
 
+/// ‖G − G̃‖_F / ‖G‖_F at point i, over real and imaginary parts.
+fn point_error(full: &TransferFunction, reduced: &TransferFunction, i: usize) -> f64 {
+    if !full.is_complex() && !reduced.is_complex() {
+        return relative_error(full.g[i].as_ref(), reduced.g[i].as_ref());
+    }
+    let zero = Mat::<f64>::zeros(full.g[i].nrows(), full.g[i].ncols());
+    let im = |t: &TransferFunction| if t.is_complex() { t.g_im[i].clone() } else { zero.clone() };
+    let (d_re, d_im) = (&full.g[i] - &reduced.g[i], im(full) - im(reduced));
+    let d = d_re.as_ref().norm_l2().hypot(d_im.as_ref().norm_l2());
+    let n = full.norm_at(i);
+    if n > 0.0 {
+        d / n
+    } else {
+        d
+    }
+}
+
 /// Compares full and reduced transfer functions; `full_eigenfrequencies_hz` marks the
 /// resonances (points within 0.5 % of one are counted apart).
 pub fn error_curve(full: &TransferFunction, reduced: &TransferFunction, full_eigenfrequencies_hz: &[f64]) -> ErrorCurve {
-    let e: Vec<f64> = full.g.iter().zip(&reduced.g).map(|(a, b)| relative_error(a.as_ref(), b.as_ref())).collect();
+    let e: Vec<f64> = (0..full.g.len()).map(|i| point_error(full, reduced, i)).collect();
     let near: Vec<bool> = full
         .frequencies_hz
         .iter()

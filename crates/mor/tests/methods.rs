@@ -88,7 +88,7 @@ fn craig_bampton_converges_from_above() {
             constraint_solver: Default::default(),
         };
         let cb = craig_bampton_basis(&mut s, &rows, &o).unwrap();
-        let red = project(&comm, &p.k, &p.m, &b, &cb.v).unwrap();
+        let red = project(&comm, &p.k, &p.m, &b, None, &cb.v).unwrap();
         let lr = reduced_eigenvalues(red.kr.as_ref(), red.mr.as_ref()).unwrap();
         // flexible modes 7..12: above the full ones (Rayleigh–Ritz) and decreasing in n_i
         for j in 6..12 {
@@ -112,13 +112,13 @@ fn craig_bampton_converges_from_above() {
         constraint_solver: Default::default(),
     };
     let cbo = craig_bampton_basis(&mut s, &rows, &o).unwrap();
-    let red = project(&comm, &p.k, &p.m, &b, &cbo.v).unwrap();
+    let red = project(&comm, &p.k, &p.m, &b, None, &cbo.v).unwrap();
     for i in 0..red.mr.nrows() {
         assert!((red.mr[(i, i)] - 1.0).abs() < 1e-10);
     }
     let o2 = CraigBamptonOptions { orthonormalize: false, ..o };
     let cb = craig_bampton_basis(&mut s, &rows, &o2).unwrap();
-    let red2 = project(&comm, &p.k, &p.m, &b, &cb.v).unwrap();
+    let red2 = project(&comm, &p.k, &p.m, &b, None, &cb.v).unwrap();
     let (l1, l2) = (
         reduced_eigenvalues(red.kr.as_ref(), red.mr.as_ref()).unwrap(),
         reduced_eigenvalues(red2.kr.as_ref(), red2.mr.as_ref()).unwrap(),
@@ -170,7 +170,7 @@ fn moment_matching_matches_the_transfer_function_and_its_derivatives() {
     let kb =
         moment_matching_basis(&mut s, &b, &MomentMatchingOptions { frequencies_hz: freqs.clone(), moments: q.clone() }).unwrap();
     assert_eq!(kb.v.ncols(), 3 * rows.len() - kb.stats.deflated.iter().sum::<usize>());
-    let red = project(&comm, &p.k, &p.m, &b, &kb.v).unwrap();
+    let red = project(&comm, &p.k, &p.m, &b, None, &kb.v).unwrap();
     for (&f, &qj) in freqs.iter().zip(&q) {
         let sigma = (2.0 * std::f64::consts::PI * f).powi(2);
         // one-sided projection of a symmetric system matches 2q moments
@@ -183,7 +183,7 @@ fn moment_matching_matches_the_transfer_function_and_its_derivatives() {
     }
     // one point, one block moment: m₀ and m₁ match, m₂ does not (the check can fail)
     let kb = moment_matching_basis(&mut s, &b, &MomentMatchingOptions { frequencies_hz: vec![300.0], moments: vec![1] }).unwrap();
-    let red = project(&comm, &p.k, &p.m, &b, &kb.v).unwrap();
+    let red = project(&comm, &p.k, &p.m, &b, None, &kb.v).unwrap();
     let sigma = (2.0 * std::f64::consts::PI * 300.0f64).powi(2);
     let fm = full_moments(&mut s, &b, sigma, 3);
     let rm = reduced_moments(&red.kr, &red.mr, &red.br, sigma, 3);
@@ -338,7 +338,7 @@ fn craig_bampton_with_pcg_amg_equals_the_direct_one() {
         constraint_solver: Default::default(),
     };
     let cbd = craig_bampton_basis(&mut s, &rows, &direct).unwrap();
-    let red_d = project(&comm, &p.k, &p.m, &b, &cbd.v).unwrap();
+    let red_d = project(&comm, &p.k, &p.m, &b, None, &cbd.v).unwrap();
     let ld = reduced_eigenvalues(red_d.kr.as_ref(), red_d.mr.as_ref()).unwrap();
     for smoother in
         [SmootherKind::Chebyshev { degree: 2, ratio: 20.0 }, SmootherKind::SymmetricGaussSeidel { sweeps: 1, damping: 1.0 }]
@@ -365,7 +365,7 @@ fn craig_bampton_with_pcg_amg_equals_the_direct_one() {
         for (a, d) in cbi.fixed_interface_eigenvalues.iter().zip(&cbd.fixed_interface_eigenvalues) {
             assert!((a - d).abs() < 1e-8 * d, "{smoother:?}: fixed-interface eigenvalue {a} vs {d}");
         }
-        let red_i = project(&comm, &p.k, &p.m, &b, &cbi.v).unwrap();
+        let red_i = project(&comm, &p.k, &p.m, &b, None, &cbi.v).unwrap();
         let li = reduced_eigenvalues(red_i.kr.as_ref(), red_i.mr.as_ref()).unwrap();
         for j in 6..li.len() {
             assert!((li[j] - ld[j]).abs() < 1e-8 * ld[j], "{smoother:?}: reduced eigenvalue {j}: {} vs {}", li[j], ld[j]);

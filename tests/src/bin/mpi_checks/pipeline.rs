@@ -140,7 +140,7 @@ reference_modes = 14
     let full1 = r1.full_tf.as_ref().unwrap();
     let freqs = &full1.frequencies_hz[..7];
     for (per_point, groups) in [(2, (comm.size() / 2).max(1)), (comm.size(), 1)] {
-        let tf = full_transfer(&mut session, &b, freqs, RanksPerPoint::Fixed(per_point)).map_err(|e| e.to_string())?;
+        let tf = full_transfer(&mut session, &b, None, freqs, RanksPerPoint::Fixed(per_point)).map_err(|e| e.to_string())?;
         ensure!(tf.groups == groups, "{per_point} ranks per point: {} groups, expected {groups}", tf.groups);
         for (i, g) in tf.g.iter().enumerate() {
             let d = (g - &full1.g[i]).norm_l2();
