@@ -18,7 +18,7 @@ use femor_distmat::{Comm, DistCsr, ReduceOp};
 use sha2::{Digest, Sha256};
 
 use crate::calculix;
-use crate::model::{DofTable, FeModel, NodeTable, Provenance, SourceFile, Units};
+use crate::model::{DofTable, FeModel, NodeTable, Provenance, SourceFile};
 use crate::mtx::{self, Triangle};
 use crate::IoError;
 
@@ -435,21 +435,7 @@ pub fn import_mtx(comm: &Comm, spec: &MtxImport, opts: &ImportOptions) -> Result
     let mut prov = provenance(comm, format!("femor import --k {} --m {}", spec.k.display(), spec.m.display()), &files)?;
     prov.notes = report.warnings.clone();
     let name = spec.k.file_stem().map(|s| s.to_string_lossy().trim_end_matches(".mtx").to_string()).unwrap_or_default();
-    Ok((
-        FeModel {
-            name,
-            k,
-            m,
-            dofs,
-            nodes,
-            sets,
-            units: Units::default(),
-            provenance: prov,
-            mass_facts: None,
-            loads: Default::default(),
-        },
-        report,
-    ))
+    Ok((FeModel::imported(name, (k, m), dofs, nodes, sets, prov), report))
 }
 
 /// Adds the DOF set `name`: an error when the name cannot be stored or is given twice.
@@ -491,19 +477,5 @@ pub fn import_calculix(comm: &Comm, spec: &CalculixImport, opts: &ImportOptions)
     let mut prov = provenance(comm, format!("femor import --calculix {}", spec.job.display()), &files)?;
     prov.notes = report.warnings.clone();
     let name = spec.job.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    Ok((
-        FeModel {
-            name,
-            k,
-            m,
-            dofs,
-            nodes,
-            sets,
-            units: Units::default(),
-            provenance: prov,
-            mass_facts: None,
-            loads: Default::default(),
-        },
-        report,
-    ))
+    Ok((FeModel::imported(name, (k, m), dofs, nodes, sets, prov), report))
 }

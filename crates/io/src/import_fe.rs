@@ -26,7 +26,7 @@ use crate::import::{
     check_and_build, collect_sets, local_dof_table, local_node_table, provenance, read_dof_csv, read_node_csv, ImportOptions,
     ImportReport,
 };
-use crate::model::{FeModel, Units};
+use crate::model::FeModel;
 use crate::IoError;
 
 /// Which files hold K and M.
@@ -249,19 +249,5 @@ pub fn import_fe(comm: &Comm, spec: &FeImport, opts: &ImportOptions) -> Result<(
         .chain(report.warnings.iter().cloned())
         .collect();
     let name = kpath.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    Ok((
-        FeModel {
-            name,
-            k,
-            m,
-            dofs,
-            nodes,
-            sets,
-            units: Units::default(),
-            provenance: prov,
-            mass_facts: None,
-            loads: Default::default(),
-        },
-        report,
-    ))
+    Ok((FeModel::imported(name, (k, m), dofs, nodes, sets, prov), report))
 }

@@ -166,6 +166,30 @@ impl FeModel {
         format!("{:016x}{:016x}", mix(&[lo, self.n() as u64]), mix(&[hi, lo]))
     }
 
+    /// A model as an import builds it: default units, no mass facts yet, no inputs or
+    /// outputs.
+    pub fn imported(
+        name: String,
+        (k, m): (DistCsr, DistCsr),
+        dofs: DofTable,
+        nodes: Option<NodeTable>,
+        sets: BTreeMap<String, Vec<usize>>,
+        provenance: Provenance,
+    ) -> FeModel {
+        FeModel {
+            name,
+            k,
+            m,
+            dofs,
+            nodes,
+            sets,
+            units: Units::default(),
+            provenance,
+            mass_facts: None,
+            loads: Default::default(),
+        }
+    }
+
     /// Number of DOF.
     pub fn n(&self) -> usize {
         self.k.nrows()

@@ -137,7 +137,6 @@ pub fn damped_full_transfer(
         g.push(DistMultiVec::gram(comm, out, &xr)?);
         g_im.push(DistMultiVec::gram(comm, out, &xi)?);
     }
-    let _ = nloc;
     Ok(TransferFunction {
         frequencies_hz: freqs.to_vec(),
         g,

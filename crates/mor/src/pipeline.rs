@@ -143,10 +143,7 @@ fn validate(model: &FeModel, config: &RunConfig) -> Result<(), MorError> {
         }
     }
     if let Some(name) = &config.tfc.outputs {
-        let c = loads.get(Role::Output, name)?;
-        if config.tfc.inputs.is_none() && c.ncols() == 0 {
-            return Err(MorError::Invalid(format!("output {name:?} has no rows")));
-        }
+        loads.get(Role::Output, name)?;
     }
     for (i, m) in config.methods.iter().enumerate() {
         if let Some(name) = &m.inputs {
