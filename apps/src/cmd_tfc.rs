@@ -90,6 +90,15 @@ enum SpacingArg {
     Log,
 }
 
+impl SpacingArg {
+    fn spacing(self) -> Spacing {
+        match self {
+            SpacingArg::Linear => Spacing::Linear,
+            SpacingArg::Log => Spacing::Log,
+        }
+    }
+}
+
 /// What B and C are: the options first, then what the first result recorded.
 fn io_names(a: &Args, first: &ReducedModel) -> (String, String) {
     let inputs = match (&a.inputs, first.inputs.as_str()) {
@@ -110,11 +119,7 @@ fn check_options(a: &Args) -> Result<Option<Rayleigh>> {
     if a.points == 0 {
         bail!("--points must be at least 1");
     }
-    let spacing = match a.spacing {
-        SpacingArg::Linear => Spacing::Linear,
-        SpacingArg::Log => Spacing::Log,
-    };
-    femor_io::config::check_band(a.f_min, a.f_max, spacing, &a.frequencies).map_err(|e| {
+    femor_io::config::check_band(a.f_min, a.f_max, a.spacing.spacing(), &a.frequencies).map_err(|e| {
         anyhow::anyhow!(
             "{}",
             e.replace("tfc.f_min_hz", "--f-min")
@@ -171,8 +176,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     if f_max <= 0.0 {
         bail!("no positive frequency in the result files: give --f-max");
     }
-    let spacing = if matches!(a.spacing, SpacingArg::Log) { Spacing::Log } else { Spacing::Linear };
-    let grid = band_points(a.f_min, f_max, a.points, spacing, &a.frequencies)?;
+    let grid = band_points(a.f_min, f_max, a.points, a.spacing.spacing(), &a.frequencies)?;
     let mut session = Session::new(comm, &problem);
     let reference: Vec<f64> = if a.reference_modes > 0 {
         session.lowest_modes(a.reference_modes)?.solution.eigenvalues.iter().map(|&l| hz(l)).collect()

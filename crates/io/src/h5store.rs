@@ -389,10 +389,11 @@ fn check_row_pointers(ptr: &[u64], first: usize, nnz: u64, last: bool) -> Result
     Ok(())
 }
 
-/// Reads one lower-triangle matrix's rows `rows` and expands it to both triangles.
-fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowMap) -> Result<DistCsr, IoError> {
+/// This rank's rows of the CSR matrix in group `g` (rows of `map`), checked: the three
+/// arrays agree in length with n and each other, and the row pointers are consistent.
+fn read_csr_rows(f: &hdf5::File, path: &Path, g: &str, map: &RowMap, rank: usize) -> Result<Rows, IoError> {
     let named = |what: &'static str| move |e: hdf5::Error| h5err(path, e).in_dataset(&format!("{g}/{what}"));
-    let rows = map.range(comm.rank());
+    let rows = map.range(rank);
     let grp = f.group(g).map_err(named(""))?;
     let bad = |msg: String| IoError::Format { path: path.display().to_string(), msg };
     let size = |what: &'static str| grp.dataset(what).map(|d| d.size()).map_err(named(what));
@@ -410,7 +411,7 @@ fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowM
         .to_vec();
     check_row_pointers(&ptr, rows.start, nidx as u64, rows.end == map.n()).map_err(|m| bad(format!("{g}/indptr{m}")))?;
     let (s, e) = (ptr[0] as usize, *ptr.last().unwrap() as usize);
-    // the arrays as read (no copies: on one rank they are the whole lower triangle)
+    // the arrays as read (no copies: on one rank they are the whole matrix)
     let (cols, vals): (Vec<u64>, Vec<f64>) = if e > s {
         (
             grp.dataset("indices")
@@ -423,14 +424,17 @@ fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowM
     } else {
         (vec![], vec![])
     };
-    let indptr: Vec<usize> = ptr.iter().map(|&p| (p - ptr[0]) as usize).collect();
-    let cols: Vec<usize> = cols.into_iter().map(|c| c as usize).collect();
-    for (li, i) in rows.clone().enumerate() {
+    let indptr = ptr.iter().map(|&p| (p - ptr[0]) as usize).collect();
+    Ok((indptr, cols.into_iter().map(|c| c as usize).collect(), vals))
+}
+
+/// Reads one lower-triangle matrix's rows `rows` and expands it to both triangles.
+fn read_sym_matrix(comm: &Comm, f: &hdf5::File, path: &Path, g: &str, map: &RowMap) -> Result<DistCsr, IoError> {
+    let bad = |msg: String| IoError::Format { path: path.display().to_string(), msg };
+    let (indptr, cols, vals) = read_csr_rows(f, path, g, map, comm.rank())?;
+    for (li, i) in map.range(comm.rank()).enumerate() {
         if let Some(&j) = cols[indptr[li]..indptr[li + 1]].iter().find(|&&j| j > i || j >= map.n()) {
-            return Err(IoError::Format {
-                path: path.display().to_string(),
-                msg: format!("{g}: entry ({i}, {j}) is not in the lower triangle"),
-            });
+            return Err(bad(format!("{g}: entry ({i}, {j}) is not in the lower triangle")));
         }
     }
     DistCsr::from_lower_rows(comm, map.clone(), &indptr, &cols, &vals).map_err(|e| bad(format!("{g}: {e}")))
@@ -523,42 +527,18 @@ fn read_tables(f: &hdf5::File, path: &Path, map: &RowMap, rank: usize, has_nodes
     Ok((DofTable { node, dir }, nodes, sets))
 }
 
-/// This rank's rows of one input or output matrix (`g` = `inputs/NAME`), checked: row
-/// pointers consistent, columns below `p`, values finite.
+/// This rank's rows of one input or output matrix (`g` = `inputs/NAME`), checked as
+/// [`read_csr_rows`] does, with columns below `p` and finite values.
 fn read_load_rows(f: &hdf5::File, path: &Path, g: &str, p: usize, map: &RowMap, rank: usize) -> Result<Rows, IoError> {
-    let named = |what: &'static str| move |e: hdf5::Error| h5err(path, e).in_dataset(&format!("{g}/{what}"));
     let bad = |msg: String| IoError::Format { path: path.display().to_string(), msg: format!("{g}{msg}") };
-    let grp = f.group(g).map_err(named(""))?;
-    let rows = map.range(rank);
-    let nptr = grp.dataset("indptr").map(|d| d.size()).map_err(named("indptr"))?;
-    let nidx = grp.dataset("indices").map(|d| d.size()).map_err(named("indices"))?;
-    let ndata = grp.dataset("data").map(|d| d.size()).map_err(named("data"))?;
-    if nptr != map.n() + 1 || nidx != ndata {
-        return Err(bad(format!(": indptr has {nptr} entries (n + 1 = {} expected), indices {nidx}, data {ndata}", map.n() + 1)));
-    }
-    let ptr: Vec<u64> = grp
-        .dataset("indptr")
-        .and_then(|d| d.read_slice_1d::<u64, _>(rows.start..rows.end + 1))
-        .map_err(named("indptr"))?
-        .to_vec();
-    check_row_pointers(&ptr, rows.start, nidx as u64, rows.end == map.n()).map_err(|m| bad(format!("/indptr{m}")))?;
-    let (s, e) = (ptr[0] as usize, *ptr.last().unwrap() as usize);
-    let (cols, vals): (Vec<u64>, Vec<f64>) = if e > s {
-        (
-            grp.dataset("indices").and_then(|d| d.read_slice_1d::<u64, _>(s..e)).map_err(named("indices"))?.to_vec(),
-            grp.dataset("data").and_then(|d| d.read_slice_1d::<f64, _>(s..e)).map_err(named("data"))?.to_vec(),
-        )
-    } else {
-        (vec![], vec![])
-    };
-    if let Some(&c) = cols.iter().find(|&&c| c >= p as u64) {
+    let (indptr, cols, vals) = read_csr_rows(f, path, g, map, rank)?;
+    if let Some(&c) = cols.iter().find(|&&c| c >= p) {
         return Err(bad(format!("/indices: column {c} is out of range (attribute columns = {p})")));
     }
     if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
         return Err(bad(format!("/data: value {v} is not finite")));
     }
-    let indptr = ptr.iter().map(|&x| (x - ptr[0]) as usize).collect();
-    Ok((indptr, cols.into_iter().map(|c| c as usize).collect(), vals))
+    Ok((indptr, cols, vals))
 }
 
 /// The model file's inputs and outputs, every rank its rows. Collective.

@@ -40,6 +40,16 @@ pub enum FeFormat {
     Abaqus { k: PathBuf, m: PathBuf },
 }
 
+impl FeFormat {
+    /// The files holding K and M (the same file for OP4).
+    pub fn km_files(&self) -> (&Path, &Path) {
+        match self {
+            FeFormat::Op4 { file, .. } => (file, file),
+            FeFormat::Hb { k, m } | FeFormat::Abaqus { k, m } => (k, m),
+        }
+    }
+}
+
 impl Default for FeFormat {
     fn default() -> Self {
         FeFormat::Hb { k: PathBuf::new(), m: PathBuf::new() }
@@ -77,12 +87,8 @@ fn parse(spec: &FeImport) -> Result<Parsed, IoError> {
     // every row of K holds at least its diagonal: a size beyond the entries is a wrong
     // header or a cut file (and would allocate for rows that do not exist)
     if p.k.nrows > p.k.vals.len() {
-        let file = match &spec.format {
-            FeFormat::Op4 { file, .. } => file,
-            FeFormat::Hb { k, .. } | FeFormat::Abaqus { k, .. } => k,
-        };
         return Err(IoError::Format {
-            path: file.display().to_string(),
+            path: spec.format.km_files().0.display().to_string(),
             msg: format!(
                 "K has {} rows but only {} nonzero entries: rows without any entry (a wrong size or a cut file)",
                 p.k.nrows,
@@ -143,7 +149,11 @@ fn dof_map(spec: &FeImport, n: usize) -> Result<Vec<(u64, u8)>, IoError> {
         }
         (None, Some(p)) => dofmap::read_ansys_mapping(p, n),
         (Some(p), None) => {
-            let header = std::fs::read_to_string(p).map_err(|e| IoError::Io { path: p.display().to_string(), cause: e })?;
+            // the header line alone tells the two layouts apart
+            let mut header = String::new();
+            std::fs::File::open(p)
+                .and_then(|f| std::io::BufRead::read_line(&mut std::io::BufReader::new(f), &mut header))
+                .map_err(|e| IoError::Io { path: p.display().to_string(), cause: e })?;
             match header.lines().next().map(|l| l.split(',').count()) {
                 Some(3) => read_dof_csv(p, n),
                 _ => dofmap::read_grid_csv(p, n),
@@ -155,10 +165,8 @@ fn dof_map(spec: &FeImport, n: usize) -> Result<Vec<(u64, u8)>, IoError> {
 
 /// The files an import reads, in the order a user named them.
 fn files(spec: &FeImport) -> Vec<&Path> {
-    let mut f: Vec<&Path> = match &spec.format {
-        FeFormat::Op4 { file, .. } => vec![file],
-        FeFormat::Hb { k, m } | FeFormat::Abaqus { k, m } => vec![k, m],
-    };
+    let (k, m) = spec.format.km_files();
+    let mut f: Vec<&Path> = if matches!(spec.format, FeFormat::Op4 { .. }) { vec![k] } else { vec![k, m] };
     f.extend([&spec.dof_map, &spec.mapping, &spec.nodes, &spec.inp].into_iter().flatten().map(|p| p.as_path()));
     f.extend(spec.sets.iter().map(|s| s.1.as_path()));
     f
@@ -190,10 +198,7 @@ pub fn import_fe(comm: &Comm, spec: &FeImport, opts: &ImportOptions) -> Result<(
     let mut n = [parsed.as_ref().map_or(0, |p| p.k.nrows as u64)];
     comm.broadcast(&mut n, 0);
     let n = n[0] as usize;
-    let (kpath, mpath) = match &spec.format {
-        FeFormat::Op4 { file, .. } => (file.clone(), file.clone()),
-        FeFormat::Hb { k, m } | FeFormat::Abaqus { k, m } => (k.clone(), m.clone()),
-    };
+    let (kpath, mpath) = spec.format.km_files();
     let mut labelled = [u8::from(parsed.as_ref().is_some_and(|p| p.labels.is_some()))];
     comm.broadcast(&mut labelled, 0);
     let all: Vec<(u64, u8)> = if labelled[0] == 1 {
@@ -209,15 +214,15 @@ pub fn import_fe(comm: &Comm, spec: &FeImport, opts: &ImportOptions) -> Result<(
         Some(p) => (Some(p.k), Some(p.m), p.note),
         None => (None, None, String::new()),
     };
-    let (k, sk) = symmetric_csr(comm, k, n, &kpath)?;
-    let (m, sm) = symmetric_csr(comm, m, n, &mpath)?;
-    let stored: Vec<String> = [(sk, &kpath, "K"), (sm, &mpath, "M")]
+    let (k, sk) = symmetric_csr(comm, k, n, kpath)?;
+    let (m, sm) = symmetric_csr(comm, m, n, mpath)?;
+    let stored: Vec<String> = [(sk, kpath, "K"), (sm, mpath, "M")]
         .iter()
         .filter(|e| e.0 == Stored::OneTriangle)
         .map(|(_, p, what)| format!("{}: {what} holds one triangle, mirrored", p.display()))
         .collect();
     let dofs = local_dof_table(comm, &k, &all);
-    let (k, m, dofs) = check_and_build(comm, k, m, (&kpath, &mpath), dofs, opts, &mut report)?;
+    let (k, m, dofs) = check_and_build(comm, k, m, (kpath, mpath), dofs, opts, &mut report)?;
     let deck = match &spec.inp {
         Some(p) => Some(crate::calculix::read_deck(p)?),
         None => None,
