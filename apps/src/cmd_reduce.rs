@@ -30,10 +30,44 @@ pub struct Args {
     /// Threads per rank (default: solver.threads, 0 = all cores)
     #[arg(long)]
     threads: Option<usize>,
+    /// Reduce to this relative TF error over --band instead of the configured methods (one
+    /// adaptive method with the inputs of [tfc])
+    #[arg(long, requires = "band")]
+    target_error: Option<f64>,
+    /// The band F1,F2 (Hz) of --target-error
+    #[arg(long, value_delimiter = ',', num_args = 2, requires = "target_error")]
+    band: Option<Vec<f64>>,
+    /// Largest basis of --target-error (default: 40 columns per input, at least 200)
+    #[arg(long, requires = "target_error")]
+    max_size: Option<usize>,
+    /// A target not met within the size cap is not an error (the best model and its
+    /// certificate are written either way)
+    #[arg(long)]
+    allow_partial: bool,
+}
+
+/// The configuration with the command line's adaptive method in place of its methods.
+fn with_adaptive(mut config: RunConfig, a: &Args) -> Result<RunConfig> {
+    if let (Some(eps), Some(band)) = (a.target_error, &a.band) {
+        let text = format!(
+            "model = \"m\"\n[[methods]]\nkind = \"adaptive\"\ntarget_error = {eps:e}\nband_hz = [{:e}, {:e}]\n{}",
+            band[0],
+            band[1],
+            a.max_size.map(|c| format!("max_size = {c}\n")).unwrap_or_default()
+        );
+        let m = RunConfig::from_toml_str(&text, "the command line (--target-error, --band)")?;
+        config.methods = m.methods;
+    }
+    if a.allow_partial {
+        for m in config.methods.iter_mut().filter(|m| m.kind == femor_io::config::MethodKind::Adaptive) {
+            m.allow_partial = true;
+        }
+    }
+    Ok(config)
 }
 
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
-    let config = RunConfig::from_path(&a.config)?;
+    let config = with_adaptive(RunConfig::from_path(&a.config)?, &a)?;
     let threads = a.threads.or((config.solver.threads > 0).then_some(config.solver.threads));
     util::set_threads(threads)?;
     // the model path is relative to the configuration file
@@ -65,6 +99,12 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         reduce_out::print_table(&report);
         for p in &written {
             println!("wrote {}", p.display());
+        }
+    }
+    // a target not met: the best model is written, and the exit status says so
+    for (m, c) in report.methods.iter().zip(&config.methods) {
+        if let Some(cert) = m.certificate.as_ref().filter(|cert| !cert.certified() && !c.allow_partial) {
+            anyhow::bail!("{}: {} (the best model is in the result file; --allow-partial makes this exit 0)", m.label, cert.message);
         }
     }
     Ok(())

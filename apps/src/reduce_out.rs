@@ -17,6 +17,7 @@ pub fn kind_name(k: femor_io::config::MethodKind) -> &'static str {
         femor_io::config::MethodKind::Modal => "modal",
         femor_io::config::MethodKind::CraigBampton => "craig-bampton",
         femor_io::config::MethodKind::MomentMatching => "moment-matching",
+        femor_io::config::MethodKind::Adaptive => "adaptive",
     }
 }
 
@@ -110,6 +111,7 @@ pub fn write_outputs(
             frequencies_hz: m.frequencies_hz.clone(),
             error_columns: cols,
             error_table: table,
+            certificate: m.certificate.clone(),
         };
         let path = result_path(file, k, &m.label, count);
         inputs.check_output_all(comm, &path)?;
@@ -307,6 +309,11 @@ pub fn print_table(report: &RunReport) {
             .unwrap_or_default(),
         report.time_total_s
     );
+    for m in &report.methods {
+        if let Some(c) = &m.certificate {
+            println!("{}: {}", m.label, c.message);
+        }
+    }
     if let Some(c) = report.reference_complete {
         println!(
             "reference modes of the full model: {} ({})",

@@ -144,6 +144,8 @@ pub enum MethodKind {
     Modal,
     CraigBampton,
     MomentMatching,
+    /// moment matching to a requested transfer-function error over a band
+    Adaptive,
 }
 
 /// One reduction to compute; keys not used by its kind must be absent.
@@ -179,6 +181,68 @@ pub struct MethodConfig {
     /// (default: `interface`'s unit loads, else `tfc.inputs`)
     #[serde(default)]
     pub inputs: Option<String>,
+    /// adaptive: the relative TF error ‖G − G̃‖_F / ‖G‖_F to reach over the band, in (0, 1)
+    #[serde(default)]
+    pub target_error: Option<f64>,
+    /// adaptive: the band [f₁, f₂] (Hz)
+    #[serde(default)]
+    pub band_hz: Vec<f64>,
+    /// adaptive: the largest basis it may build (default: 40 columns per input, at most N/2)
+    #[serde(default)]
+    pub max_size: Option<usize>,
+    /// adaptive: check points spread over the band where the true error is computed
+    #[serde(default)]
+    pub check_points: Option<usize>,
+    /// adaptive: candidate points of the error estimate
+    #[serde(default)]
+    pub candidates: Option<usize>,
+    /// adaptive: a target not met within `max_size` is not an error (the best model is
+    /// returned either way, with its certificate)
+    #[serde(default)]
+    pub allow_partial: bool,
+}
+
+impl MethodConfig {
+    /// Whether a key that only the adaptive method reads is set.
+    fn has_adaptive_keys(&self) -> bool {
+        self.target_error.is_some()
+            || !self.band_hz.is_empty()
+            || self.max_size.is_some()
+            || self.check_points.is_some()
+            || self.candidates.is_some()
+            || self.allow_partial
+    }
+
+    /// The adaptive method's checks (values that need no model).
+    fn validate_adaptive(&self) -> Result<(), String> {
+        match self.target_error {
+            None => return Err("needs `target_error` (the relative TF error to reach) and `band_hz = [f1, f2]`".into()),
+            Some(e) if !(e > 0.0 && e < 1.0) => {
+                return Err(format!("target_error = {e} must lie in (0, 1) (a relative error)"))
+            }
+            _ => {}
+        }
+        let [f1, f2] = self.band_hz[..] else {
+            return Err(format!("band_hz must be [f1, f2] (two frequencies in Hz), got {} value(s)", self.band_hz.len()));
+        };
+        if !(f1.is_finite() && f2.is_finite() && f1 >= 0.0 && f1 < f2) {
+            return Err(format!("band_hz = [{f1}, {f2}] must satisfy 0 ≤ f1 < f2 (finite, in Hz)"));
+        }
+        if self.check_points == Some(0) || self.candidates.is_some_and(|c| c < 2) {
+            return Err("check_points must be at least 1 and candidates at least 2".into());
+        }
+        if self.n.is_some()
+            || self.f_max_hz.is_some()
+            || self.static_correction
+            || self.orthonormalize
+            || self.constraint_solver.is_some()
+            || !self.frequencies_hz.is_empty()
+            || !self.moments.is_empty()
+        {
+            return Err("`n`, `f_max_hz`, `static_correction`, `orthonormalize`, `constraint_solver`, `frequencies_hz`, `moments` do not apply (the method picks its points and moments)".into());
+        }
+        Ok(())
+    }
 }
 
 /// How the transfer-function points are spaced between `f_min_hz` and `f_max_hz`.
@@ -413,7 +477,15 @@ impl RunConfig {
         }
         for (k, m) in self.methods.iter().enumerate() {
             let key = |s: &str| format!("methods[{k}] ({:?}): {s}", m.kind);
+            if m.kind != MethodKind::Adaptive && m.has_adaptive_keys() {
+                return bad(key("`target_error`, `band_hz`, `max_size`, `check_points`, `candidates`, `allow_partial` apply only to kind = \"adaptive\""));
+            }
             match m.kind {
+                MethodKind::Adaptive => {
+                    if let Err(e) = m.validate_adaptive() {
+                        return bad(key(&e));
+                    }
+                }
                 MethodKind::Modal => {
                     if m.n.is_none() == m.f_max_hz.is_none() {
                         return bad(key("give exactly one of `n` and `f_max_hz`"));

@@ -12,6 +12,7 @@
 
 pub mod bundle;
 pub mod calculix;
+pub mod certificate;
 pub mod config;
 pub mod couple;
 pub mod fe_formats;

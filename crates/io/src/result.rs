@@ -14,7 +14,8 @@
 //! (n × n), `Br` (n × p), `frequencies_hz`, `error_table` (rows × columns, with the column
 //! names in its `columns` attribute), and optionally `V` (N × n, column-major as stored:
 //! dataset shape (n, N), one row per column of V), written by the ranks in turn. Written to
-//! a temporary name and renamed when complete.
+//! a temporary name and renamed when complete. An adaptive reduction adds the group
+//! `certificate` ([`crate::certificate`]).
 
 use std::path::Path;
 use std::str::FromStr;
@@ -51,6 +52,8 @@ pub struct ReducedModel {
     pub error_columns: Vec<String>,
     /// rows of the error table (e.g. frequency, |G|, relative error)
     pub error_table: Mat<f64>,
+    /// an adaptive reduction's certificate (group `certificate`)
+    pub certificate: Option<crate::certificate::Certificate>,
 }
 
 impl Default for ReducedModel {
@@ -71,6 +74,7 @@ impl Default for ReducedModel {
             frequencies_hz: vec![],
             error_columns: vec![],
             error_table: empty(),
+            certificate: None,
         }
     }
 }
@@ -129,6 +133,9 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
             write_mat(&f, "error_table", &r.error_table).map_err(pe)?;
             let ds = f.dataset("error_table").map_err(|e| pe(e).in_dataset("error_table"))?;
             str_attr(&ds, "columns", &r.error_columns.join(",")).map_err(pe)?;
+            if let Some(c) = &r.certificate {
+                c.write(&f).map_err(|e| pe(e).in_dataset("certificate"))?;
+            }
             if let Some(v) = v {
                 f.new_dataset::<f64>().shape((v.ncols(), v.nrows())).create("V").map_err(pe)?;
             }
@@ -258,6 +265,7 @@ pub fn read_result(path: &Path) -> Result<ReducedModel, IoError> {
             .map_err(|e| pe(e).in_dataset("frequencies_hz"))?,
         error_columns: if cols.is_empty() { vec![] } else { cols.split(',').map(String::from).collect() },
         error_table: read_mat(&f, "error_table").map_err(pe)?,
+        certificate: crate::certificate::Certificate::read(&f).map_err(|e| pe(e).in_dataset("certificate"))?,
     })
 }
 
@@ -308,6 +316,26 @@ mod tests {
             frequencies_hz: vec![1.0, 2.0, 3.0],
             error_columns: vec!["f_hz".into(), "rel_error".into()],
             error_table: Mat::from_fn(4, 2, |i, j| (i + 10 * j) as f64),
+            certificate: Some(crate::certificate::Certificate {
+                target_error: 1e-4,
+                band_hz: [0.0, 500.0],
+                status: "certified".into(),
+                message: "met".into(),
+                basis_parts: "K⁻¹B at 0 Hz".into(),
+                factorizations: 5,
+                time_s: 1.5,
+                check_hz: vec![100.0, 300.0],
+                check_error: vec![1e-6, 2e-5],
+                check_near_resonance: vec![false, true],
+                candidate_hz: vec![0.0, 250.0, 500.0],
+                estimate: vec![0.0, 3e-6, 4e-5],
+                expansion_hz: vec![0.0, 480.0],
+                moments: vec![2, 1],
+                columns: vec![4, 2],
+                history_size: vec![2, 4, 6],
+                history_estimate: vec![1.0, 1e-2, 4e-5],
+                history_check_error: vec![0.5, 1e-3, 2e-5],
+            }),
         };
         let map = femor_distmat::RowMap::uniform(10, 1);
         let v = DistMultiVec::from_fn(&comm, map.clone(), 3, |i, c| (i * 3 + c) as f64);

@@ -30,6 +30,7 @@
 //! ([`modal`], [`cms`], [`krylov`]), [`project`], [`tfc`] (transfer functions and their
 //! error; [`damped`] for Rayleigh damping), [`pipeline`] (a whole configured run).
 
+pub mod adaptive;
 pub mod cms;
 pub mod damped;
 pub mod error;

@@ -123,49 +123,67 @@ pub fn modal_basis(
     let mut static_steps = 0;
     if opts.static_correction {
         let b = b.ok_or_else(|| MorError::Invalid("modal: static correction needs an input set (interface)".into()))?;
-        let b_eq = if rigid > 0 && p.fixed.is_none() {
-            // inertia relief: B − MΦ_r(Φ_rᵀB), Φ_r the first `rigid` (M-orthonormal) columns
-            let phi_r = v.columns(0, rigid);
-            let mut m_phi = DistMultiVec::zeros(comm, phi_r.map().clone(), rigid);
-            p.m.spmm(comm, &phi_r, &mut m_phi)?;
-            let c = DistMultiVec::gram(comm, &phi_r, b)?;
-            let mut be = b.clone();
-            be.add_mul_small(-1.0, &m_phi, c.as_ref())?;
-            Some(be)
-        } else {
-            None
-        };
-        let rhs = b_eq.as_ref().unwrap_or(b);
-        let (sigma, factor) = session.base_factor()?;
-        let mut orth = Orthogonalizer::new(InnerProduct::Matrix(&p.m));
-        // K x = B_e solved with the factor of K − σM: x ← (K − σM)⁻¹(B_e − σMx), the kept
-        // modes projected out each time (their part of x is not needed). Mode j's part
-        // contracts by |σ|/(λ_j − σ) per step, so the slowest is λ_{n+1}'s.
-        let mut x = factor.solve(comm, rhs)?;
-        let (_, mut before) = orth.project_out(comm, &v, &mut x)?;
-        let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
-        for _ in 0..MAX_STATIC_STEPS {
-            p.m.spmm(comm, &x, &mut mx)?;
-            let mut r = rhs.clone();
-            r.axpy(-sigma, &mx)?;
-            let mut xn = factor.solve(comm, &r)?;
-            (_, before) = orth.project_out(comm, &v, &mut xn)?;
-            let mut d = xn.clone();
-            d.axpy(-1.0, &x)?;
-            let change = fro(comm, &d) / fro(comm, &xn).max(f64::MIN_POSITIVE);
-            x = xn;
-            static_steps += 1;
-            if change <= STATIC_TOL {
-                break;
-            }
-        }
-        // a column that keeps less than 1e-8 of its norm after the modes are projected out
-        // is residual flexibility the modes already carry; its direction is round-off
-        // amplified 1e8 times (and so differs with the rank count), so it is dropped
-        orth.deflation_tol = STATIC_DEFLATION;
-        let o = orth.orthonormalize(comm, &x, Some(&before))?;
-        static_columns = o.q.ncols();
-        v.append(&o.q)?;
+        let (q, steps) = static_correction(session, &v, rigid, b)?;
+        static_columns = q.ncols();
+        static_steps = steps;
+        v.append(&q)?;
     }
     Ok(ModalBasis { v, eigenvalues, rigid, exact_rigid, static_columns, static_steps })
+}
+
+/// The static correction of inputs `b` against the M-orthonormal basis `v` whose first
+/// `rigid` columns are the rigid-body modes: the part of K⁻¹B_e (B_e = B after inertia
+/// relief on a free body) M-orthogonal to `v`, M-orthonormalized, with the correction
+/// steps the static solve took. Collective.
+pub fn static_correction(
+    session: &mut Session<'_>,
+    v: &DistMultiVec,
+    rigid: usize,
+    b: &DistMultiVec,
+) -> Result<(DistMultiVec, usize), MorError> {
+    let comm: &Comm = session.comm;
+    let p = session.problem;
+    let b_eq = if rigid > 0 && p.fixed.is_none() {
+        // inertia relief: B − MΦ_r(Φ_rᵀB), Φ_r the first `rigid` (M-orthonormal) columns
+        let phi_r = v.columns(0, rigid);
+        let mut m_phi = DistMultiVec::zeros(comm, phi_r.map().clone(), rigid);
+        p.m.spmm(comm, &phi_r, &mut m_phi)?;
+        let c = DistMultiVec::gram(comm, &phi_r, b)?;
+        let mut be = b.clone();
+        be.add_mul_small(-1.0, &m_phi, c.as_ref())?;
+        Some(be)
+    } else {
+        None
+    };
+    let rhs = b_eq.as_ref().unwrap_or(b);
+    let (sigma, factor) = session.base_factor()?;
+    let mut orth = Orthogonalizer::new(InnerProduct::Matrix(&p.m));
+    // K x = B_e solved with the factor of K − σM: x ← (K − σM)⁻¹(B_e − σMx), the kept
+    // modes projected out each time (their part of x is not needed). Mode j's part
+    // contracts by |σ|/(λ_j − σ) per step, so the slowest is λ_{n+1}'s.
+    let mut x = factor.solve(comm, rhs)?;
+    let (_, mut before) = orth.project_out(comm, v, &mut x)?;
+    let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+    let mut steps = 0;
+    for _ in 0..MAX_STATIC_STEPS {
+        p.m.spmm(comm, &x, &mut mx)?;
+        let mut r = rhs.clone();
+        r.axpy(-sigma, &mx)?;
+        let mut xn = factor.solve(comm, &r)?;
+        (_, before) = orth.project_out(comm, v, &mut xn)?;
+        let mut d = xn.clone();
+        d.axpy(-1.0, &x)?;
+        let change = fro(comm, &d) / fro(comm, &xn).max(f64::MIN_POSITIVE);
+        x = xn;
+        steps += 1;
+        if change <= STATIC_TOL {
+            break;
+        }
+    }
+    // a column that keeps less than 1e-8 of its norm after the modes are projected out
+    // is residual flexibility the modes already carry; its direction is round-off
+    // amplified 1e8 times (and so differs with the rank count), so it is dropped
+    orth.deflation_tol = STATIC_DEFLATION;
+    let o = orth.orthonormalize(comm, &x, Some(&before))?;
+    Ok((o.q, steps))
 }

@@ -11,6 +11,7 @@ use femor_io::loads::Role;
 use femor_io::model::FeModel;
 use femor_multifrontal::{AnalysisOptions, FactorOptions, Ordering};
 
+use crate::adaptive::{adaptive_basis, AdaptiveOptions, DEFAULT_CANDIDATES, DEFAULT_CHECK_POINTS};
 use crate::cms::{constraint_solver_from_config, craig_bampton_basis, ConstraintSolver, CraigBamptonOptions};
 use crate::damped::{damped_full_transfer, damped_reduced_transfer, Rayleigh};
 use crate::krylov::{moment_matching_basis, MomentMatchingOptions};
@@ -43,6 +44,8 @@ pub struct MethodReport {
     pub curve: Option<ErrorCurve>,
     pub reduced_tf: Option<TransferFunction>,
     pub v: Option<DistMultiVec>,
+    /// an adaptive reduction's certificate
+    pub certificate: Option<femor_io::certificate::Certificate>,
 }
 
 /// Everything a run produced.
@@ -81,6 +84,7 @@ pub fn label(m: &MethodConfig) -> String {
             m.frequencies_hz.len(),
             m.moments.iter().map(|q| q.to_string()).collect::<Vec<_>>().join("-")
         ),
+        MethodKind::Adaptive => format!("adaptive-{:e}", m.target_error.unwrap_or(0.0)),
     }
 }
 
@@ -149,6 +153,43 @@ fn validate(model: &FeModel, config: &RunConfig) -> Result<(), MorError> {
         if let Some(name) = &m.inputs {
             loads.get(Role::Input, name).map_err(|e| MorError::Invalid(format!("methods[{i}]: {e}")))?;
         }
+        if m.kind == MethodKind::Adaptive {
+            let p = match (&m.inputs, &m.interface, &config.tfc.inputs) {
+                (Some(name), _, _) | (None, None, Some(name)) => loads.get(Role::Input, name)?.ncols(),
+                (None, Some(set), _) => named_set(model, set)?.len(),
+                (None, None, None) => named_set(model, &config.tfc.interface)?.len(),
+            };
+            let what = Io::method_b_name(m, &config.tfc);
+            if p == 0 {
+                return Err(MorError::Invalid(format!("methods[{i}] (adaptive): the inputs ({what}) are empty")));
+            }
+            if let Some(cap) = m.max_size.filter(|&c| c < p) {
+                return Err(MorError::Invalid(format!(
+                    "methods[{i}] (adaptive): max_size = {cap} is below the {p} inputs ({what}): one moment alone needs {p} columns"
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// An error unless every adaptive method's band lies below the highest frequency the
+/// mesh carries, estimated as √(max_i K_ii / M_ii) / 2π over the DOF with mass (a
+/// lower bound of the largest eigenfrequency; the spectrum above is mesh, not body).
+/// Collective.
+fn check_bands(comm: &Comm, problem: &Problem, config: &RunConfig) -> Result<(), MorError> {
+    let Some(f2) = config.methods.iter().filter(|m| m.kind == MethodKind::Adaptive).map(|m| m.band_hz[1]).reduce(f64::max)
+    else {
+        return Ok(());
+    };
+    let (kd, md) = (problem.k.diagonal(), problem.m.diagonal());
+    let top = kd.iter().zip(&md).filter(|(_, &m)| m > 0.0).map(|(k, m)| k / m).fold(0.0, f64::max);
+    let top = comm.allreduce(top, femor_distmat::ReduceOp::Max);
+    if top > 0.0 && f2 > hz(top) {
+        return Err(MorError::Invalid(format!(
+            "adaptive: the band ends at {f2} Hz, above the highest frequency the mesh carries (≈ {:.6e} Hz = √(max K_ii/M_ii)/2π): lower band_hz",
+            hz(top)
+        )));
     }
     Ok(())
 }
@@ -217,6 +258,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
     let t_total = Instant::now();
     validate(model, config)?;
     let problem = Problem::new(comm, model, None)?;
+    check_bands(comm, &problem, config)?;
     let mut session = Session::new(comm, &problem);
     configure(&mut session, config);
     let io = Io { comm, model, problem: &problem };
@@ -241,6 +283,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
         let lab = label(m);
         progress(&format!("basis: {lab}"));
         let t = Instant::now();
+        let mut certificate = None;
         let iface_name = m.interface.clone().unwrap_or_else(|| config.tfc.interface.clone());
         let (v, retained_hz, params) = match m.kind {
             MethodKind::Modal => {
@@ -285,6 +328,29 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                     "columns_per_point": kb.stats.columns, "deflated_per_point": kb.stats.deflated, "n_solves": kb.stats.n_solves});
                 (kb.v, last, p)
             }
+            MethodKind::Adaptive => {
+                let b = io.method_b(m, &config.tfc)?;
+                let ct = tfc_ct.as_ref();
+                let [f1, f2] = [m.band_hz[0], m.band_hz[1]];
+                let o = AdaptiveOptions {
+                    target_error: m.target_error.unwrap_or(0.0),
+                    band_hz: [f1, f2],
+                    max_size: m.max_size.unwrap_or_else(|| AdaptiveOptions::default_max_size(b.ncols(), problem.n())),
+                    check_points: m.check_points.unwrap_or(DEFAULT_CHECK_POINTS),
+                    candidates: m.candidates.unwrap_or(DEFAULT_CANDIDATES),
+                };
+                let ab = adaptive_basis(&mut session, Some(model), &b, ct, &o)?;
+                let c = &ab.certificate;
+                let p = serde_json::json!({"inputs": Io::method_b_name(m, &config.tfc), "target_error": o.target_error, "band_hz": o.band_hz,
+                    "max_size": o.max_size, "status": c.status, "message": c.message, "basis_parts": c.basis_parts,
+                    "expansion_hz": c.expansion_hz, "moments": c.moments, "columns_per_point": c.columns,
+                    "factorizations": c.factorizations, "n_solves": ab.n_solves, "time_s": c.time_s,
+                    "check_hz": c.check_hz, "check_error": c.check_error, "check_near_resonance": c.check_near_resonance,
+                    "worst_check": c.worst().map(|(f, e)| serde_json::json!({"f_hz": f, "error": e})),
+                    "max_estimate": c.history_estimate.last()});
+                certificate = Some(ab.certificate);
+                (ab.v, f2, p)
+            }
         };
         let time_basis_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
@@ -306,6 +372,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
             curve: None,
             reduced_tf: None,
             v: config.output.write_v.then_some(v),
+            certificate,
         });
     }
     let mut full_tf = None;
