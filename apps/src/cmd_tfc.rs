@@ -71,6 +71,10 @@ pub struct Args {
     /// Plot an entry G[i,j] (output i, input j, from 1) of the full and reduced models; repeatable
     #[arg(long = "plot")]
     plots: Vec<String>,
+    /// Plot the certificate of every adaptive result (estimate, check points, target and the
+    /// true error on this grid) into --plot-dir
+    #[arg(long)]
+    certificate: bool,
     /// Directory for the plots (SVG and PNG)
     #[arg(long, default_value = ".")]
     plot_dir: PathBuf,
@@ -152,6 +156,9 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         let red = femor_io::result::read_result(path).with_context(|| format!("reading {}", path.display()))?;
         femor_io::result::check_reduced_from(comm, &red, path, &model, &a.model)?;
         reds.push(red);
+    }
+    if a.certificate && reds.iter().all(|r| r.certificate.is_none()) {
+        bail!("--certificate: none of the result files is an adaptive reduction (none holds a certificate)");
     }
     let problem = Problem::new(comm, &model, None)?;
     let (in_name, out_name) = io_names(&a, &reds[0]);
@@ -242,12 +249,20 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         reduce_out::write_atomic(path, &s)?;
     }
     let mut plots_written = Vec::new();
-    if entries_given && comm.is_root() {
+    if (entries_given || a.certificate) && comm.is_root() {
         std::fs::create_dir_all(&a.plot_dir).with_context(|| format!("creating {}", a.plot_dir.display()))?;
         for &e in &entries {
             for (stem, chart) in tf_out::entry_charts(e, &full, &reduced) {
                 plots_written.extend(tf_out::write_chart(&a.plot_dir, &stem, &chart, &inputs)?);
             }
+        }
+    }
+    if a.certificate && comm.is_root() {
+        for ((red, (label, _)), (c, _)) in reds.iter().zip(&reduced).zip(&summaries) {
+            let Some(cert) = &red.certificate else { continue };
+            let truth: Vec<(f64, f64)> = full.frequencies_hz.iter().copied().zip(c.relative_error.iter().copied()).collect();
+            let chart = crate::cert_plot::certificate_chart(label, cert, Some(&truth));
+            plots_written.extend(tf_out::write_chart(&a.plot_dir, &format!("certificate-{label}"), &chart, &inputs)?);
         }
     }
     report(comm, &a, &full, &reduced, &summaries, (&in_name, &out_name, p, q), &damping_json, &plots_written);

@@ -3,6 +3,7 @@
 //! Every subcommand runs unchanged under `mpiexec -n K`; with `--json` it prints one JSON
 //! object on stdout (rank 0) and logs on stderr.
 
+mod cert_plot;
 mod cmd_couple;
 mod cmd_demo;
 mod cmd_eigen;
