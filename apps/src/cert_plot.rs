@@ -14,7 +14,11 @@ pub fn certificate_chart(label: &str, c: &Certificate, truth: Option<&[(f64, f64
         markers: false,
     }];
     if let Some(t) = truth {
-        series.push(Series { name: "true error".into(), points: t.iter().map(|&(f, e)| (f, floor(e))).collect(), markers: false });
+        series.push(Series {
+            name: "true error".into(),
+            points: t.iter().map(|&(f, e)| (f, floor(e))).collect(),
+            markers: false,
+        });
     }
     series.push(Series {
         name: "check points (true)".into(),

@@ -35,7 +35,7 @@ pub struct Args {
     #[arg(long, requires = "band")]
     target_error: Option<f64>,
     /// The band F1,F2 (Hz) of --target-error
-    #[arg(long, value_delimiter = ',', num_args = 2, requires = "target_error")]
+    #[arg(long, value_delimiter = ',', requires = "target_error", allow_negative_numbers = true)]
     band: Option<Vec<f64>>,
     /// Largest basis of --target-error (default: 40 columns per input, at least 200)
     #[arg(long, requires = "target_error")]
@@ -49,10 +49,13 @@ pub struct Args {
 /// The configuration with the command line's adaptive method in place of its methods.
 fn with_adaptive(mut config: RunConfig, a: &Args) -> Result<RunConfig> {
     if let (Some(eps), Some(band)) = (a.target_error, &a.band) {
+        let [f1, f2] = band[..] else {
+            anyhow::bail!("--band F1,F2 takes two frequencies in Hz, got {} value(s)", band.len());
+        };
         let text = format!(
             "model = \"m\"\n[[methods]]\nkind = \"adaptive\"\ntarget_error = {eps:e}\nband_hz = [{:e}, {:e}]\n{}",
-            band[0],
-            band[1],
+            f1,
+            f2,
             a.max_size.map(|c| format!("max_size = {c}\n")).unwrap_or_default()
         );
         let m = RunConfig::from_toml_str(&text, "the command line (--target-error, --band)")?;
@@ -104,7 +107,11 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     // a target not met: the best model is written, and the exit status says so
     for (m, c) in report.methods.iter().zip(&config.methods) {
         if let Some(cert) = m.certificate.as_ref().filter(|cert| !cert.certified() && !c.allow_partial) {
-            anyhow::bail!("{}: {} (the best model is in the result file; --allow-partial makes this exit 0)", m.label, cert.message);
+            anyhow::bail!(
+                "{}: {} (the best model is in the result file; --allow-partial makes this exit 0)",
+                m.label,
+                cert.message
+            );
         }
     }
     Ok(())

@@ -185,10 +185,16 @@ pub fn write_outputs(
     }
     for m in &report.methods {
         if let Some(c) = &m.certificate {
-            let truth: Option<Vec<(f64, f64)>> = report.full_tf.as_ref().zip(m.curve.as_ref()).map(|(f, cv)| {
-                f.frequencies_hz.iter().copied().zip(cv.relative_error.iter().copied()).collect()
-            });
-            out.chart(dir, &format!("{}-certificate", m.label), &crate::cert_plot::certificate_chart(&m.label, c, truth.as_deref()))?;
+            let truth: Option<Vec<(f64, f64)>> = report
+                .full_tf
+                .as_ref()
+                .zip(m.curve.as_ref())
+                .map(|(f, cv)| f.frequencies_hz.iter().copied().zip(cv.relative_error.iter().copied()).collect());
+            out.chart(
+                dir,
+                &format!("{}-certificate", m.label),
+                &crate::cert_plot::certificate_chart(&m.label, c, truth.as_deref()),
+            )?;
         }
     }
     // block PCG convergence per constraint mode (Craig–Bampton with cms.constraint_solver = "pcg-amg")

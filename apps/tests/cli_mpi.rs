@@ -147,3 +147,29 @@ fn an_error_found_by_one_rank_is_printed_once_and_ends_every_rank() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_adaptive_reduction_picks_the_same_points_on_any_number_of_ranks() {
+    let dir = std::env::temp_dir().join(format!("femor-mpi-adaptive-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = model(&dir);
+    let run = dir.join("run.toml");
+    let mut results = vec![];
+    for ranks in [1, 2, 3] {
+        let out = dir.join(format!("r{ranks}.h5"));
+        std::fs::write(
+            &run,
+            format!(
+                "model = {model:?}\n[[methods]]\nkind = \"adaptive\"\ntarget_error = 1e-6\nband_hz = [0.0, 3000.0]\n[tfc]\npoints = 30\nf_max_hz = 3000.0\nreference_modes = 0\n[output]\nfile = {:?}\n",
+                out.to_str().unwrap()
+            ),
+        )
+        .unwrap();
+        let v = json(ranks, &["reduce", run.to_str().unwrap(), "--json"]);
+        let m = &v["methods"][0];
+        assert_eq!(m["parameters"]["status"], "certified", "{ranks} ranks: {m}");
+        results.push((m["n"].clone(), m["parameters"]["expansion_hz"].clone()));
+    }
+    assert!(results.windows(2).all(|w| w[0] == w[1]), "same size and points on 1, 2, 3 ranks: {results:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

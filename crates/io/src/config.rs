@@ -217,9 +217,7 @@ impl MethodConfig {
     fn validate_adaptive(&self) -> Result<(), String> {
         match self.target_error {
             None => return Err("needs `target_error` (the relative TF error to reach) and `band_hz = [f1, f2]`".into()),
-            Some(e) if !(e > 0.0 && e < 1.0) => {
-                return Err(format!("target_error = {e} must lie in (0, 1) (a relative error)"))
-            }
+            Some(e) if !(e > 0.0 && e < 1.0) => return Err(format!("target_error = {e} must lie in (0, 1) (a relative error)")),
             _ => {}
         }
         let [f1, f2] = self.band_hz[..] else {

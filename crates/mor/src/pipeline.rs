@@ -178,8 +178,7 @@ fn validate(model: &FeModel, config: &RunConfig) -> Result<(), MorError> {
 /// lower bound of the largest eigenfrequency; the spectrum above is mesh, not body).
 /// Collective.
 fn check_bands(comm: &Comm, problem: &Problem, config: &RunConfig) -> Result<(), MorError> {
-    let Some(f2) = config.methods.iter().filter(|m| m.kind == MethodKind::Adaptive).map(|m| m.band_hz[1]).reduce(f64::max)
-    else {
+    let Some(f2) = config.methods.iter().filter(|m| m.kind == MethodKind::Adaptive).map(|m| m.band_hz[1]).reduce(f64::max) else {
         return Ok(());
     };
     let (kd, md) = (problem.k.diagonal(), problem.m.diagonal());

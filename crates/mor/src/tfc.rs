@@ -151,7 +151,10 @@ pub fn auto_ranks_per_point(comm: &Comm, need_bytes: u64) -> usize {
 /// nudges of 1e-7, 1e-6, 1e-5, 1e-4 relative (within round-off of ‖A‖ of an eigenvalue is
 /// wider than 1e-7 for the low modes of a soft part in a stiff body), then the singularity
 /// is the caller's error. The frequency actually used is returned.
-pub(crate) fn factor_near(f0: f64, mut factor: impl FnMut(f64) -> Result<Factor, FactorError>) -> Result<(f64, Factor, usize), MorError> {
+pub(crate) fn factor_near(
+    f0: f64,
+    mut factor: impl FnMut(f64) -> Result<Factor, FactorError>,
+) -> Result<(f64, Factor, usize), MorError> {
     let mut f = f0;
     let mut tries = 0;
     loop {

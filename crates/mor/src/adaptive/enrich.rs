@@ -81,9 +81,8 @@ impl Enrichment {
     pub fn reanchor(&mut self, comm: &Comm, k: &DistCsr, m: &DistCsr) -> Result<(), MorError> {
         let norms: Vec<f64> =
             DistMultiVec::column_dots(comm, &self.q, &self.mq)?.into_iter().map(|d| d.max(0.0).sqrt()).collect();
-        let cols: Vec<usize> = (0..norms.len())
-            .filter(|&i| norms[i] < REANCHOR * self.anchor[i] && norms[i] > DROP * self.norm0[i])
-            .collect();
+        let cols: Vec<usize> =
+            (0..norms.len()).filter(|&i| norms[i] < REANCHOR * self.anchor[i] && norms[i] > DROP * self.norm0[i]).collect();
         if cols.is_empty() {
             return Ok(());
         }

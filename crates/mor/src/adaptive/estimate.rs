@@ -23,11 +23,7 @@ impl PoleResidue {
         let sym = Mat::from_fn(n, n, |i, j| 0.5 * (kr[(i, j)] + kr[(j, i)]));
         let evd = sym.self_adjoint_eigen(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))?;
         let u = evd.U();
-        Ok(PoleResidue {
-            theta: (0..n).map(|i| evd.S().column_vector()[i]).collect(),
-            c: cr * u,
-            b: u.transpose() * br,
-        })
+        Ok(PoleResidue { theta: (0..n).map(|i| evd.S().column_vector()[i]).collect(), c: cr * u, b: u.transpose() * br })
     }
 
     /// G̃ at s = ω² (q × p).

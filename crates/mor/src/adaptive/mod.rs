@@ -289,17 +289,14 @@ pub fn adaptive_basis(
             n_solves += p;
             g.append(&sc)?;
             columns[0] = (r + sc.ncols()) as u64;
-            basis_parts = format!(
-                "{r} rigid-body modes and {} static correction columns (inertia relief), then moments",
-                sc.ncols()
-            );
+            basis_parts =
+                format!("{r} rigid-body modes and {} static correction columns (inertia relief), then moments", sc.ncols());
             true
         }
         Err(e) => return Err(MorError::Eigen(EigenError::factor(0.0, e))),
     };
     // G is infinite at 0 Hz on a free body: that candidate is left out
-    let candidates: Vec<f64> =
-        linear_grid(f1, f2, opts.candidates).into_iter().filter(|&f| !(free && f == 0.0)).collect();
+    let candidates: Vec<f64> = linear_grid(f1, f2, opts.candidates).into_iter().filter(|&f| !(free && f == 0.0)).collect();
     let scale = problem.k.norm_one(comm) / problem.m.norm_one(comm).max(f64::MIN_POSITIVE);
     let rigid_hz = hz(RIGID_FRACTION * scale);
     let eps = opts.target_error;
@@ -318,20 +315,20 @@ pub fn adaptive_basis(
         let off_max = |v: &[f64], f: &dyn Fn(usize) -> f64| {
             (0..v.len()).filter(|&i| !near_resonance(f(i), &resonances)).map(|i| v[i]).fold(0.0, f64::max)
         };
-        let est: Vec<f64> =
-            est.into_iter().zip(&candidates).map(|(e, f)| if verified.contains(f) { 0.0 } else { e }).collect();
+        let est: Vec<f64> = est.into_iter().zip(&candidates).map(|(e, f)| if verified.contains(f) { 0.0 } else { e }).collect();
         let max_est = off_max(&est, &|i| candidates[i]);
         let max_check = off_max(&check_err, &|i| checks[i].0);
         if let Some((i, e)) = est.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) {
-            tracing::debug!("adaptive: largest estimate {e:.3e} at {} Hz; reference model of {} columns", candidates[i], r.kr.nrows());
+            tracing::debug!(
+                "adaptive: largest estimate {e:.3e} at {} Hz; reference model of {} columns",
+                candidates[i],
+                r.kr.nrows()
+            );
         }
         history.0.push(g.v.ncols() as u64);
         history.1.push(max_est);
         history.2.push(max_check);
-        tracing::info!(
-            "adaptive: n = {}, estimate {max_est:.3e}, check points {max_check:.3e} (target {eps:.1e})",
-            g.v.ncols()
-        );
+        tracing::info!("adaptive: n = {}, estimate {max_est:.3e}, check points {max_check:.3e} (target {eps:.1e})", g.v.ncols());
         if max_check <= eps && max_est <= ESTIMATE_MARGIN * eps {
             break ("certified", est, check_err, near_check);
         }
@@ -349,9 +346,7 @@ pub fn adaptive_basis(
         let Some(&(f_star, worst)) = places.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
             break ("exhausted", est, check_err, near_check);
         };
-        let cell_max = |j: usize| {
-            places.iter().filter(|(f, _)| nearest(&points, *f) == Some(j)).map(|x| x.1).fold(0.0, f64::max)
-        };
+        let cell_max = |j: usize| places.iter().filter(|(f, _)| nearest(&points, *f) == Some(j)).map(|x| x.1).fold(0.0, f64::max);
         let more = current.as_ref().is_some_and(|c| {
             !c.exhausted
                 && (moments[c.index] as usize) < MAX_MOMENTS
