@@ -8,6 +8,7 @@
 //! jobs run as `femor` commands (the binary beside this one), each in its own process,
 //! and the peers as the scripts of `../shared/peers/`.
 
+mod adaptive;
 mod eigen;
 mod eigen_large;
 mod export;
@@ -79,12 +80,25 @@ fn main() {
     }
 }
 
-pub const SUITES: &[&str] =
-    &["spmm", "factor", "ooc", "import", "eigen", "reduce", "export", "stability", "pcg", "scaling", "fuzz"];
+pub const SUITES: &[&str] = &[
+    "spmm",
+    "factor",
+    "ooc",
+    "import",
+    "eigen",
+    "reduce",
+    "adaptive",
+    "adaptive-large",
+    "export",
+    "stability",
+    "pcg",
+    "scaling",
+    "fuzz",
+];
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, export, stability, pcg, scaling
+    /// Suites to run (default: all): spmm, factor, ooc, import, eigen, reduce, adaptive, adaptive-large, export, stability, pcg, scaling
     suites: Vec<String>,
     /// A suite to run, the same as naming it (`--suite stability`); repeatable
     #[arg(long = "suite", value_name = "SUITE")]
@@ -263,6 +277,8 @@ fn run(comm: &Comm, a: Args) -> Result<()> {
             "import" => import::drive(a.quick, reps)?,
             "eigen" => eigen::drive(a.quick, reps)?,
             "reduce" => reduce::drive(a.quick, reps)?,
+            "adaptive" => adaptive::drive(a.quick, false)?,
+            "adaptive-large" => adaptive::drive(a.quick, true)?,
             "ooc" => ooc::drive(a.quick, reps)?,
             "export" => export::drive(a.quick, reps)?,
             "stability" => stability::drive(a.quick, reps)?,
@@ -276,7 +292,12 @@ fn run(comm: &Comm, a: Args) -> Result<()> {
             write_atomic(&a.out.join("reduce-pareto.svg"), svg.as_bytes())?;
             write_atomic(&a.out.join("reduce-pareto.png"), &femor_cli::plot::svg_to_png(svg, 2.0)?)?;
         }
-        for (key, file) in [("memory_svg", "scaling-memory"), ("strong_svg", "scaling-strong")] {
+        for (key, file) in [
+            ("memory_svg", "scaling-memory"),
+            ("strong_svg", "scaling-strong"),
+            ("adaptive_svg", "reduce-adaptive"),
+            ("adaptive_large_svg", "reduce-adaptive-large"),
+        ] {
             if let (Some(svg), false) = (figures[key].as_str(), a.quick || a.discard) {
                 std::fs::create_dir_all(&a.out)?;
                 write_atomic(&a.out.join(format!("{file}.svg")), svg.as_bytes())?;
@@ -286,8 +307,9 @@ fn run(comm: &Comm, a: Args) -> Result<()> {
         let mut figures = figures;
         if let Some(o) = figures.as_object_mut() {
             // the plots are files beside the report, not part of its JSON
-            o.remove("memory_svg");
-            o.remove("strong_svg");
+            for key in ["memory_svg", "strong_svg", "adaptive_svg", "adaptive_large_svg"] {
+                o.remove(key);
+            }
         }
         let result = json!({
             "suite": suite, "mode": mode, "machine": machine(), "commit": commit(),
@@ -458,6 +480,7 @@ fn worker(comm: &Comm, a: WorkerArgs) -> Result<()> {
         "ooc-disk" => ooc::worker(comm, a.dofs, a.reps, true)?,
         "pcg-direct" => pcg::worker(comm, a.dofs, a.reps, false)?,
         "pcg-amg" => pcg::worker(comm, a.dofs, a.reps, true)?,
+        "adaptive" => adaptive::worker(comm, a.dofs)?,
         s => bail!("unknown worker suite {s:?}"),
     };
     util::print_json(comm, &v);
