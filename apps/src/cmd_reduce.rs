@@ -17,7 +17,10 @@ use crate::{reduce_out, util};
   [[methods]]\n  kind = \"moment-matching\"\n  interface = \"interface\"\n  frequencies_hz = [100.0, 2000.0]\n  moments = [2]\n\
   [tfc]\n  points = 200\n\
   [output]\n  file = \"crank-reduced.h5\"\n  plots_dir = \"plots\"\n\n\
-  femor reduce run.toml            (or: mpiexec -n 4 femor reduce run.toml --json)\n\n\
+  femor reduce run.toml            (or: mpiexec -n 4 femor reduce run.toml --json)\n\
+  femor reduce run.toml --target-error 1e-6 --band 0,5000\n\
+                                   (one adaptive method instead of the configured ones:\n\
+                                   femor picks the size, the result holds a certificate)\n\n\
 Every key is documented in docs/config.md. One analysis serves every shift, the modes are\n\
 computed once for all methods, and steps nobody asked for (e.g. the transfer function with\n\
 tfc.enabled = false) do not run.")]

@@ -3,7 +3,8 @@
 //! grid, the expansion points chosen and how the run ended.
 //!
 //! Layout: attributes `target_error`, `band_hz` (2 values), `status` (`certified`,
-//! `size-cap` or `exhausted`), `message`, `basis_parts`, `factorizations`, `time_s`;
+//! `size-cap` or `exhausted`), `message`, `basis_parts`, `factorizations`, `time_s`,
+//! `worst_check` ([f, error] of the worst check point);
 //! datasets `check_hz`, `check_error`, `check_near_resonance` (u8), `candidate_hz`,
 //! `estimate`, `expansion_hz`, `moments`, `columns` (per expansion point, u64),
 //! `history_size` (u64), `history_estimate`, `history_check_error` (per iteration).
@@ -65,6 +66,9 @@ impl Certificate {
         }
         g.new_attr::<u64>().create("factorizations")?.write_scalar(&self.factorizations)?;
         g.new_attr::<f64>().create("time_s")?.write_scalar(&self.time_s)?;
+        if let Some((f, e)) = self.worst() {
+            g.new_attr::<f64>().shape(2).create("worst_check")?.write_raw(&[f, e][..])?;
+        }
         let f64s: [(&str, &Vec<f64>); 7] = [
             ("check_hz", &self.check_hz),
             ("check_error", &self.check_error),
