@@ -61,6 +61,26 @@ impl Enrichment {
         Ok(e)
     }
 
+    /// Adds solutions `x` (N × p) at a new check point: their part M-orthogonal to the
+    /// M-orthonormal `v`, with fresh images. Collective.
+    pub fn add(&mut self, comm: &Comm, k: &DistCsr, m: &DistCsr, x: DistMultiVec, v: &DistMultiVec) -> Result<(), MorError> {
+        let mut x = x;
+        let mut orth = femor_eigen::Orthogonalizer::new(femor_eigen::InnerProduct::Matrix(m));
+        let (_, before) = orth.project_out(comm, v, &mut x)?;
+        orth.project_out(comm, v, &mut x)?;
+        let mut mx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+        m.spmm(comm, &x, &mut mx)?;
+        let mut kx = DistMultiVec::zeros(comm, x.map().clone(), x.ncols());
+        k.spmm(comm, &x, &mut kx)?;
+        let now: Vec<f64> = DistMultiVec::column_dots(comm, &x, &mx)?.into_iter().map(|d| d.max(0.0).sqrt()).collect();
+        self.q.append(&x)?;
+        self.mq.append(&mx)?;
+        self.kq.append(&kx)?;
+        self.norm0.extend(before);
+        self.anchor.extend(now);
+        Ok(())
+    }
+
     /// Q ← Q − ΔV(ΔVᵀMQ) with the images, twice (one pass loses the orthogonality that
     /// cancellation leaves). Collective.
     pub fn project(&mut self, comm: &Comm, dv: &DistMultiVec, mdv: &DistMultiVec, kdv: &DistMultiVec) -> Result<(), MorError> {

@@ -1,47 +1,40 @@
-//! The cheap side of the adaptive reduction: a reduced model in pole–residue form,
-//! evaluated at many frequencies, and the error estimate between two nested reduced
+//! The cheap side of the adaptive reduction: a reduced model evaluated at many
+//! frequencies (dense work only), and the error estimate between two nested reduced
 //! models on the candidate grid.
 
+use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef, Side};
 
 use crate::reduced::hz;
 use crate::MorError;
 
-/// G̃(s) = Ĉ diag(1/(θ − s)) B̂ of a reduced model with M-orthonormal basis (Mr = I).
-pub struct PoleResidue {
+/// A reduced model with M-orthonormal basis (Mr = I): its eigenvalues, and G̃(s) =
+/// Cr(Kr − sI)⁻¹Br by an LU solve at each point. (The pole–residue form Ĉ diag(1/(θ − s)) B̂
+/// is cheaper but loses the low frequencies: the eigendecomposition is accurate to
+/// ε‖Kr‖ absolute, and ‖Kr‖ holds the stiffest direction of the basis.)
+pub struct DenseModel {
     /// eigenvalues θ of Kr, ascending
     pub theta: Vec<f64>,
-    /// Cr U (q × n) and Uᵀ Br (n × p), U the eigenvectors
-    c: Mat<f64>,
-    b: Mat<f64>,
+    kr: Mat<f64>,
+    br: Mat<f64>,
+    cr: Mat<f64>,
 }
 
-impl PoleResidue {
+impl DenseModel {
     /// From Kr (symmetric, Mr = I), Br and Cr.
-    pub fn new(kr: MatRef<'_, f64>, br: MatRef<'_, f64>, cr: MatRef<'_, f64>) -> Result<PoleResidue, MorError> {
+    pub fn new(kr: MatRef<'_, f64>, br: MatRef<'_, f64>, cr: MatRef<'_, f64>) -> Result<DenseModel, MorError> {
         let n = kr.nrows();
         let sym = Mat::from_fn(n, n, |i, j| 0.5 * (kr[(i, j)] + kr[(j, i)]));
-        let evd = sym.self_adjoint_eigen(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))?;
-        let u = evd.U();
-        Ok(PoleResidue { theta: (0..n).map(|i| evd.S().column_vector()[i]).collect(), c: cr * u, b: u.transpose() * br })
+        let theta =
+            sym.self_adjoint_eigenvalues(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))?;
+        Ok(DenseModel { theta, kr: sym, br: br.to_owned(), cr: cr.to_owned() })
     }
 
     /// G̃ at s = ω² (q × p).
     pub fn at(&self, s: f64) -> Mat<f64> {
-        let d: Vec<f64> = self.theta.iter().map(|&t| 1.0 / (t - s)).collect();
-        let (q, p) = (self.c.nrows(), self.b.ncols());
-        let mut g = Mat::<f64>::zeros(q, p);
-        for (k, dk) in d.iter().enumerate() {
-            for j in 0..p {
-                let bj = self.b[(k, j)] * dk;
-                if bj != 0.0 {
-                    for i in 0..q {
-                        g[(i, j)] += self.c[(i, k)] * bj;
-                    }
-                }
-            }
-        }
-        g
+        let n = self.kr.nrows();
+        let a = Mat::from_fn(n, n, |i, j| self.kr[(i, j)] - if i == j { s } else { 0.0 });
+        &self.cr * a.partial_piv_lu().solve(&self.br)
     }
 
     /// The positive eigenfrequencies (Hz) above `floor_hz` (rigid-body modes left out).
@@ -68,7 +61,7 @@ pub fn rel(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
 
 /// The estimate of the smaller model's error at each frequency: its relative distance
 /// from the larger (nested) model, ‖G̃_W − G̃_V‖_F / ‖G̃_W‖_F.
-pub fn estimate(small: &PoleResidue, large: &PoleResidue, freqs: &[f64]) -> Vec<f64> {
+pub fn estimate(small: &DenseModel, large: &DenseModel, freqs: &[f64]) -> Vec<f64> {
     freqs
         .iter()
         .map(|&f| {
@@ -102,15 +95,14 @@ pub fn nearest(points: &[f64], f: f64) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use faer::linalg::solvers::Solve;
 
     #[test]
-    fn pole_residue_equals_the_dense_solve() {
+    fn the_dense_model_equals_the_dense_solve() {
         let n = 6;
         let kr = Mat::from_fn(n, n, |i, j| if i == j { 10.0 * (i + 1) as f64 } else { 1.0 / (1.0 + (i + j) as f64) });
         let br = Mat::from_fn(n, 2, |i, j| (i + 2 * j) as f64 * 0.3 - 0.5);
         let cr = br.transpose().to_owned();
-        let pr = PoleResidue::new(kr.as_ref(), br.as_ref(), cr.as_ref()).unwrap();
+        let pr = DenseModel::new(kr.as_ref(), br.as_ref(), cr.as_ref()).unwrap();
         for s in [0.0, 3.3, 17.0, 42.0] {
             let a = Mat::from_fn(n, n, |i, j| kr[(i, j)] - if i == j { s } else { 0.0 });
             let g = &cr * a.partial_piv_lu().solve(&br);

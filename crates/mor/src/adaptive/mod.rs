@@ -15,9 +15,11 @@
 //!    to V: [`enrich`]) is a larger model that interpolates G at every check point. The
 //!    estimate of V's error at a candidate f is ‖G̃_W − G̃_V‖_F / ‖G̃_W‖_F ([`estimate`]):
 //!    at the check points it is the true error, and between them it follows V's distance
-//!    from a better model. Both models are evaluated in pole–residue form, so the 400
-//!    candidates cost dense work only.
-//! 4. **Greedy step.** The next place is the candidate (or check point) of largest error.
+//!    from a better model. Both models are dense, so the 400 candidates cost dense work
+//!    only (an LU solve each: the pole–residue form would lose the low frequencies to
+//!    the stiffest direction's ε‖Kr‖).
+//! 4. **Greedy step.** The next place is the candidate (or check point) of largest error
+//!    off resonance.
 //!    If it lies in the cell of the current expansion point (nearer to it than to any other),
 //!    that point's factorization is kept and one more block moment is added, provided the
 //!    last moment at least halved the cell's largest error and the point has fewer than
@@ -48,7 +50,7 @@ use crate::session::Session;
 use crate::tfc::factor_near;
 use crate::MorError;
 use enrich::Enrichment;
-use estimate::{check_grid, linear_grid, near_resonance, nearest, omega2, rel, PoleResidue};
+use estimate::{check_grid, linear_grid, near_resonance, nearest, omega2, rel, DenseModel};
 
 /// The estimate must be this far below ε for a certificate.
 pub const ESTIMATE_MARGIN: f64 = 0.5;
@@ -125,8 +127,11 @@ impl Growing<'_> {
         let evd = sym.self_adjoint_eigen(faer::Side::Lower).map_err(|e| MorError::Invalid(format!("adaptive: {e:?}")))?;
         let keep: Vec<usize> = (0..k).filter(|&i| evd.S().column_vector()[i] > (tol * top).powi(2)).collect();
         let u = Mat::from_fn(k, keep.len(), |i, c| evd.U()[(i, keep[c])]);
-        let xk = x.mul_small(u.as_ref())?;
-        Ok(orth.orthonormalize(comm, &xk, Some(&vec![top; keep.len()]))?.q)
+        // the kept directions may be 1e-10 of the block: projected once more, so that
+        // they are M-orthogonal to V to their own size, not to the block's
+        let mut xk = x.mul_small(u.as_ref())?;
+        let (_, kept) = orth.project_out(comm, &self.v, &mut xk)?;
+        Ok(orth.orthonormalize(comm, &xk, Some(&kept))?.q)
     }
 
     /// Appends ΔV (M-orthonormal, M-orthogonal to V). Collective.
@@ -305,9 +310,9 @@ pub fn adaptive_basis(
     let mut verified: Vec<f64> = vec![];
     let (status, est, check_err, near_check) = loop {
         // 3. the estimate on the candidates and the true error at the check points
-        let small = PoleResidue::new(g.kr.as_ref(), g.br.as_ref(), g.cr.as_ref())?;
+        let small = DenseModel::new(g.kr.as_ref(), g.br.as_ref(), g.cr.as_ref())?;
         let r = g.enrich.as_ref().unwrap().reference(comm, &g.v, (&g.kr, &g.br, &g.cr), b, ct)?;
-        let large = PoleResidue::new(r.kr.as_ref(), r.br.as_ref(), r.cr.as_ref())?;
+        let large = DenseModel::new(r.kr.as_ref(), r.br.as_ref(), r.cr.as_ref())?;
         let resonances = large.frequencies_above(rigid_hz);
         let est = estimate::estimate(&small, &large, &candidates);
         let check_err: Vec<f64> = checks.iter().map(|(f, gc)| rel(gc, &small.at(omega2(*f)))).collect();
@@ -329,6 +334,21 @@ pub fn adaptive_basis(
         history.1.push(max_est);
         history.2.push(max_check);
         tracing::info!("adaptive: n = {}, estimate {max_est:.3e}, check points {max_check:.3e} (target {eps:.1e})", g.v.ncols());
+        // a reference model with nothing V lacks says nothing between the check points:
+        // a further check point where they are farthest apart
+        let blind = r.kr.nrows() == g.v.ncols();
+        if blind && max_check <= eps && checks.len() < 2 * opts.check_points {
+            let known: Vec<f64> = checks.iter().map(|c| c.0).chain(points.iter().copied()).collect();
+            let gap = |f: f64| known.iter().map(|&k| (k - f).abs()).fold(f64::INFINITY, f64::min);
+            let f = candidates.iter().copied().max_by(|a, b| gap(*a).total_cmp(&gap(*b))).unwrap();
+            drop(current.take());
+            let (f, factor) = factor_point(session, f)?;
+            let x = factor.solve(comm, b)?;
+            n_solves += p;
+            checks.push((f, DistMultiVec::gram(comm, ct.unwrap_or(b), &x)?));
+            g.enrich.as_mut().unwrap().add(comm, &problem.k, &problem.m, x, &g.v)?;
+            continue;
+        }
         if max_check <= eps && max_est <= ESTIMATE_MARGIN * eps {
             break ("certified", est, check_err, near_check);
         }
@@ -341,7 +361,7 @@ pub fn adaptive_basis(
             .copied()
             .zip(est.iter().copied())
             .chain(checks.iter().map(|c| c.0).zip(check_err.iter().copied()))
-            .filter(|(f, _)| !verified.contains(f))
+            .filter(|(f, _)| !verified.contains(f) && !near_resonance(*f, &resonances))
             .collect();
         let Some(&(f_star, worst)) = places.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
             break ("exhausted", est, check_err, near_check);
