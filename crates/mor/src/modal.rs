@@ -123,7 +123,9 @@ pub fn modal_basis(
     let mut static_steps = 0;
     if opts.static_correction {
         let b = b.ok_or_else(|| MorError::Invalid("modal: static correction needs an input set (interface)".into()))?;
-        let (q, steps) = static_correction(session, &v, rigid, b)?;
+        let (comm, problem) = (session.comm, session.problem);
+        let base = session.base_factor()?;
+        let (q, steps) = static_correction(comm, problem, base, &v, rigid, b)?;
         static_columns = q.ncols();
         static_steps = steps;
         v.append(&q)?;
@@ -134,15 +136,17 @@ pub fn modal_basis(
 /// The static correction of inputs `b` against the M-orthonormal basis `v` whose first
 /// `rigid` columns are the rigid-body modes: the part of K⁻¹B_e (B_e = B after inertia
 /// relief on a free body) M-orthogonal to `v`, M-orthonormalized, with the correction
-/// steps the static solve took. Collective.
+/// steps the static solve took; solved with the factorization `factor` of K − σM (σ < 0
+/// small next to the lowest eigenvalue not in `v`: the steps contract by |σ|/(λ − σ)).
+/// Collective.
 pub fn static_correction(
-    session: &mut Session<'_>,
+    comm: &Comm,
+    p: &crate::problem::Problem,
+    (sigma, factor): (f64, &femor_multifrontal::Factor),
     v: &DistMultiVec,
     rigid: usize,
     b: &DistMultiVec,
 ) -> Result<(DistMultiVec, usize), MorError> {
-    let comm: &Comm = session.comm;
-    let p = session.problem;
     let b_eq = if rigid > 0 && p.fixed.is_none() {
         // inertia relief: B − MΦ_r(Φ_rᵀB), Φ_r the first `rigid` (M-orthonormal) columns
         let phi_r = v.columns(0, rigid);
@@ -156,7 +160,6 @@ pub fn static_correction(
         None
     };
     let rhs = b_eq.as_ref().unwrap_or(b);
-    let (sigma, factor) = session.base_factor()?;
     let mut orth = Orthogonalizer::new(InnerProduct::Matrix(&p.m));
     // K x = B_e solved with the factor of K − σM: x ← (K − σM)⁻¹(B_e − σMx), the kept
     // modes projected out each time (their part of x is not needed). Mode j's part

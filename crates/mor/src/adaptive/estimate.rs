@@ -62,8 +62,9 @@ pub fn rel(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
 /// The estimate of the smaller model's error at each frequency: its relative distance
 /// from the larger (nested) model, ‖G̃_W − G̃_V‖_F / ‖G̃_W‖_F.
 pub fn estimate(small: &DenseModel, large: &DenseModel, freqs: &[f64]) -> Vec<f64> {
+    use rayon::prelude::*;
     freqs
-        .iter()
+        .par_iter()
         .map(|&f| {
             let s = omega2(f);
             rel(&large.at(s), &small.at(s))

@@ -56,6 +56,8 @@ use estimate::{check_grid, linear_grid, near_resonance, nearest, omega2, rel, De
 pub const ESTIMATE_MARGIN: f64 = 0.5;
 /// Block moments per expansion point at most.
 pub const MAX_MOMENTS: usize = 6;
+/// The static solve of a free body factors K − σM at σ = −(this × f₂ · 2π)².
+const STATIC_SHIFT_FRACTION: f64 = 0.01;
 /// Check points and candidates when not configured.
 pub const DEFAULT_CHECK_POINTS: usize = 6;
 pub const DEFAULT_CANDIDATES: usize = 400;
@@ -266,6 +268,7 @@ pub fn adaptive_basis(
         checks.push((f, DistMultiVec::gram(comm, ct.unwrap_or(b), &x)?));
         xc.append(&x)?;
     }
+    tracing::debug!("adaptive: {} check points in {:.3} s", checks.len(), t0.elapsed().as_secs_f64());
     g.enrich = Some(Enrichment::new(comm, &problem.k, &problem.m, xc, &g.v, &empty(), &empty())?);
     // 2. the static part
     let mut points: Vec<f64> = vec![0.0];
@@ -290,7 +293,13 @@ pub fn adaptive_basis(
             let r = dv.ncols();
             g.append(&dv)?;
             g.rigid = r;
-            let (sc, _) = static_correction(session, &g.v, r, b)?;
+            // the static solve at a shift far below the band's eigenvalues (the base shift
+            // sits near the top of the spectrum's scale, where the steps contract slowly
+            // with only the rigid-body modes projected out)
+            let sigma = -omega2(STATIC_SHIFT_FRACTION * f2.max(f64::MIN_POSITIVE));
+            let factor = session.factor_at(sigma).map_err(|e| MorError::Eigen(EigenError::factor(sigma, e)))?;
+            let (sc, _) = static_correction(comm, problem, (sigma, &factor), &g.v, r, b)?;
+            drop(factor);
             n_solves += p;
             g.append(&sc)?;
             columns[0] = (r + sc.ncols()) as u64;
@@ -300,6 +309,7 @@ pub fn adaptive_basis(
         }
         Err(e) => return Err(MorError::Eigen(EigenError::factor(0.0, e))),
     };
+    tracing::debug!("adaptive: static part ({} columns) done at {:.3} s", g.v.ncols(), t0.elapsed().as_secs_f64());
     // G is infinite at 0 Hz on a free body: that candidate is left out
     let candidates: Vec<f64> = linear_grid(f1, f2, opts.candidates).into_iter().filter(|&f| !(free && f == 0.0)).collect();
     let scale = problem.k.norm_one(comm) / problem.m.norm_one(comm).max(f64::MIN_POSITIVE);
@@ -310,13 +320,16 @@ pub fn adaptive_basis(
     let mut verified: Vec<f64> = vec![];
     let (status, est, check_err, near_check) = loop {
         // 3. the estimate on the candidates and the true error at the check points
+        let t_eval = Instant::now();
         let small = DenseModel::new(g.kr.as_ref(), g.br.as_ref(), g.cr.as_ref())?;
         let r = g.enrich.as_ref().unwrap().reference(comm, &g.v, (&g.kr, &g.br, &g.cr), b, ct)?;
+        let t_ref = t_eval.elapsed().as_secs_f64();
         let large = DenseModel::new(r.kr.as_ref(), r.br.as_ref(), r.cr.as_ref())?;
         let resonances = large.frequencies_above(rigid_hz);
         let est = estimate::estimate(&small, &large, &candidates);
         let check_err: Vec<f64> = checks.iter().map(|(f, gc)| rel(gc, &small.at(omega2(*f)))).collect();
         let near_check: Vec<bool> = checks.iter().map(|(f, _)| near_resonance(*f, &resonances)).collect();
+        tracing::debug!("adaptive: reference model {t_ref:.3} s, estimate {:.3} s", t_eval.elapsed().as_secs_f64() - t_ref);
         let off_max = |v: &[f64], f: &dyn Fn(usize) -> f64| {
             (0..v.len()).filter(|&i| !near_resonance(f(i), &resonances)).map(|i| v[i]).fold(0.0, f64::max)
         };
