@@ -18,6 +18,8 @@ pub enum Format {
     H5,
     /// a directory of Matrix Market files with a JSON index
     Mtx,
+    /// one HDF5 file in the terms of Exudyn's ObjectFFRFreducedOrder (load it with python/femor_exudyn.py)
+    Exudyn,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -64,6 +66,12 @@ pub struct Args {
     /// Index order of SID first-order terms: row-mode-col (PY_SID, EMBS) or row-col-mode (welib)
     #[arg(long, default_value = "row-mode-col")]
     sid_m1_order: M1Order,
+    /// Export the outer surface of the model's mesh (its nodes become output nodes; exudyn: triangles for drawing)
+    #[arg(long)]
+    surface: bool,
+    /// DOF sets whose nodes become Exudyn markers, comma separated (default: the --nodes set)
+    #[arg(long, value_delimiter = ',')]
+    markers: Option<Vec<String>>,
     #[arg(long)]
     json: bool,
     #[arg(long)]
@@ -77,6 +85,28 @@ fn nodes_of_set(comm: &Comm, model: &femor_io::FeModel, name: &str) -> Result<Ve
     })
 }
 
+/// The model file's mesh, or an error saying that the file has none.
+fn mesh(path: &std::path::Path) -> Result<femor_io::mesh::Cells> {
+    femor_io::mesh::read_h5(path)?.with_context(|| {
+        format!(
+            "{}: --surface needs the element connectivity, and this model file has none (import from a deck with *ELEMENT              lines, e.g. `femor import --calculix JOB --inp JOB.inp`, or generate the model)",
+            path.display()
+        )
+    })
+}
+
+/// The outer surface of `cells`. Collective.
+fn surface(
+    comm: &Comm,
+    path: &std::path::Path,
+    cells: &femor_io::mesh::Cells,
+    model: &femor_io::FeModel,
+) -> Result<Vec<femor_io::mesh::Triangle>> {
+    let xyz = model.all_node_coords(comm);
+    let tris = cells.outer_surface(|id| xyz.get(&id).copied()).map_err(|m| anyhow::anyhow!("{}: {m}", path.display()))?;
+    Ok(tris)
+}
+
 pub fn run(comm: &Comm, a: Args) -> Result<()> {
     util::set_threads(a.threads)?;
     if a.reference.len() != 3 {
@@ -88,14 +118,33 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     if model.nodes.is_none() {
         bail!("{}: the model has no node coordinates; an export with mass invariants (SID) needs them", a.model.display());
     }
+    let cells = if a.surface { Some(mesh(&a.model)?) } else { None };
     let red = femor_io::result::read_result(&a.result).with_context(|| format!("reading {}", a.result.display()))?;
     femor_io::result::check_reduced_from(comm, &red, &a.result, &model, &a.model)?;
     let n = red.kr.nrows();
     let v = femor_io::result::read_v_columns(comm, &a.result, model.k.row_map().clone(), 0, n).with_context(|| {
         format!("reading V from {} (write it with `output.write_v = true` in the run configuration)", a.result.display())
     })?;
+    if a.format == Format::Exudyn && (a.keep_rigid || a.basis == Basis::Reduced) {
+        bail!("--format exudyn needs elastic coordinates free of rigid-body motion (Exudyn's floating frame carries it): drop --keep-rigid and --basis reduced");
+    }
+    if a.markers.is_some() && a.format != Format::Exudyn {
+        bail!("--markers applies to --format exudyn only");
+    }
     let mut ids = if a.nodes.is_empty() { vec![] } else { nodes_of_set(comm, &model, &a.nodes)? };
     ids.extend(&a.node_ids);
+    let mut markers: Vec<(String, Vec<u64>)> = Vec::new();
+    let marker_sets = a.markers.clone().unwrap_or_else(|| if a.nodes.is_empty() { vec![] } else { vec![a.nodes.clone()] });
+    for name in marker_sets.iter().filter(|s| !s.is_empty()) {
+        let set = nodes_of_set(comm, &model, name)?;
+        ids.extend(&set);
+        markers.push((name.clone(), set));
+    }
+    let triangles = match &cells {
+        Some(c) => surface(comm, &a.model, c, &model)?,
+        None => vec![],
+    };
+    ids.extend(triangles.iter().flatten());
     ids.sort_unstable();
     ids.dedup();
     let opts = ExportOptions {
@@ -107,7 +156,17 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     let t = std::time::Instant::now();
     let body = prepare_body(comm, &model, &red, &v, &ids, &opts)?;
     let time_s = util::secs(t);
-    let bundle = body.to_bundle();
+    let mut bundle = body.to_bundle();
+    if !triangles.is_empty() {
+        let ids: Vec<f64> = triangles.iter().flatten().map(|&id| id as f64).collect();
+        bundle.arrays.push(femor_io::bundle::Array::new(
+            "surface",
+            vec![triangles.len(), 3],
+            ids,
+            "outer surface triangles (node ids, counter-clockwise seen from outside)",
+        ));
+    }
+    let model_fingerprint = model.fingerprint(comm);
     if a.format == Format::Mtx {
         for p in femor_io::bundle::mtx_dir_files(&bundle, &a.out) {
             inputs.check_output_all(comm, &p)?;
@@ -126,6 +185,12 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
             Format::Sid => write_sid(&body.to_sid(&comment), &a.out, a.sid_m1_order)?,
             Format::H5 => femor_io::bundle::write_h5(&bundle, &a.out)?,
             Format::Mtx => femor_io::bundle::write_mtx_dir(&bundle, &a.out)?,
+            Format::Exudyn => {
+                let mut b = femor_mor::exudyn::exudyn_bundle(&body, &triangles, &markers)?;
+                b.attrs.insert("comment".into(), comment.clone().into());
+                b.attrs.insert("model_fingerprint".into(), model_fingerprint.clone().into());
+                femor_io::bundle::write_h5(&b, &a.out)?
+            }
         }
     }
     comm.barrier();

@@ -125,16 +125,20 @@ pub fn read_matrices(comm: &Comm, job: &Path) -> Result<(DistCsr, DistCsr, Calcu
     Ok((k, m, dofs))
 }
 
-/// What an input deck defines: node coordinates and node sets.
+/// What an input deck defines: node coordinates, node sets and element connectivity.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Deck {
     /// node id → coordinates
     pub nodes: BTreeMap<u64, [f64; 3]>,
     /// set name (upper case, as CalculiX compares them) → node ids, ascending
     pub nsets: BTreeMap<String, Vec<u64>>,
+    /// solid and shell elements ([`crate::mesh`]), in the deck's order
+    pub cells: crate::mesh::Cells,
+    /// element types the mesh does not keep (beams, springs, …) → count
+    pub skipped_elements: BTreeMap<String, usize>,
 }
 
-/// Reads `*NODE` and `*NSET` blocks of a deck and its `*INCLUDE`s.
+/// Reads `*NODE`, `*NSET` and `*ELEMENT` blocks of a deck and its `*INCLUDE`s.
 pub fn read_deck(path: &Path) -> Result<Deck, IoError> {
     let mut deck = Deck::default();
     read_deck_into(path, &mut deck, 0)?;
@@ -167,7 +171,10 @@ fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoEr
         None,
         Node(Option<String>),
         Nset(String, bool),
+        Element(Option<crate::mesh::CellKind>, String),
     }
+    // the fields of an element line continued on the next (a trailing comma)
+    let mut pending: Vec<u64> = Vec::new();
     let mut block = Block::None;
     let perr = |line: usize, msg: String| IoError::Parse { path: path.display().to_string(), line: line as u64 + 1, msg };
     for (ln, raw) in text.lines().enumerate() {
@@ -176,6 +183,9 @@ fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoEr
             continue;
         }
         if let Some(kw) = line.strip_prefix('*') {
+            if !pending.is_empty() {
+                return Err(perr(ln, format!("element {} ends before all its nodes are listed", pending[0])));
+            }
             let name = kw.split(',').next().unwrap_or("").trim().to_ascii_uppercase();
             block = match name.as_str() {
                 "NODE" => Block::Node(keyword_param(line, "NSET").map(|s| s.to_ascii_uppercase())),
@@ -192,6 +202,10 @@ fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoEr
                     let p = path.parent().unwrap_or(Path::new(".")).join(inc);
                     read_deck_into(&p, deck, depth + 1)?;
                     Block::None
+                }
+                "ELEMENT" => {
+                    let ty = keyword_param(line, "TYPE").ok_or_else(|| perr(ln, "*ELEMENT without TYPE=".into()))?;
+                    Block::Element(crate::mesh::CellKind::from_deck(&ty), ty.to_ascii_uppercase())
                 }
                 _ => Block::None,
             };
@@ -260,7 +274,36 @@ fn read_deck_into(path: &Path, deck: &mut Deck, depth: usize) -> Result<(), IoEr
                 }
                 deck.nsets.get_mut(set).unwrap().extend(ids);
             }
+            Block::Element(None, ty) => {
+                if !line.ends_with(',') {
+                    *deck.skipped_elements.entry(ty.clone()).or_default() += 1;
+                }
+            }
+            Block::Element(Some(kind), _) => {
+                let mut entries = 0;
+                for t in line.split(',').map(|s| s.trim()).filter(|s| !s.is_empty()) {
+                    pending.push(t.parse().map_err(|_| perr(ln, format!("bad element or node number {t:?}")))?);
+                    entries += 1;
+                }
+                let want = 1 + kind.node_count();
+                let short =
+                    || perr(ln, format!("element {} lists {} nodes, a {kind:?} has {}", pending[0], pending.len() - 1, want - 1));
+                // a line continues on the next when it ends with a comma or is full (16 entries)
+                if pending.len() > want || (pending.len() < want && !line.ends_with(',') && entries < 16) {
+                    return Err(short());
+                }
+                if pending.len() == want {
+                    deck.cells.push(*kind, &pending[1..]).map_err(|m| perr(ln, m))?;
+                    pending.clear();
+                }
+            }
         }
+    }
+    if !pending.is_empty() {
+        return Err(perr(
+            text.lines().count().saturating_sub(1),
+            format!("element {} ends before all its nodes are listed", pending[0]),
+        ));
     }
     Ok(())
 }
@@ -296,6 +339,22 @@ mod tests {
         std::fs::write(d.join("huge.inp"), "*NSET, NSET=H, GENERATE\n1, 18446744073709551615\n").unwrap();
         let e = read_deck(&d.join("huge.inp")).unwrap_err().to_string();
         assert!(e.contains("huge.inp:2:") && e.contains("at most"), "{e}");
+        std::fs::write(
+            d.join("el.inp"),
+            "*NODE\n1,0,0,0\n2,1,0,0\n3,0,1,0\n4,0,0,1\n*ELEMENT, TYPE=C3D4, ELSET=E\n1, 1, 2, 3, 4\n\
+             *ELEMENT, TYPE=C3D4\n2, 1, 2,\n3, 4\n*ELEMENT, TYPE=B31\n3, 1, 2\n4, 2, 3\n",
+        )
+        .unwrap();
+        let deck = read_deck(&d.join("el.inp")).unwrap();
+        assert_eq!(deck.cells.len(), 2);
+        assert_eq!(deck.cells.nodes, vec![1, 2, 3, 4, 1, 2, 3, 4]);
+        assert_eq!(deck.skipped_elements["B31"], 2);
+        std::fs::write(d.join("short.inp"), "*ELEMENT, TYPE=C3D10\n1, 1, 2, 3, 4\n").unwrap();
+        let e = read_deck(&d.join("short.inp")).unwrap_err().to_string();
+        assert!(e.contains("short.inp:2:") && e.contains("element 1 lists 4 nodes"), "{e}");
+        std::fs::write(d.join("cut.inp"), "*ELEMENT, TYPE=C3D4\n1, 1, 2,\n*NODE\n1, 0, 0, 0\n").unwrap();
+        let e = read_deck(&d.join("cut.inp")).unwrap_err().to_string();
+        assert!(e.contains("cut.inp:3:") && e.contains("ends before"), "{e}");
         std::fs::write(d.join("job.dof"), "1.1\n1.2\n2.1\n").unwrap();
         let dofs = read_dof_file(&d.join("job.dof")).unwrap();
         assert_eq!(dofs.dof_of_equation, vec![0, 1, 2]);

@@ -406,6 +406,7 @@ pub fn couple(
             provenance,
             mass_facts: None,
             loads: Default::default(),
+            mesh: model.mesh.clone(),
         },
         reports,
     ))

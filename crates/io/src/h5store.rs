@@ -212,6 +212,9 @@ fn write_model_to(comm: &Comm, model: &FeModel, path: &Path, tmp: &Path) -> Resu
                 let ds = ng.new_dataset::<f64>().shape((all.len(), 3)).create("coords").map_err(pe)?;
                 ds.write_raw(&xyz[..]).map_err(pe)?;
             }
+            if let Some(cells) = &model.mesh {
+                crate::mesh::write_h5(&f, cells).map_err(pe)?;
+            }
             Ok(())
         })();
     }
@@ -595,6 +598,7 @@ pub fn read_model(comm: &Comm, path: &Path) -> Result<FeModel, IoError> {
         units: header.units,
         provenance: header.provenance,
         mass_facts: header.mass_facts,
+        mesh: None,
     })
 }
 

@@ -477,5 +477,36 @@ pub fn import_calculix(comm: &Comm, spec: &CalculixImport, opts: &ImportOptions)
     let mut prov = provenance(comm, format!("femor import --calculix {}", spec.job.display()), &files)?;
     prov.notes = report.warnings.clone();
     let name = spec.job.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    Ok((FeModel::imported(name, (k, m), dofs, nodes, sets, prov), report))
+    let mut model = FeModel::imported(name, (k, m), dofs, nodes, sets, prov);
+    let dof_nodes: std::collections::BTreeSet<u64> = cdofs.node_dir.iter().map(|e| e.0).collect();
+    model.mesh = deck_mesh(comm, deck.as_ref(), &dof_nodes, &mut report);
+    Ok((model, report))
+}
+
+/// The deck's cells whose nodes all carry DOF, on rank 0 (None elsewhere or without
+/// cells); cells left out and element types not kept are reported as warnings.
+pub(crate) fn deck_mesh(
+    comm: &Comm,
+    deck: Option<&calculix::Deck>,
+    dof_nodes: &std::collections::BTreeSet<u64>,
+    report: &mut ImportReport,
+) -> Option<crate::mesh::Cells> {
+    let deck = deck?;
+    for (ty, count) in &deck.skipped_elements {
+        report.warnings.push(format!("{count} elements of type {ty} are not kept in the mesh (no surface)"));
+    }
+    let mut cells = crate::mesh::Cells::default();
+    let mut dropped = 0usize;
+    for c in 0..deck.cells.len() {
+        let nodes = &deck.cells.nodes[deck.cells.offsets[c]..deck.cells.offsets[c + 1]];
+        if nodes.iter().all(|id| dof_nodes.contains(id)) {
+            cells.push(deck.cells.kind[c], nodes).expect("deck cells are checked");
+        } else {
+            dropped += 1;
+        }
+    }
+    if dropped > 0 {
+        report.warnings.push(format!("{dropped} elements have nodes without DOF and are not kept in the mesh"));
+    }
+    (comm.is_root() && !cells.is_empty()).then_some(cells)
 }

@@ -254,5 +254,8 @@ pub fn import_fe(comm: &Comm, spec: &FeImport, opts: &ImportOptions) -> Result<(
         .chain(report.warnings.iter().cloned())
         .collect();
     let name = kpath.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    Ok((FeModel::imported(name, (k, m), dofs, nodes, sets, prov), report))
+    let mut model = FeModel::imported(name, (k, m), dofs, nodes, sets, prov);
+    let dof_nodes: std::collections::BTreeSet<u64> = all.iter().map(|e| e.0).collect();
+    model.mesh = crate::import::deck_mesh(comm, deck.as_ref(), &dof_nodes, &mut report);
+    Ok((model, report))
 }

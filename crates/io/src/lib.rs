@@ -21,6 +21,7 @@ pub mod h5store;
 pub mod import;
 pub mod import_fe;
 pub mod loads;
+pub mod mesh;
 pub mod model;
 pub mod mtx;
 pub mod paths;

@@ -125,6 +125,10 @@ pub struct FeModel {
     pub mass_facts: Option<MassFacts>,
     /// named inputs B and outputs C (stored in the model file)
     pub loads: crate::loads::Loads,
+    /// element connectivity, where the source has it: held on rank 0 only, written to the
+    /// model file's group `mesh`, and read back on demand ([`crate::mesh::read_h5`]), not by
+    /// `read_model`
+    pub mesh: Option<crate::mesh::Cells>,
 }
 
 /// One 64-bit word of a fingerprint from `words` (a splitmix64-style mixing chain).
@@ -187,6 +191,7 @@ impl FeModel {
             provenance,
             mass_facts: None,
             loads: Default::default(),
+            mesh: None,
         }
     }
 
@@ -221,6 +226,19 @@ impl FeModel {
         all.sort_unstable();
         all.dedup();
         Some(all)
+    }
+
+    /// Every node's coordinates, on every rank (empty without coordinates). Collective.
+    pub fn all_node_coords(&self, comm: &Comm) -> BTreeMap<u64, [f64; 3]> {
+        let mine: Vec<f64> = self
+            .nodes
+            .iter()
+            .flat_map(|t| t.ids.iter().zip(&t.coords).flat_map(|(&id, c)| [id as f64, c[0], c[1], c[2]]))
+            .collect();
+        comm.allgatherv(&mine)
+            .into_iter()
+            .flat_map(|p| p.chunks_exact(4).map(|r| (r[0] as u64, [r[1], r[2], r[3]])).collect::<Vec<_>>())
+            .collect()
     }
 
     /// Bounding box (min, max) of the node coordinates, if present. Collective.

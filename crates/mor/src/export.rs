@@ -91,6 +91,8 @@ pub struct BodyExport {
     pub nodes: Vec<NodeShape>,
     /// rigid-body modes left out of the coordinates
     pub dropped_rigid: usize,
+    /// T (n × n_q): the exported coordinates' shapes are Φ = V T
+    pub transform: Mat<f64>,
     pub units: Units,
 }
 
@@ -180,7 +182,7 @@ pub fn prepare_body(
     if !(opts.damping_ratio >= 0.0 && opts.damping_ratio < 1.0) {
         return Err(MorError::Invalid(format!("damping ratio {} outside [0, 1)", opts.damping_ratio)));
     }
-    let (phi, frequencies_hz, mode_names, dropped_rigid) = match opts.basis {
+    let (phi, frequencies_hz, mode_names, dropped_rigid, transform) = match opts.basis {
         ExportBasis::Modal => {
             let (lambda, x) = reduced_eigenpairs(reduced.kr.as_ref(), reduced.mr.as_ref())?;
             let scale = model.k.norm_one(comm) / model.m.norm_one(comm).max(f64::MIN_POSITIVE);
@@ -188,13 +190,13 @@ pub fn prepare_body(
             let xk = Mat::from_fn(n, keep.len(), |i, j| x[(i, keep[j])]);
             let f: Vec<f64> = keep.iter().map(|&j| hz(lambda[j])).collect();
             let names = keep.iter().zip(&f).map(|(&j, f)| format!("Eigen Mode {:4} : {:12.3} Hz", j + 1, f)).collect();
-            (v.mul_small(xk.as_ref())?, f, names, n - keep.len())
+            (v.mul_small(xk.as_ref())?, f, names, n - keep.len(), xk)
         }
         ExportBasis::AsReduced => {
             let f: Vec<f64> = (0..n).map(|j| hz(reduced.kr[(j, j)] / reduced.mr[(j, j)])).collect();
             let names =
                 f.iter().enumerate().map(|(j, f)| format!("{} shape {:4} : {:12.3} Hz", reduced.method, j + 1, f)).collect();
-            (v.clone(), f, names, 0)
+            (v.clone(), f, names, 0, Mat::identity(n, n))
         }
     };
     let invariants = mass_invariants(comm, model, &phi, opts.reference)?;
@@ -209,6 +211,7 @@ pub fn prepare_body(
         damping_ratio: opts.damping_ratio,
         nodes,
         dropped_rigid,
+        transform,
         units: model.units.clone(),
     })
 }
@@ -323,6 +326,7 @@ impl BodyExport {
                 "Φᵀ M ẽ_aẽ_b Φ symmetrized, pairs xx yy zz xy yz zx",
             ),
             Array::from_mat("Komega0", &inv.kom0, "Φᵀ M ẽ_aẽ_b p symmetrized (n_q × 6), pairs xx yy zz xy yz zx"),
+            Array::from_mat("T", &self.transform, "Φ = V T: the exported coordinates from V's (n × n_q)"),
             Array::new("node_ids", vec![k], self.nodes.iter().map(|n| n.id as f64).collect(), "output node ids"),
             Array::new(
                 "node_positions",

@@ -35,6 +35,7 @@ pub mod cms;
 pub mod damped;
 pub mod error;
 pub mod export;
+pub mod exudyn;
 pub mod invariants;
 pub mod krylov;
 pub mod modal;

@@ -108,6 +108,7 @@ pub(super) fn two_bars(comm: &Comm, dofs: usize) -> Result<(FeModel, NodePairs),
         provenance: a.provenance.clone(),
         mass_facts: None,
         loads: Default::default(),
+        mesh: None,
     };
     Ok((model, pairs))
 }

@@ -554,7 +554,24 @@ pub fn generate(comm: &Comm, spec: &GeneratorSpec) -> Result<FeModel, IoError> {
         },
         mass_facts: None,
         loads: Default::default(),
+        mesh: comm.is_root().then(|| cells_of(&ms, spec.element)),
     })
+}
+
+/// The mesh's elements with node ids (node index + 1), in CalculiX's node order.
+fn cells_of(ms: &Mesh, element: ElementKind) -> crate::mesh::Cells {
+    let kind = match element {
+        ElementKind::Hex20 => crate::mesh::CellKind::Hex20,
+        ElementKind::Tet10 => crate::mesh::CellKind::Tet10,
+    };
+    let mut cells = crate::mesh::Cells::default();
+    for &c in &ms.cells {
+        for sub in 0..ms.offsets.len() {
+            let ids: Vec<u64> = ms.element_nodes(c as usize, sub).map(|a| a as u64 + 1).collect();
+            cells.push(kind, &ids).expect("generator cells have their kind's node count");
+        }
+    }
+    cells
 }
 
 /// The `interface` (8 nodes × 3 DOF) and `clamped` (both end faces) DOF sets.
