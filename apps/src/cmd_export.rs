@@ -167,6 +167,9 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         ));
     }
     let model_fingerprint = model.fingerprint(comm);
+    let v_coordinates = femor_io::layout::to_json(&red.coordinates);
+    bundle.attrs.insert("v_coordinates".into(), v_coordinates.clone());
+    bundle.attrs.insert("model_fingerprint".into(), model_fingerprint.clone().into());
     if a.format == Format::Mtx {
         for p in femor_io::bundle::mtx_dir_files(&bundle, &a.out) {
             inputs.check_output_all(comm, &p)?;
@@ -189,6 +192,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
                 let mut b = femor_mor::exudyn::exudyn_bundle(&body, &triangles, &markers)?;
                 b.attrs.insert("comment".into(), comment.clone().into());
                 b.attrs.insert("model_fingerprint".into(), model_fingerprint.clone().into());
+                b.attrs.insert("v_coordinates".into(), v_coordinates.clone());
                 femor_io::bundle::write_h5(&b, &a.out)?
             }
         }

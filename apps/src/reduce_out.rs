@@ -112,10 +112,11 @@ pub fn write_outputs(
             error_columns: cols,
             error_table: table,
             certificate: m.certificate.clone(),
+            coordinates: m.coordinates.clone(),
         };
         let path = result_path(file, k, &m.label, count);
         inputs.check_output_all(comm, &path)?;
-        write_result(comm, &r, m.v.as_ref(), &path).with_context(|| format!("writing {}", path.display()))?;
+        write_result(comm, &r, m.v.as_ref(), Some(model), &path).with_context(|| format!("writing {}", path.display()))?;
         out.written.push(path);
     }
     let (Some(dir), true) = (plots_dir, comm.is_root()) else {

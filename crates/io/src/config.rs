@@ -156,6 +156,10 @@ pub struct MethodConfig {
     /// modal: number of modes; Craig–Bampton: number of fixed-interface modes
     #[serde(default)]
     pub n: Option<usize>,
+    /// modal: number of elastic modes (the rigid-body modes of a free body come on top)
+    /// instead of `n`
+    #[serde(default)]
+    pub n_elastic: Option<usize>,
     /// modal: all modes up to this frequency instead of `n`
     #[serde(default)]
     pub f_max_hz: Option<f64>,
@@ -478,6 +482,9 @@ impl RunConfig {
             if m.kind != MethodKind::Adaptive && m.has_adaptive_keys() {
                 return bad(key("`target_error`, `band_hz`, `max_size`, `check_points`, `candidates`, `allow_partial` apply only to kind = \"adaptive\""));
             }
+            if m.n_elastic.is_some() && m.kind != MethodKind::Modal {
+                return bad(key("`n_elastic` applies to modal methods only"));
+            }
             match m.kind {
                 MethodKind::Adaptive => {
                     if let Err(e) = m.validate_adaptive() {
@@ -485,11 +492,11 @@ impl RunConfig {
                     }
                 }
                 MethodKind::Modal => {
-                    if m.n.is_none() == m.f_max_hz.is_none() {
-                        return bad(key("give exactly one of `n` and `f_max_hz`"));
+                    if [m.n.is_some(), m.n_elastic.is_some(), m.f_max_hz.is_some()].iter().filter(|&&x| x).count() != 1 {
+                        return bad(key("give exactly one of `n` (all modes), `n_elastic` (elastic modes) and `f_max_hz`"));
                     }
-                    if m.n == Some(0) {
-                        return bad(key("n must be at least 1"));
+                    if m.n == Some(0) || m.n_elastic == Some(0) {
+                        return bad(key("n and n_elastic must be at least 1"));
                     }
                     if let Some(f) = m.f_max_hz.filter(|f| !(f.is_finite() && *f > 0.0)) {
                         return bad(key(&format!("f_max_hz = {f} must be a positive finite frequency")));
@@ -637,7 +644,9 @@ write_v = true
             .to_string();
         assert!(e.contains("order") && e.contains("ordering"), "{e}");
         for (body, what) in [
-            ("[[methods]]\nkind = \"modal\"\nn = 0\n", "n must be at least 1"),
+            ("[[methods]]\nkind = \"modal\"\nn = 0\n", "n and n_elastic must be at least 1"),
+            ("[[methods]]\nkind = \"modal\"\nn = 8\nn_elastic = 2\n", "exactly one of `n` (all modes), `n_elastic`"),
+            ("[[methods]]\nkind = \"craig-bampton\"\ninterface = \"i\"\nn = 4\nn_elastic = 2\n", "`n_elastic` applies to modal"),
             ("[[methods]]\nkind = \"modal\"\nf_max_hz = nan\n", "f_max_hz = NaN"),
             ("[eigen]\nshift = nan\n", "eigen.shift = NaN"),
             ("[eigen]\nshift = inf\n", "eigen.shift = inf"),
@@ -666,7 +675,7 @@ write_v = true
             assert!(e.contains("v.toml") && e.contains(what), "{body}: {e}");
         }
         let e = RunConfig::from_toml_str("model = \"m\"\n[[methods]]\nkind = \"modal\"\n", "c.toml").unwrap_err().to_string();
-        assert!(e.contains("exactly one of `n` and `f_max_hz`"), "{e}");
+        assert!(e.contains("exactly one of `n` (all modes), `n_elastic` (elastic modes) and `f_max_hz`"), "{e}");
         let e = RunConfig::from_toml_str("model = \"m\"\n[[methods]]\nkind = \"guyan\"\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("guyan") && e.contains("craig-bampton"), "{e}");
     }

@@ -20,6 +20,7 @@ pub mod generate;
 pub mod h5store;
 pub mod import;
 pub mod import_fe;
+pub mod layout;
 pub mod loads;
 pub mod mesh;
 pub mod model;

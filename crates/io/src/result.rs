@@ -5,7 +5,7 @@
 //! use femor_io::result::{read_result, write_result, ReducedModel};
 //! let comm = Comm::single();
 //! let r = ReducedModel { method: "modal".into(), ..Default::default() };
-//! write_result(&comm, &r, None, "reduced.h5".as_ref()).unwrap();
+//! write_result(&comm, &r, None, None, "reduced.h5".as_ref()).unwrap();
 //! assert_eq!(read_result("reduced.h5".as_ref()).unwrap().method, "modal");
 //! ```
 //!
@@ -13,7 +13,10 @@
 //! (JSON), `timings` (JSON), `provenance` (JSON), `n_full`, `complete`; datasets `Mr`, `Kr`
 //! (n × n), `Br` (n × p), `frequencies_hz`, `error_table` (rows × columns, with the column
 //! names in its `columns` attribute), and optionally `V` (N × n, column-major as stored:
-//! dataset shape (n, N), one row per column of V), written by the ranks in turn. Written to
+//! dataset shape (n, N), one row per column of V; its attribute `layout` says so and
+//! `shape_of_V` = [N, n]), written by the ranks in turn; the group `coordinates` says
+//! what each reduced coordinate is, and with V the groups `dofs` and `nodes` give the DOF
+//! table and node coordinates V refers to ([`crate::layout`]). Written to
 //! a temporary name and renamed when complete. An adaptive reduction adds the group
 //! `certificate` ([`crate::certificate`]).
 
@@ -54,6 +57,8 @@ pub struct ReducedModel {
     pub error_table: Mat<f64>,
     /// an adaptive reduction's certificate (group `certificate`)
     pub certificate: Option<crate::certificate::Certificate>,
+    /// what each reduced coordinate is (group `coordinates`; empty: not recorded)
+    pub coordinates: Vec<crate::layout::Coordinate>,
 }
 
 impl Default for ReducedModel {
@@ -75,6 +80,7 @@ impl Default for ReducedModel {
             error_columns: vec![],
             error_table: empty(),
             certificate: None,
+            coordinates: vec![],
         }
     }
 }
@@ -105,9 +111,20 @@ fn read_mat(f: &hdf5::File, name: &str) -> hdf5::Result<Mat<f64>> {
     Ok(Mat::from_fn(r, c, |i, j| v[i * c + j]))
 }
 
-/// Writes `r` (and `v` when given) to `path`. Collective: rank 0 writes the small data,
-/// every rank writes its rows of V in turn.
-pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, path: &Path) -> Result<(), IoError> {
+/// Writes `r` (and `v` when given, with the DOF table and node coordinates of `model`
+/// when given) to `path`. Collective: rank 0 writes the small data, every rank writes its
+/// rows of V in turn.
+pub fn write_result(
+    comm: &Comm,
+    r: &ReducedModel,
+    v: Option<&DistMultiVec>,
+    model: Option<&crate::FeModel>,
+    path: &Path,
+) -> Result<(), IoError> {
+    let tables = match (v, model) {
+        (Some(_), Some(m)) => crate::layout::gather_tables(comm, m),
+        _ => None,
+    };
     // removed on failure or on a signal; renamed onto `path` on success
     let tmp = crate::paths::shared_temp(comm, path);
     let tmp = tmp.path();
@@ -136,8 +153,18 @@ pub fn write_result(comm: &Comm, r: &ReducedModel, v: Option<&DistMultiVec>, pat
             if let Some(c) = &r.certificate {
                 c.write(&f).map_err(|e| pe(e).in_dataset("certificate"))?;
             }
+            crate::layout::write_h5(&f, &r.coordinates).map_err(|e| pe(e).in_dataset("coordinates"))?;
+            if let Some(t) = &tables {
+                crate::layout::write_tables(&f, t).map_err(pe)?;
+            }
             if let Some(v) = v {
-                f.new_dataset::<f64>().shape((v.ncols(), v.nrows())).create("V").map_err(pe)?;
+                let ds = f.new_dataset::<f64>().shape((v.ncols(), v.nrows())).create("V").map_err(pe)?;
+                str_attr(&ds, "layout", "row j is column j of V: dataset shape (n, N) holds V (N × n) transposed").map_err(pe)?;
+                ds.new_attr::<u64>()
+                    .shape(2)
+                    .create("shape_of_V")
+                    .and_then(|a| a.write(&[v.nrows() as u64, v.ncols() as u64]))
+                    .map_err(pe)?;
             }
             Ok(())
         })();
@@ -266,6 +293,7 @@ pub fn read_result(path: &Path) -> Result<ReducedModel, IoError> {
         error_columns: if cols.is_empty() { vec![] } else { cols.split(',').map(String::from).collect() },
         error_table: read_mat(&f, "error_table").map_err(pe)?,
         certificate: crate::certificate::Certificate::read(&f).map_err(|e| pe(e).in_dataset("certificate"))?,
+        coordinates: crate::layout::read_h5(&f).map_err(|e| pe(e).in_dataset("coordinates"))?,
     })
 }
 
@@ -336,10 +364,15 @@ mod tests {
                 history_estimate: vec![1.0, 1e-2, 4e-5],
                 history_check_error: vec![0.5, 1e-3, 2e-5],
             }),
+            coordinates: vec![
+                crate::layout::Coordinate::interface(4, 2, 1),
+                crate::layout::Coordinate::mode(crate::layout::CoordinateKind::Mode, 12.5),
+                crate::layout::Coordinate::plain(crate::layout::CoordinateKind::Krylov),
+            ],
         };
         let map = femor_distmat::RowMap::uniform(10, 1);
         let v = DistMultiVec::from_fn(&comm, map.clone(), 3, |i, c| (i * 3 + c) as f64);
-        write_result(&comm, &r, Some(&v), &p).unwrap();
+        write_result(&comm, &r, Some(&v), None, &p).unwrap();
         let back = read_result(&p).unwrap();
         assert_eq!(back, r);
         let v2 = read_v_columns(&comm, &p, map, 0, 3).unwrap();

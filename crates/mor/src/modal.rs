@@ -19,10 +19,34 @@ use crate::MorError;
 pub struct ModalOptions {
     /// number of modes
     pub n: Option<usize>,
+    /// number of elastic modes: `n` is this plus the rigid-body modes found
+    pub n_elastic: Option<usize>,
     /// all modes up to this frequency (Hz) instead of `n`
     pub f_max_hz: Option<f64>,
     /// add the static correction modes of the input B
     pub static_correction: bool,
+}
+
+/// The number of rigid-body modes (eigenvalues below [`RIGID_FRACTION`] ‖K‖₁/‖M‖₁) among
+/// the lowest, found with the `n_elastic` elastic ones above them. Collective.
+fn rigid_count(session: &mut Session<'_>, n_elastic: usize) -> Result<usize, MorError> {
+    let p = session.problem;
+    let scale = p.k.norm_one(session.comm) / p.m.norm_one(session.comm).max(f64::MIN_POSITIVE);
+    let mut nev = n_elastic + femor_eigen::target::MAX_RIGID;
+    loop {
+        if nev >= p.n() {
+            return Err(MorError::Invalid(format!(
+                "modal: n_elastic = {n_elastic} is not smaller than the number of DOF ({})",
+                p.n()
+            )));
+        }
+        let all = &session.lowest_modes(nev)?.solution.eigenvalues;
+        let rigid = all.iter().filter(|&&l| l.abs() < RIGID_FRACTION * scale).count();
+        if rigid + n_elastic <= all.len() {
+            return Ok(rigid);
+        }
+        nev = rigid + n_elastic;
+    }
 }
 
 /// The basis and what it holds.
@@ -61,7 +85,8 @@ pub fn modal_basis(
 ) -> Result<ModalBasis, MorError> {
     let comm: &Comm = session.comm;
     let p = session.problem;
-    let n = match (opts.n, opts.f_max_hz) {
+    let n = match (opts.n.or(opts.n_elastic), opts.f_max_hz) {
+        (Some(k), None) if opts.n.is_none() => k + rigid_count(session, k)?,
         (Some(n), None) => n,
         (None, Some(f)) => {
             if f <= 0.0 {

@@ -7,6 +7,7 @@ use std::time::Instant;
 use faer::Mat;
 use femor_distmat::{Comm, DistMultiVec};
 use femor_io::config::{MethodConfig, MethodKind, OrderingChoice, RunConfig, TfcConfig};
+use femor_io::layout::{interface_coordinates, Coordinate, CoordinateKind};
 use femor_io::loads::Role;
 use femor_io::model::FeModel;
 use femor_multifrontal::{AnalysisOptions, FactorOptions, Ordering};
@@ -46,6 +47,8 @@ pub struct MethodReport {
     pub v: Option<DistMultiVec>,
     /// an adaptive reduction's certificate
     pub certificate: Option<femor_io::certificate::Certificate>,
+    /// what each column of V is
+    pub coordinates: Vec<Coordinate>,
 }
 
 /// Everything a run produced.
@@ -69,6 +72,7 @@ pub fn label(m: &MethodConfig) -> String {
         MethodKind::Modal => {
             let base = match (m.n, m.f_max_hz) {
                 (Some(n), _) => format!("modal-{n}"),
+                (None, None) if m.n_elastic.is_some() => format!("modal-{}e", m.n_elastic.unwrap_or(0)),
                 (None, Some(f)) => format!("modal-{f}Hz"),
                 _ => "modal".into(),
             };
@@ -264,7 +268,13 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
     let tfc_b = io.tfc_b(&config.tfc)?;
     let tfc_ct = io.tfc_ct(&config.tfc)?;
     // the modes are computed once, for the largest count anyone needs
-    let n_modal = config.methods.iter().filter(|m| m.kind == MethodKind::Modal).filter_map(|m| m.n).max().unwrap_or(0);
+    let n_modal = config
+        .methods
+        .iter()
+        .filter(|m| m.kind == MethodKind::Modal)
+        .filter_map(|m| m.n.or(m.n_elastic.map(|k| k + femor_eigen::target::MAX_RIGID)))
+        .max()
+        .unwrap_or(0);
     let n_ref = config.tfc.reference_modes;
     let n_modes = n_modal.max(n_ref);
     let mut reference_hz = vec![];
@@ -284,16 +294,26 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
         let t = Instant::now();
         let mut certificate = None;
         let iface_name = m.interface.clone().unwrap_or_else(|| config.tfc.interface.clone());
-        let (v, retained_hz, params) = match m.kind {
+        let (v, retained_hz, params, coordinates) = match m.kind {
             MethodKind::Modal => {
                 let b = if m.static_correction { Some(io.method_b(m, &config.tfc)?) } else { None };
-                let o = ModalOptions { n: m.n, f_max_hz: m.f_max_hz, static_correction: m.static_correction };
+                let o =
+                    ModalOptions { n: m.n, n_elastic: m.n_elastic, f_max_hz: m.f_max_hz, static_correction: m.static_correction };
                 let mb = modal_basis(&mut session, Some(model), &o, b.as_ref())?;
                 let last = hz(*mb.eigenvalues.last().unwrap());
-                let p = serde_json::json!({"n_modes": mb.eigenvalues.len(), "rigid_body_modes": mb.rigid, "exact_rigid_body_modes": mb.exact_rigid,
+                let p = serde_json::json!({"n_modes": mb.eigenvalues.len(), "rigid_body_modes": mb.rigid, "n_elastic": mb.eigenvalues.len() - mb.rigid, "exact_rigid_body_modes": mb.exact_rigid,
                     "static_correction_columns": mb.static_columns, "static_correction_steps": mb.static_steps,
                     "inputs": m.static_correction.then(|| Io::method_b_name(m, &config.tfc))});
-                (mb.v, last, p)
+                let mut c: Vec<Coordinate> = mb
+                    .eigenvalues
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &l)| {
+                        Coordinate::mode(if j < mb.rigid { CoordinateKind::RigidMode } else { CoordinateKind::Mode }, hz(l))
+                    })
+                    .collect();
+                c.resize(mb.v.ncols(), Coordinate::plain(CoordinateKind::StaticCorrection));
+                (mb.v, last, p, c)
             }
             MethodKind::CraigBampton => {
                 let rows = problem.rows_of(named_set(model, &iface_name)?, &iface_name)?;
@@ -316,7 +336,14 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                         "setup_s": r.time_setup_s, "solve_s": r.time_solve_s, "eigen_solve_columns": r.eigen_solve_columns,
                         "eigen_block_iterations": r.eigen_block_iterations})),
                     "transformation": cb.transformation.as_ref().map(|t| (0..t.nrows()).map(|i| (0..t.ncols()).map(|j| t[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>())});
-                (cb.v, last, p)
+                let c = if m.orthonormalize {
+                    vec![Coordinate::plain(CoordinateKind::Mixed); cb.v.ncols()]
+                } else {
+                    let mut c = interface_coordinates(comm, model, &iface_name);
+                    c.extend(cb.fixed_interface_eigenvalues.iter().map(|&l| Coordinate::mode(CoordinateKind::Mode, hz(l))));
+                    c
+                };
+                (cb.v, last, p, c)
             }
             MethodKind::MomentMatching => {
                 let b = io.method_b(m, &config.tfc)?;
@@ -325,7 +352,8 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                 let last = m.frequencies_hz.iter().cloned().fold(0.0, f64::max);
                 let p = serde_json::json!({"inputs": Io::method_b_name(m, &config.tfc), "frequencies_hz": m.frequencies_hz, "moments": m.moments,
                     "columns_per_point": kb.stats.columns, "deflated_per_point": kb.stats.deflated, "n_solves": kb.stats.n_solves});
-                (kb.v, last, p)
+                let c = vec![Coordinate::plain(CoordinateKind::Krylov); kb.v.ncols()];
+                (kb.v, last, p, c)
             }
             MethodKind::Adaptive => {
                 let b = io.method_b(m, &config.tfc)?;
@@ -348,7 +376,8 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
                     "worst_check": c.worst().map(|(f, e)| serde_json::json!({"f_hz": f, "error": e})),
                     "max_estimate": c.history_estimate.last()});
                 certificate = Some(ab.certificate);
-                (ab.v, f2, p)
+                let c = vec![Coordinate::plain(CoordinateKind::Krylov); ab.v.ncols()];
+                (ab.v, f2, p, c)
             }
         };
         let time_basis_s = t.elapsed().as_secs_f64();
@@ -372,6 +401,7 @@ pub fn run(comm: &Comm, model: &FeModel, config: &RunConfig, mut progress: impl 
             reduced_tf: None,
             v: config.output.write_v.then_some(v),
             certificate,
+            coordinates,
         });
     }
     let mut full_tf = None;

@@ -46,7 +46,7 @@ fn static_correction_is_the_residual_flexibility_of_the_free_body() {
     let p = Problem::new(&comm, &model, None).unwrap();
     let mut s = Session::new(&comm, &p);
     let b = p.unit_loads(&comm, &p.rows_of(&iface(&model), "interface").unwrap());
-    let o = ModalOptions { n: Some(12), f_max_hz: None, static_correction: true };
+    let o = ModalOptions { n: Some(12), n_elastic: None, f_max_hz: None, static_correction: true };
     let mb = modal_basis(&mut s, Some(&model), &o, Some(&b)).unwrap();
     assert!(mb.exact_rigid && mb.rigid == 6 && mb.static_columns > 0 && mb.static_steps >= 1);
     // dense reference: inertia relief B_e = (I − MΦΦᵀ)B, then K x = B_e with x M-orthogonal
@@ -417,4 +417,22 @@ fn take_from_moves_the_matrices_and_builds_the_same_problem() {
         assert_eq!((model.k.nrows(), model.m.nrows()), (0, 0), "fix {fix:?}: the model keeps no matrix");
         assert!(!model.dofs.node.is_empty() && model.sets.contains_key("interface"));
     }
+}
+
+#[test]
+fn n_elastic_counts_elastic_modes_on_free_and_clamped_bodies() {
+    let comm = Comm::single();
+    let model = bar(900);
+    let o = ModalOptions { n: None, n_elastic: Some(5), f_max_hz: None, static_correction: false };
+    let p = Problem::new(&comm, &model, None).unwrap();
+    let mut s = Session::new(&comm, &p);
+    let free = modal_basis(&mut s, Some(&model), &o, None).unwrap();
+    // the square bar's bending pairs may widen the count by one to keep a pair whole
+    assert_eq!(free.rigid, 6);
+    assert!((5..=6).contains(&(free.eigenvalues.len() - 6)), "{} modes", free.eigenvalues.len());
+    let clamped = Problem::new(&comm, &model, Some("clamped")).unwrap();
+    let mut s = Session::new(&comm, &clamped);
+    let c = modal_basis(&mut s, Some(&model), &o, None).unwrap();
+    assert_eq!(c.rigid, 0);
+    assert!((5..=6).contains(&c.eigenvalues.len()), "{} modes", c.eigenvalues.len());
 }

@@ -46,7 +46,7 @@ pub(crate) fn check_io(comm: &Comm) -> Check {
         ..Default::default()
     };
     let rp = dir.join("r.h5");
-    femor_io::result::write_result(comm, &r, Some(&v), &rp).map_err(|e| e.to_string())?;
+    femor_io::result::write_result(comm, &r, Some(&v), None, &rp).map_err(|e| e.to_string())?;
     let back = femor_io::result::read_result(&rp).map_err(|e| e.to_string())?;
     ensure!(back.method == "modal" && back.frequencies_hz == r.frequencies_hz, "result metadata");
     let v2 = femor_io::result::read_v_columns(comm, &rp, v.map().clone(), 0, 3).map_err(|e| e.to_string())?;
