@@ -193,6 +193,9 @@ write_v = true
             sid_path.display()
         ),
     ));
+    let t = Instant::now();
+    let modes_png = mode_shapes(comm, &back, &path, &red, cb.v.as_ref().context("V of the Craig–Bampton basis")?, &a.out)?;
+    rows.push(("draw the first elastic mode shapes on the surface".into(), util::secs(t), modes_png.display().to_string()));
     if root {
         println!("\n| step | time (s) | result |\n|---|---:|---|");
         for (s, t, r) in &rows {
@@ -200,7 +203,7 @@ write_v = true
         }
         crate::reduce_out::print_table(&report);
         println!(
-            "\nwrote {} files to {} (tf.svg/.png, tf-error.svg/.png, tf.csv, frequencies.csv, one result file per method; crankshaft-cb.SID_FEM for a multibody code)",
+            "\nwrote {} files to {} (tf.svg/.png, tf-error.svg/.png, tf.csv, frequencies.csv, one result file per method; crankshaft-cb.SID_FEM for a multibody code; modes.svg/.png)",
             written.len(),
             a.out.display()
         );
@@ -213,4 +216,44 @@ write_v = true
         util::peak_rss_per_rank(comm);
     }
     Ok(())
+}
+
+/// The first four elastic mode shapes of the reduced body drawn on the model's outer
+/// surface, written as `modes.svg` and `modes.png` in `out`; returns the PNG's path. Collective.
+fn mode_shapes(
+    comm: &Comm,
+    model: &femor_io::FeModel,
+    path: &std::path::Path,
+    red: &femor_io::result::ReducedModel,
+    v: &DistMultiVec,
+    out: &std::path::Path,
+) -> Result<std::path::PathBuf> {
+    let cells = femor_io::mesh::read_h5(path)?.context("the demo model has no mesh")?;
+    let xyz = model.all_node_coords(comm);
+    let tris = cells.outer_surface(|id| xyz.get(&id).copied()).map_err(|m| anyhow::anyhow!("{}: {m}", path.display()))?;
+    let mut ids: Vec<u64> = tris.iter().flatten().copied().collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let body = femor_mor::export::prepare_body(comm, model, red, v, &ids, &Default::default())?;
+    let index = |id: u64| ids.binary_search(&id).expect("a surface node");
+    let modes = (0..body.nq().min(4))
+        .map(|q| {
+            let label = format!("elastic mode {}: {:.1} Hz", q + 1, body.frequencies_hz[q]);
+            (label, body.nodes.iter().map(|n| [n.phi[(0, q)], n.phi[(1, q)], n.phi[(2, q)]]).collect())
+        })
+        .collect();
+    let view = femor_cli::mode_plot::ModeView {
+        title: format!("Craig–Bampton body: the first elastic modes ({} surface triangles)", tris.len()),
+        positions: body.nodes.iter().map(|n| n.position).collect(),
+        triangles: tris.iter().map(|t| t.map(index)).collect(),
+        modes,
+    };
+    let png = out.join("modes.png");
+    if comm.is_root() {
+        let svg = view.to_svg();
+        util::write_atomic(&out.join("modes.svg"), svg.as_bytes())?;
+        util::write_atomic(&png, &femor_cli::plot::svg_to_png(&svg, 1.5)?)?;
+    }
+    comm.barrier();
+    Ok(png)
 }
