@@ -14,6 +14,8 @@
 
 use std::fmt::Write;
 
+use femor_io::mesh::{cross, dot, sub};
+
 /// The surface and the shapes to draw on it.
 pub struct ModeView {
     pub title: String,
@@ -38,18 +40,6 @@ fn colour(t: f64, shade: f64) -> String {
     let f = x - i as f64;
     let c: Vec<u8> = (0..3).map(|k| ((STOPS[i][k] * (1.0 - f) + STOPS[i + 1][k] * f) * (0.35 + 0.65 * shade)) as u8).collect();
     format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 fn unit(a: [f64; 3]) -> [f64; 3] {

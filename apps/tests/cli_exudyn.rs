@@ -5,27 +5,13 @@
 //! invariants against Exudyn's own, the free body's eigenvalues, a pendulum's energy and a
 //! rendering of the surface. Bad requests stop with a clear error and write nothing.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
+mod common;
+use common::*;
+
 const FEMOR: &str = env!("CARGO_BIN_EXE_femor");
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn shared() -> PathBuf {
-    let d = root().join("../shared/models/crankshaft-s");
-    assert!(d.is_dir(), "shared model directory {} is missing (CI provides ../shared beside the clone)", d.display());
-    d
-}
-
-/// The Python of the test environment `scripts/bootstrap` makes (`FEMOR_PYTHON` overrides).
-fn python() -> PathBuf {
-    let p = std::env::var_os("FEMOR_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
-    assert!(p.exists(), "{} is missing: run `bash scripts/bootstrap` (it makes .venv with exudyn)", p.display());
-    p
-}
 
 /// `femor args…` in `dir`: exit status, stdout and stderr.
 fn femor(dir: &Path, args: &[&str]) -> (bool, String, String) {

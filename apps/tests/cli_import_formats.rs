@@ -13,24 +13,10 @@ use std::sync::OnceLock;
 use femor_distmat::Comm;
 use femor_io::FeModel;
 
+mod common;
+use common::*;
+
 const FEMOR: &str = env!("CARGO_BIN_EXE_femor");
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn shared() -> PathBuf {
-    let d = root().join("../shared/models/crankshaft-s");
-    assert!(d.is_dir(), "shared model directory {} is missing (CI provides ../shared beside the clone)", d.display());
-    d
-}
-
-/// The Python of the test environment `scripts/bootstrap` makes (`FEMOR_PYTHON` overrides).
-fn python() -> PathBuf {
-    let p = std::env::var_os("FEMOR_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
-    assert!(p.exists(), "{} is missing: run `bash scripts/bootstrap` (it makes .venv with pyNastran and SciPy)", p.display());
-    p
-}
 
 /// The fixture files, written once per test run.
 fn fixtures() -> &'static Path {

@@ -9,18 +9,10 @@ use std::time::Duration;
 
 use femor_distmat::Comm;
 
+mod common;
+use common::*;
+
 const FEMOR: &str = env!("CARGO_BIN_EXE_femor");
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The Python of the test environment `scripts/bootstrap` makes (`FEMOR_PYTHON` overrides).
-fn python() -> PathBuf {
-    let p = std::env::var_os("FEMOR_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
-    assert!(p.exists(), "{} is missing: run `bash scripts/bootstrap` (it makes .venv with h5py and matplotlib)", p.display());
-    p
-}
 
 /// `femor args…` in `dir`: exit status, stdout and stderr.
 fn femor(dir: &Path, args: &[&str]) -> (bool, String, String) {
