@@ -158,12 +158,12 @@ fn validate(model: &FeModel, config: &RunConfig) -> Result<(), MorError> {
             loads.get(Role::Input, name).map_err(|e| MorError::Invalid(format!("methods[{i}]: {e}")))?;
         }
         if m.kind == MethodKind::Adaptive {
-            let p = match (&m.inputs, &m.interface, &config.tfc.inputs) {
-                (Some(name), _, _) | (None, None, Some(name)) => loads.get(Role::Input, name)?.ncols(),
-                (None, Some(set), _) => named_set(model, set)?.len(),
-                (None, None, None) => named_set(model, &config.tfc.interface)?.len(),
+            let source = InputSource::of(m, &config.tfc);
+            let p = match source {
+                InputSource::Named(name) => loads.get(Role::Input, name)?.ncols(),
+                InputSource::Set(set) => named_set(model, set)?.len(),
             };
-            let what = Io::method_b_name(m, &config.tfc);
+            let what = source.describe();
             if p == 0 {
                 return Err(MorError::Invalid(format!("methods[{i}] (adaptive): the inputs ({what}) are empty")));
             }
@@ -232,19 +232,39 @@ impl Io<'_> {
 
     /// A method's B: its `inputs`, else unit loads at its `interface`, else tfc's B.
     fn method_b(&self, m: &MethodConfig, t: &TfcConfig) -> Result<DistMultiVec, MorError> {
-        match (&m.inputs, &m.interface) {
-            (Some(name), _) => self.named(Role::Input, name),
-            (None, Some(set)) => self.unit(set),
-            (None, None) => self.tfc_b(t),
+        match InputSource::of(m, t) {
+            InputSource::Named(name) => self.named(Role::Input, name),
+            InputSource::Set(set) => self.unit(set),
         }
     }
 
     /// What a method's B is, for its parameters.
     fn method_b_name(m: &MethodConfig, t: &TfcConfig) -> String {
+        InputSource::of(m, t).describe()
+    }
+}
+
+/// Where a method's B comes from: its `inputs`, else unit loads at its `interface`, else
+/// the transfer function's B (`tfc.inputs`, else unit loads at `tfc.interface`).
+#[derive(Clone, Copy)]
+enum InputSource<'c> {
+    Named(&'c str),
+    Set(&'c str),
+}
+
+impl<'c> InputSource<'c> {
+    fn of(m: &'c MethodConfig, t: &'c TfcConfig) -> InputSource<'c> {
         match (&m.inputs, &m.interface, &t.inputs) {
-            (Some(name), _, _) | (None, None, Some(name)) => format!("input {name}"),
-            (None, Some(set), _) => format!("unit loads at {set}"),
-            (None, None, None) => format!("unit loads at {}", t.interface),
+            (Some(name), _, _) | (None, None, Some(name)) => InputSource::Named(name),
+            (None, Some(set), _) => InputSource::Set(set),
+            (None, None, None) => InputSource::Set(&t.interface),
+        }
+    }
+
+    fn describe(self) -> String {
+        match self {
+            InputSource::Named(name) => format!("input {name}"),
+            InputSource::Set(set) => format!("unit loads at {set}"),
         }
     }
 }

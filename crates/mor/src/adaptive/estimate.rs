@@ -13,8 +13,6 @@ use crate::MorError;
 /// is cheaper but loses the low frequencies: the eigendecomposition is accurate to
 /// ε‖Kr‖ absolute, and ‖Kr‖ holds the stiffest direction of the basis.)
 pub struct DenseModel {
-    /// eigenvalues θ of Kr, ascending
-    pub theta: Vec<f64>,
     kr: Mat<f64>,
     br: Mat<f64>,
     cr: Mat<f64>,
@@ -25,9 +23,7 @@ impl DenseModel {
     pub fn new(kr: MatRef<'_, f64>, br: MatRef<'_, f64>, cr: MatRef<'_, f64>) -> Result<DenseModel, MorError> {
         let n = kr.nrows();
         let sym = Mat::from_fn(n, n, |i, j| 0.5 * (kr[(i, j)] + kr[(j, i)]));
-        let theta =
-            sym.self_adjoint_eigenvalues(Side::Lower).map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))?;
-        Ok(DenseModel { theta, kr: sym, br: br.to_owned(), cr: cr.to_owned() })
+        Ok(DenseModel { kr: sym, br: br.to_owned(), cr: cr.to_owned() })
     }
 
     /// G̃ at s = ω² (q × p).
@@ -37,9 +33,14 @@ impl DenseModel {
         &self.cr * a.partial_piv_lu().solve(&self.br)
     }
 
-    /// The positive eigenfrequencies (Hz) above `floor_hz` (rigid-body modes left out).
-    pub fn frequencies_above(&self, floor_hz: f64) -> Vec<f64> {
-        self.theta.iter().map(|&t| hz(t)).filter(|&f| f > floor_hz).collect()
+    /// The positive eigenfrequencies (Hz) above `floor_hz` (rigid-body modes left out),
+    /// from the eigenvalues of Kr.
+    pub fn frequencies_above(&self, floor_hz: f64) -> Result<Vec<f64>, MorError> {
+        let theta = self
+            .kr
+            .self_adjoint_eigenvalues(Side::Lower)
+            .map_err(|e| MorError::Invalid(format!("reduced eigenproblem: {e:?}")))?;
+        Ok(theta.into_iter().map(hz).filter(|&f| f > floor_hz).collect())
     }
 }
 

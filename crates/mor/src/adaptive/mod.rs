@@ -325,7 +325,7 @@ pub fn adaptive_basis(
         let r = g.enrich.as_ref().unwrap().reference(comm, &g.v, (&g.kr, &g.br, &g.cr), b, ct)?;
         let t_ref = t_eval.elapsed().as_secs_f64();
         let large = DenseModel::new(r.kr.as_ref(), r.br.as_ref(), r.cr.as_ref())?;
-        let resonances = large.frequencies_above(rigid_hz);
+        let resonances = large.frequencies_above(rigid_hz)?;
         let est = estimate::estimate(&small, &large, &candidates);
         let check_err: Vec<f64> = checks.iter().map(|(f, gc)| rel(gc, &small.at(omega2(*f)))).collect();
         let near_check: Vec<bool> = checks.iter().map(|(f, _)| near_resonance(*f, &resonances)).collect();
