@@ -103,6 +103,47 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
             "export_over_eigensolve": tm / eigen_s, "sid_lines": text.lines().count(), "sid_bytes": text.len(), "mass": exact.mass,
             "second_order": exact.second_order, "lumped_vs_exact": {"kr": kr, "c4": c4, "komega": kom}}));
     }
+    // the Exudyn export of the largest n with the outer surface: the shared model's deck
+    // (mesh.inp) or the generator's mesh
+    let cells = match super::shared_model_spec(true).filter(|_| !quick) {
+        Some(spec) => femor_io::calculix::read_deck(&spec.k.with_file_name("mesh.inp"))?.cells,
+        None => model.mesh.clone().expect("generated models carry their mesh"),
+    };
+    let xyz = model.all_node_coords(&comm);
+    let t = Instant::now();
+    let tris = cells.outer_surface(|id| xyz.get(&id).copied()).map_err(anyhow::Error::msg)?;
+    let surface_s = util::secs(t);
+    let mut on_surface: Vec<u64> = tris.iter().flatten().copied().collect();
+    on_surface.sort_unstable();
+    on_surface.dedup();
+    let mut all: Vec<u64> = on_surface.iter().chain(&ids).copied().collect();
+    all.sort_unstable();
+    all.dedup();
+    let v = modes.columns(0, nmax);
+    let b = femor_distmat::DistMultiVec::zeros(&comm, v.map().clone(), 0);
+    let p = project(&comm, &model.k, &model.m, &b, None, &v)?;
+    let red = ReducedModel { method: "modal".into(), mr: p.mr, kr: p.kr, n_full: model.n() as u64, ..Default::default() };
+    let t = Instant::now();
+    let body = prepare_body(&comm, &model, &red, &v, &all, &ExportOptions::default())?;
+    let bundle = femor_mor::exudyn::exudyn_bundle(&body, &tris, &[("interface".into(), ids.clone())])?;
+    let exudyn_s = util::secs(t);
+    let file = std::env::temp_dir().join(format!("femor-bench-exudyn-{}.h5", std::process::id()));
+    femor_io::bundle::write_h5(&bundle, &file)?;
+    let exudyn_bytes = std::fs::metadata(&file)?.len();
+    std::fs::remove_file(&file)?;
+    md.push_str(&format!(
+        "
+Exudyn export (`--format exudyn --surface`) of the {nmax} modes ({} elastic): outer surface of {} cells, {} triangles on {} nodes, in {surface_s:.3} s; body, invariants and Exudyn's terms at {} nodes in {exudyn_s:.3} s ({:.3} × the eigensolve); file {} bytes.\n",
+        body.nq(),
+        cells.len(),
+        tris.len(),
+        on_surface.len(),
+        all.len(),
+        exudyn_s / eigen_s,
+        exudyn_bytes
+    ));
+    let exudyn = json!({"cells": cells.len(), "triangles": tris.len(), "nodes": all.len(), "surface_s": surface_s,
+        "exudyn_s": exudyn_s, "exudyn_over_eigensolve": exudyn_s / eigen_s, "bytes": exudyn_bytes});
     // reference nodes: RBE3-like at both end journals (the patch: nodes within 30.5 mm of the axis point)
     let (lo, hi) = model.bounding_box(&comm).expect("coordinates");
     let nt = model.nodes.as_ref().expect("coordinates");
@@ -137,7 +178,7 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         nmax - 6
     ));
     Ok((
-        json!({"model": name, "eigensolve_s": eigen_s, "rows": rows, "couple_s": couple_s, "coupled_frequency_deviation": dev, "couple": reports}),
+        json!({"model": name, "eigensolve_s": eigen_s, "rows": rows, "exudyn": exudyn, "couple_s": couple_s, "coupled_frequency_deviation": dev, "couple": reports}),
         md,
     ))
 }
