@@ -78,7 +78,8 @@ fn calculix(dir: &Path, which: &'static str) -> Target {
 }
 
 const DECK: &str = "** a deck\n*NODE, NSET=NALL\n1, 0., 0., 0.\n2, 1.0, 0, 0\n3, 1, 1, 0\n*NSET, NSET=A\n1, 3,\n\
-*NSET,NSET=B, GENERATE\n1, 3, 2\n*nset, nset=C\nA, 2\n*INCLUDE, INPUT=inc.inp\n*ELEMENT, TYPE=C3D4\n1, 1, 2, 3, 1\n";
+*NSET,NSET=B, GENERATE\n1, 3, 2\n*nset, nset=C\nA, 2\n*INCLUDE, INPUT=inc.inp\n*ELEMENT, TYPE=C3D4\n1, 1, 2, 3, 1\n\
+*ELEMENT, TYPE=C3D10, ELSET=E\n2, 1, 2, 3, 10,\n1, 2, 3, 1, 2, 3\n*ELEMENT, TYPE=B31\n3, 1, 2\n*ELEMENT, TYPE=S8R\n4, 1, 2, 3, 10, 1, 2, 3, 10\n";
 
 fn deck(dir: &Path) -> Target {
     let d = dir.join("deck");
@@ -99,6 +100,10 @@ fn deck(dir: &Path) -> Target {
             "**",
             "\n*",
             "GENERATE",
+            "*ELEMENT, TYPE=C3D20R\n",
+            "*ELEMENT, TYPE=",
+            "C3D6",
+            ", ",
         ]),
         names: None,
         parse: Box::new(move |b| {
