@@ -108,6 +108,7 @@ fn craig_bampton_body_runs_in_exudyn() {
         "x.h5",
         &["bare.h5", "connectivity"],
     );
+    refused(&d, &["export", "nosuch.h5", "cb.h5", "--format", "exudyn", "--out", "x.h5"], "x.h5", &["nosuch.h5"]);
     ok(&d, &["generate", "--dofs", "3000", "-o", "bar.h5"]);
     refused(&d, &["export", "bar.h5", "cb.h5", "--format", "exudyn", "--out", "x.h5"], "x.h5", &["cb.h5", "bar.h5"]);
     std::fs::remove_dir_all(&d).unwrap();
