@@ -51,7 +51,8 @@ class Body:
         self.gravity_load = items["loadGravity"]
         self.node_ids = arrays["nodeIds"].astype(np.int64)
         self.frequencies_hz = arrays["frequencies_hz"]
-        self._index = {int(n): i for i, n in enumerate(self.node_ids)}
+        # marker nodes of 6-DOF nodes have id 0 (markerNodeOf names their node)
+        self._index = {int(n): i for i, n in enumerate(self.node_ids) if n > 0}
 
     def mesh_nodes(self, fe_node_ids):
         """Indices into the body's mesh nodes of FE node ids (an error names a missing one)."""
@@ -61,7 +62,8 @@ class Body:
             raise KeyError(f"FE node {e.args[0]} is not among the exported nodes (add it with --node-ids or --markers)")
 
     def marker_nodes(self, name):
-        """Mesh node indices of a marker set written by the export (``--markers``)."""
+        """Mesh node indices of a marker set written by the export (``--markers``, and
+        ``node<ID>`` for each 6-DOF node such as a ``femor couple`` reference node)."""
         key = "marker_" + name
         if key not in self.arrays:
             raise KeyError(f"the file has no marker {name!r}; it has {self.attrs.get('markers', [])}")

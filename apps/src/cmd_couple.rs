@@ -122,6 +122,12 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     }
     let (mut coupled, reports) = couple(comm, &model, &refs, &a.set)?;
     util::add_mass_facts(comm, &mut coupled)?;
+    // the mesh goes along, less the cells of eliminated (RBE2 patch) nodes
+    if let Some(cells) = femor_io::mesh::read_h5(&a.model)? {
+        let mine: Vec<u64> = coupled.dofs.node.clone();
+        let with_dof: std::collections::BTreeSet<u64> = comm.allgatherv(&mine).into_iter().flatten().collect();
+        coupled.mesh = comm.is_root().then(|| cells.keep(|id| with_dof.contains(&id))).filter(|c| !c.is_empty());
+    }
     femor_io::h5store::write_model(comm, &coupled, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
     let v =
         json!({"out": a.out.display().to_string(), "n": coupled.n(), "n_before": model.n(), "set": a.set, "references": reports});

@@ -63,6 +63,31 @@ fn craig_bampton_body_runs_in_exudyn() {
     assert!(check.status.success(), "exudyn_check.py:\n{said}\n{}", String::from_utf8_lossy(&check.stderr));
     assert!(said.contains("OK") && png.metadata().unwrap().len() > 10_000, "{said}");
 
+    // a femor couple model: its 6-DOF reference nodes become Exudyn markers
+    let refs = ["--ref", "900001,0.016,0,0,rbe3,ball:0.0305", "--ref", "900002,0.408,0,0,rbe3,ball:0.0305"];
+    ok(&d, &[&["couple", "cs.h5", "--out", "csr.h5"][..], &refs[..]].concat());
+    std::fs::write(
+        d.join("runr.toml"),
+        std::fs::read_to_string(d.join("run.toml")).unwrap().replace("cs.h5", "csr.h5").replace("cb.h5", "cbr.h5"),
+    )
+    .unwrap();
+    ok(&d, &["reduce", "runr.toml"]);
+    let out = ok(&d, &["export", "csr.h5", "cbr.h5", "--format", "exudyn", "--surface", "--out", "bodyr.h5", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    // 2 × 6 reference DOF + 10 fixed-interface modes, less the 6 rigid-body motions
+    assert_eq!(v["nq"].as_u64(), Some(16), "{v}");
+    let check = Command::new(python())
+        .arg(root().join("apps/tests/fixtures/exudyn_check.py"))
+        .args(["--coupled".as_ref(), d.join("bodyr.h5").as_os_str(), "900001".as_ref()])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        check.status.success() && said.contains("OK"),
+        "exudyn_check.py --coupled:\n{said}\n{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+
     // bad requests
     refused(
         &d,

@@ -495,16 +495,8 @@ pub(crate) fn deck_mesh(
     for (ty, count) in &deck.skipped_elements {
         report.warnings.push(format!("{count} elements of type {ty} are not kept in the mesh (no surface)"));
     }
-    let mut cells = crate::mesh::Cells::default();
-    let mut dropped = 0usize;
-    for c in 0..deck.cells.len() {
-        let nodes = &deck.cells.nodes[deck.cells.offsets[c]..deck.cells.offsets[c + 1]];
-        if nodes.iter().all(|id| dof_nodes.contains(id)) {
-            cells.push(deck.cells.kind[c], nodes).expect("deck cells are checked");
-        } else {
-            dropped += 1;
-        }
-    }
+    let cells = deck.cells.keep(|id| dof_nodes.contains(&id));
+    let dropped = deck.cells.len() - cells.len();
     if dropped > 0 {
         report.warnings.push(format!("{dropped} elements have nodes without DOF and are not kept in the mesh"));
     }

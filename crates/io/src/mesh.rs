@@ -173,6 +173,17 @@ impl Cells {
         Ok(())
     }
 
+    /// The cells whose nodes all pass `keep`.
+    pub fn keep(&self, keep: impl Fn(u64) -> bool) -> Cells {
+        let mut out = Cells::default();
+        for c in 0..self.len() {
+            if self.cell(c).iter().all(|&id| keep(id)) {
+                out.push(self.kind[c], self.cell(c)).expect("checked cells");
+            }
+        }
+        out
+    }
+
     fn cell(&self, c: usize) -> &[u64] {
         &self.nodes[self.offsets[c]..self.offsets[c + 1]]
     }

@@ -64,23 +64,69 @@ fn pair(a: usize, b: usize) -> usize {
     OMEGA_PAIRS.iter().position(|&(x, y)| (x, y) == (a, b) || (x, y) == (b, a)).expect("every pair is listed")
 }
 
+/// Exudyn's mesh nodes: the exported nodes in order, each node with rotational DOF (a
+/// coupling reference node, a shell or beam node) followed by six marker nodes at ±`arm`
+/// along x, y and z that move with its rotation (φ ± ψ × arm e_k), so that a
+/// `MarkerSuperElementRigid` on the seven, weighted equally, sits at the node and follows
+/// its translation and rotation.
+struct MeshNodes {
+    ids: Vec<u64>,
+    virtual_of: Vec<u64>,
+    pos: Vec<[f64; 3]>,
+    /// 3 × n_q per node, row-major
+    shape: Vec<Vec<f64>>,
+    /// the mesh index of each exported node
+    first: Vec<usize>,
+    arm: f64,
+}
+
+impl MeshNodes {
+    fn of(body: &BodyExport) -> MeshNodes {
+        let nq = body.nq();
+        let extent = body.nodes.iter().flat_map(|n| n.position).map(f64::abs).fold(0.0, f64::max);
+        let arm = if extent > 0.0 { 0.1 * extent } else { 0.1 };
+        let mut m = MeshNodes { ids: vec![], virtual_of: vec![], pos: vec![], shape: vec![], first: vec![], arm };
+        for n in &body.nodes {
+            m.first.push(m.ids.len());
+            m.ids.push(n.id);
+            m.virtual_of.push(0);
+            m.pos.push(n.position);
+            m.shape.push((0..3).flat_map(|a| (0..nq).map(move |q| n.phi[(a, q)])).collect());
+            if n.has_rotations {
+                for (e, sign) in [(0, 1.0), (1, 1.0), (2, 1.0), (0, -1.0), (1, -1.0), (2, -1.0)] {
+                    let arm = sign * arm;
+                    let mut p = n.position;
+                    p[e] += arm;
+                    m.ids.push(0);
+                    m.virtual_of.push(n.id);
+                    m.pos.push(p);
+                    // ψ × (arm e_e), component a: arm · ε_{a b e} ψ_b
+                    m.shape.push(
+                        (0..3)
+                            .flat_map(|a| {
+                                (0..nq)
+                                    .map(move |q| n.phi[(a, q)] + arm * (0..3).map(|b| eps(a, b, e) * n.psi[(b, q)]).sum::<f64>())
+                            })
+                            .collect(),
+                    );
+                }
+            }
+        }
+        m
+    }
+}
+
 /// The body in Exudyn's terms: `triangles` (node ids, each node among the body's) for
 /// drawing, `markers` (name, node ids) as index lists into the body's nodes.
 pub fn exudyn_bundle(body: &BodyExport, triangles: &[Triangle], markers: &[(String, Vec<u64>)]) -> Result<Bundle, MorError> {
     let inv = &body.invariants;
     let nq = body.nq();
-    if body.nodes.iter().any(|n| n.has_rotations) {
-        return Err(MorError::Invalid(
-            "Exudyn's reduced FFRF body carries node translations only; nodes with rotational DOF (shells, beams, \
-             coupling reference nodes) are not exported to it"
-                .into(),
-        ));
-    }
-    let index_of = |id: u64| body.nodes.binary_search_by_key(&id, |n| n.id).ok();
     if body.nodes.windows(2).any(|w| w[0].id >= w[1].id) {
         return Err(MorError::Invalid("the exported nodes must be sorted by id".into()));
     }
-    let k = body.nodes.len();
+    let mesh = MeshNodes::of(body);
+    let index_of = |id: u64| body.nodes.binary_search_by_key(&id, |n| n.id).ok().map(|i| mesh.first[i]);
+    let k = mesh.ids.len();
     let mut b = Bundle::new(EXUDYN_FORMAT);
     let mut arrays = vec![
         Array::from_mat("massMatrixReduced", &inv.me, "Ψᵀ M Ψ of the elastic coordinates"),
@@ -89,11 +135,22 @@ pub fn exudyn_bundle(body: &BodyExport, triangles: &[Triangle], markers: &[(Stri
         Array::new(
             "modeBasis",
             vec![3 * k, nq],
-            body.nodes.iter().flat_map(|n| (0..3).flat_map(move |a| (0..nq).map(move |q| n.phi[(a, q)]))).collect(),
+            mesh.shape.concat(),
             "translations of the exported nodes (x, y, z a node) per elastic coordinate",
         ),
-        Array::new("xRef", vec![3 * k], body.nodes.iter().flat_map(|n| n.position).collect(), "reference positions"),
-        Array::new("nodeIds", vec![k], body.nodes.iter().map(|n| n.id as f64).collect(), "FE node id of each exported node"),
+        Array::new("xRef", vec![3 * k], mesh.pos.iter().flatten().copied().collect(), "reference positions"),
+        Array::new(
+            "nodeIds",
+            vec![k],
+            mesh.ids.iter().map(|&id| id as f64).collect(),
+            "FE node id of each exported node (0: a marker node)",
+        ),
+        Array::new(
+            "markerNodeOf",
+            vec![k],
+            mesh.virtual_of.iter().map(|&id| id as f64).collect(),
+            "the 6-DOF FE node a marker node belongs to (0 for FE nodes)",
+        ),
         Array::new("totalMass", vec![], vec![inv.mass], "m"),
         Array::new("chiU", vec![3], inv.centre_of_mass().to_vec(), "centre of mass"),
         Array::new("inertiaLocal", vec![3, 3], inv.inertia.iter().flatten().copied().collect(), "x̃ᵀ M x̃"),
@@ -143,15 +200,17 @@ pub fn exudyn_bundle(body: &BodyExport, triangles: &[Triangle], markers: &[(Stri
         }
     }
     arrays.push(Array::new("trigList", vec![triangles.len(), 3], tri, "surface triangles, indices into nodeIds, outward"));
-    for (name, ids) in markers {
-        let idx = ids
-            .iter()
-            .map(|&id| {
-                index_of(id)
-                    .map(|i| i as f64)
-                    .ok_or_else(|| MorError::Invalid(format!("marker {name:?}: node {id} is not an exported node")))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+    // each 6-DOF node is a marker of its own: the node and its six marker nodes
+    let own: Vec<(String, Vec<u64>)> =
+        body.nodes.iter().filter(|n| n.has_rotations).map(|n| (format!("node{}", n.id), vec![n.id])).collect();
+    for (name, ids) in markers.iter().chain(&own) {
+        let mut idx = Vec::new();
+        for &id in ids {
+            let i =
+                index_of(id).ok_or_else(|| MorError::Invalid(format!("marker {name:?}: node {id} is not an exported node")))?;
+            let rotations = body.nodes[body.nodes.binary_search_by_key(&id, |n| n.id).expect("found")].has_rotations;
+            idx.extend((i..if rotations { i + 7 } else { i + 1 }).map(|j| j as f64));
+        }
         arrays.push(Array::new(&format!("marker_{name}"), vec![idx.len()], idx, "indices into nodeIds of a marker's nodes"));
     }
     let order: Vec<String> = arrays.iter().map(|a| a.name.clone()).collect();
@@ -166,7 +225,8 @@ pub fn exudyn_bundle(body: &BodyExport, triangles: &[Triangle], markers: &[(Stri
     a.insert("dropped_rigid_modes".into(), body.dropped_rigid.into());
     a.insert("damping_ratio".into(), body.damping_ratio.into());
     a.insert("mode_names".into(), serde_json::json!(body.mode_names));
-    a.insert("markers".into(), serde_json::json!(markers.iter().map(|m| m.0.clone()).collect::<Vec<_>>()));
+    a.insert("markers".into(), serde_json::json!(markers.iter().chain(&own).map(|m| m.0.clone()).collect::<Vec<_>>()));
+    a.insert("marker_arm".into(), mesh.arm.into());
     a.insert("units".into(), serde_json::to_value(&body.units).expect("json"));
     a.insert("array_order".into(), serde_json::json!(order));
     Ok(b)
