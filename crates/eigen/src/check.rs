@@ -105,20 +105,26 @@ pub struct RitzPolish {
 /// only to the accuracy of their residuals (1e-9 where eigenvalues cluster); in the span
 /// of good eigenvectors the step keeps them as good and makes the basis M-orthonormal.
 /// Returns the products' figures of X as it was, and the step's result unless G is not
-/// positive definite (dependent columns). Two products with K and two with M, each
-/// [`CHECK_COLUMNS`] columns at a time (so the memory beyond X and XU is a few narrow
-/// blocks). Collective.
+/// positive definite (dependent columns). One product of X with K and one with M, each
+/// [`CHECK_COLUMNS`] columns at a time. With `keep_products` the products are kept whole
+/// and the polished pairs' residuals come from KX·U and MX·U (four blocks of X's width
+/// beside X: for a caller that has released a larger basis); otherwise X U is multiplied
+/// by K and M again, so that the memory beyond X and XU is a few narrow blocks.
+/// Collective.
 pub fn rayleigh_ritz(
     comm: &Comm,
     k: &DistCsr,
     m: &DistCsr,
     k_norm1: f64,
     x: &DistMultiVec,
+    keep_products: bool,
 ) -> Result<(RayleighResiduals, Option<RitzPolish>), EigenError> {
     let c = x.ncols();
     let mut h = faer::Mat::<f64>::zeros(c, c);
     let mut g = faer::Mat::<f64>::zeros(c, c);
     let mut before = RayleighResiduals { lambda: vec![], residuals: vec![], xmx: vec![] };
+    let kc = if keep_products { c } else { 0 };
+    let mut kept = (DistMultiVec::zeros(comm, x.map().clone(), kc), DistMultiVec::zeros(comm, x.map().clone(), kc));
     for c0 in (0..c).step_by(CHECK_COLUMNS) {
         let c1 = (c0 + CHECK_COLUMNS).min(c);
         let xs = x.columns(c0, c1);
@@ -132,13 +138,26 @@ pub fn rayleigh_ritz(
         before.residuals.extend(residuals_from_products(comm, k_norm1, &xs, &kx, &mx, &lambda)?);
         before.lambda.extend(lambda);
         before.xmx.extend(xmx);
+        if keep_products {
+            kept.0.set_columns(c0, &kx)?;
+            kept.1.set_columns(c0, &mx)?;
+        }
     }
     // (the pencil routine reads G's lower triangle and symmetrizes the projected H)
     let Some((mu, u)) = crate::projected::generalized_symmetric(&h, &g) else {
         return Ok((before, None));
     };
     let vectors = x.mul_small(u.as_ref())?;
-    let residuals = residuals_at(comm, k, m, k_norm1, &vectors, Some(&mu))?.residuals;
+    let residuals = if keep_products {
+        let (kx, mx) = kept;
+        let kxu = kx.mul_small(u.as_ref())?;
+        drop(kx);
+        let mxu = mx.mul_small(u.as_ref())?;
+        drop(mx);
+        residuals_from_products(comm, k_norm1, &vectors, &kxu, &mxu, &mu)?
+    } else {
+        residuals_at(comm, k, m, k_norm1, &vectors, Some(&mu))?.residuals
+    };
     Ok((before, Some(RitzPolish { vectors, lambda: mu, residuals })))
 }
 

@@ -475,7 +475,9 @@ fn finish(
     t_total: Instant,
 ) -> Result<EigenSolution, EigenError> {
     let tr = Instant::now();
-    let (rr, polish) = rayleigh_ritz(comm, k, m, k_norm1, &x)?;
+    // the basis is released: products of X's width kept whole cost less than its 2·n_K columns
+    let keep_products = 5 * x.ncols() <= 2 * stats.basis_size;
+    let (rr, polish) = rayleigh_ritz(comm, k, m, k_norm1, &x, keep_products)?;
     let (lambda, res, x) = match polish {
         Some(p) if crate::check::polish_keeps_residuals(&rr.residuals, &p.residuals, tol) => (p.lambda, p.residuals, p.vectors),
         _ => {
