@@ -45,16 +45,20 @@ pub mod error;
 pub mod krylov_schur;
 pub mod projected;
 pub mod rigid;
+pub mod solve;
 pub mod st;
 pub mod target;
+pub mod windows;
 
 pub use arnoldi::{block_arnoldi, ArnoldiStats, ExpansionPoint};
 pub use basis::{InnerProduct, Orthogonalizer};
 pub use check::{check_completeness, mass_check, mass_check_alone, true_residuals, Completeness, MassCheck};
-pub use driver::{eigenpairs_in_window, nearest_eigenpairs, DriverOptions, DriverResult};
+pub use driver::{DriverOptions, DriverResult};
 pub use error::EigenError;
 pub use krylov_schur::{auto_block_size, krylov_schur, EigenSolution, EigenStats, KrylovSchurOptions};
+pub use solve::nearest_eigenpairs;
 pub use st::{LinearSolve, Operator, ShiftInvert, ShiftedMatrix};
+pub use windows::eigenpairs_in_window;
 
 /// A default shift for the lowest eigenvalues: σ = −10⁻⁶ ‖K‖₁/‖M‖₁, below the spectrum
 /// (K − σM is positive definite for any σ < 0 with K ⪰ 0, M ⪰ 0) and small against the

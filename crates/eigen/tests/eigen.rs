@@ -440,7 +440,7 @@ fn many_pairs_come_from_planned_windows() {
     let analysis = Analysis::new(&comm, &a.a, &AnalysisOptions::default()).unwrap();
     let f = a.factor(&comm, &analysis, &FactorOptions::default()).unwrap();
     let nev = 110;
-    assert!(nev > femor_eigen::driver::PLAN_SLICES_ABOVE);
+    assert!(nev > femor_eigen::windows::PLAN_SLICES_ABOVE);
     let ks = KrylovSchurOptions { nev, tol: 1e-10, ..Default::default() };
     let r =
         nearest_eigenpairs(&comm, &p.k, &p.m, &analysis, &mut a, &f, sigma, None, &DriverOptions { ks, ..Default::default() })
