@@ -76,6 +76,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
     util::set_threads(a.threads)?;
     let t_total = Instant::now();
     let mut model = femor_io::h5store::read_model(comm, &a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    let t_read = util::secs(t_total);
     // one copy of K and M: the problem's (the model keeps its tables)
     let problem = femor_mor::Problem::take_from(comm, &mut model, a.fix.as_deref())?;
     if a.rigid_exact && a.fix.is_some() {
@@ -173,7 +174,7 @@ pub fn run(comm: &Comm, a: Args) -> Result<()> {
         "n_solves": st.n_solves, "n_restarts": st.n_restarts, "rounds": r.rounds,
         "complete": r.completeness.as_ref().map(|c| c.complete), "completeness": r.completeness, "notes": r.notes,
         "mass_null_dimension": mass.as_ref().map(|c| c.null_dimension), "mass_check": mass, "mass_check_source": mass_source,
-        "times_s": {"analysis": t_an, "factor": t_fac, "solve": st.time_solve_s, "orthogonalization": st.time_orthogonalization_s,
+        "times_s": {"read": t_read, "analysis": t_an, "factor": t_fac, "solve": st.time_solve_s, "orthogonalization": st.time_orthogonalization_s,
                     "dense": st.time_dense_s, "residuals": st.time_residual_s, "check": r.time_check_s,
                     "total": util::secs(t_total)},
         "peak_rss_bytes": util::peak_rss_per_rank(comm),

@@ -53,6 +53,9 @@ pub(crate) fn peer(cmd: &str, args: &[&str]) -> Value {
         .env("MKL_NUM_THREADS", "2")
         .env("PETSC_DIR", "/usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real")
         .env("SLEPC_DIR", "/usr/lib/slepcdir/slepc3.18/x86_64-linux-gnu-real")
+        // the Haswell pin some machines set costs the peers' OpenBLAS ≈ 15 % on AVX-512
+        .env_remove("OPENBLAS_CORETYPE")
+        .env_remove("OPENBLAS_L2_SIZE")
         .output();
     match out {
         Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout)
@@ -309,7 +312,13 @@ pub fn drive(quick: bool, reps: usize) -> Result<(Value, String)> {
         }
         md.push_str("\n(The peers do the same work as femor without the check: analysis, factorization, Krylov–Schur; they do not prove completeness. Peers run after femor in the same process tree.)\n");
     }
-    // the large model, whole `femor eigen` processes (not in the quick run: minutes)
+    // `femor eigen` in its own process beside the peers, then the large model (not in the
+    // quick run: minutes)
+    if shared && !quick {
+        let (sv, smd) = crate::eigen_peers::shared(reps)?;
+        v["shared_side_by_side"] = sv;
+        md.push_str(&smd);
+    }
     if !quick {
         let (lv, lmd) = crate::eigen_large::drive(reps)?;
         v["large"] = lv;

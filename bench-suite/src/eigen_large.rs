@@ -2,7 +2,10 @@
 //! from the model file, the automatic block size, the inertia proof) on the generated
 //! ≥ 400 k-DOF crankshaft, at the default shift and at the user shifts of issue 38:
 //! −(2π·1 Hz)² (the shift SLEPc and ARPACK users pass), 0 and −10⁻³·λ₇: phase table,
-//! factor shift, solves and peak RSS per run.
+//! factor shift, solves and peak RSS per run. Then the peers on the same matrices, each in its
+//! own process after femor's ([`crate::eigen_peers`]): SLEPc Krylov–Schur with CHOLMOD and
+//! with MUMPS and SciPy `eigsh` with CHOLMOD for the 40 lowest pairs, and femor and SLEPc +
+//! CHOLMOD for the 200 lowest.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -33,10 +36,10 @@ pub fn model_file() -> Result<PathBuf> {
     Ok(path)
 }
 
-/// One `femor eigen --nev 40` process; its JSON with the wall time added.
-fn run(path: &std::path::Path, shift: Option<f64>) -> Result<Value> {
+/// One `femor eigen --nev NEV` process; its JSON with the wall time added.
+pub(crate) fn run(path: &std::path::Path, nev: usize, shift: Option<f64>) -> Result<Value> {
     let mut c = femor_command(LAYOUT)?;
-    c.arg("eigen").arg(path).args(["--nev", "40", "--json"]);
+    c.arg("eigen").arg(path).args(["--nev", &nev.to_string(), "--json"]);
     if let Some(s) = shift {
         c.arg(format!("--shift={s}"));
     }
@@ -53,6 +56,7 @@ fn run(path: &std::path::Path, shift: Option<f64>) -> Result<Value> {
     if let Some(o) = v.as_object_mut() {
         o.remove("residuals");
         o.remove("eigenvalues");
+        o.remove("completeness");
     }
     Ok(v)
 }
@@ -63,12 +67,12 @@ pub fn drive(reps: usize) -> Result<(Value, String)> {
     let path = model_file()?;
     let mut runs = Vec::new();
     for _ in 0..reps.max(1) {
-        runs.push(run(&path, None)?);
+        runs.push(run(&path, 40, None)?);
     }
     let f7 = runs[0]["frequencies_hz"][6].as_f64().context("the default run returned no 7th frequency")?;
     let lambda7 = (2.0 * std::f64::consts::PI * f7).powi(2);
     for user in [-(2.0 * std::f64::consts::PI).powi(2), 0.0, -1e-3 * lambda7] {
-        runs.push(run(&path, Some(user))?);
+        runs.push(run(&path, 40, Some(user))?);
     }
     let mut md = format!(
         "\n**`femor eigen --nev 40` on the generated crankshaft** ({} DOF, {}; its own process each, one after the other, M's facts from the model file, automatic block size, inertia proof included):\n\n| shift | factor shift | wall (s) | total | analysis | factor | check | solves | orthogonalization | residuals | n_BS | n_sol | complete | worst residual | peak RSS |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|\n",
@@ -97,5 +101,7 @@ pub fn drive(reps: usize) -> Result<(Value, String)> {
             peak.map_or("–".to_string(), |b| format!("{:.2} GiB", b / (1u64 << 30) as f64)),
         ));
     }
-    Ok((json!({"dofs_target": DOFS, "runs": runs}), md))
+    let (peers, pmd) = crate::eigen_peers::side_by_side(&path, &runs, reps)?;
+    md.push_str(&pmd);
+    Ok((json!({"dofs_target": DOFS, "runs": runs, "peers": peers}), md))
 }

@@ -11,6 +11,7 @@
 mod adaptive;
 mod eigen;
 mod eigen_large;
+mod eigen_peers;
 mod export;
 mod factor;
 mod fuzz;

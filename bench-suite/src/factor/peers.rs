@@ -119,7 +119,7 @@ pub(super) fn peer_median(runs: &Value, key: &str) -> Option<(f64, f64, f64)> {
 }
 
 /// The lower triangle of A by columns in the original numbering.
-pub(super) fn lower_csc(a: &DistCsr) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+pub(crate) fn lower_csc(a: &DistCsr) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
     let n = a.nrows();
     let mut colptr = vec![0usize];
     let mut rows = Vec::new();
